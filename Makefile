@@ -1,0 +1,27 @@
+# The README's two commands: `make demo` and `make test`. Both set up .venv first.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/groundstation demo config/demo.toml
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -m "not benchmark" -n 2 tests
+
+bench: $(STAMP)
+	$(BIN)/python -m pytest -m benchmark -s -p no:xdist tests/benchmarks
+
+clean:
+	rm -rf $(VENV) build *.egg-info recordings

@@ -1,0 +1,3 @@
+"""Ground station for swarms of Crazyflie quadcopters: optimal event handling by multiple UAVs."""
+
+__version__ = "0.1.0"

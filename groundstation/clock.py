@@ -1,0 +1,62 @@
+"""Injected clocks: the one place time comes from.
+
+`WallClock` for real flight. `SimClock` for simulation: time only moves when someone
+sleeps, and every `sleep_until` first advances the listeners (the simulator) to the new
+time, so the fleet loop runs in lockstep with the physics, as fast as the CPU allows and
+deterministically. `SimClock(realtime=True)` paces the same lockstep to the wall clock.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Protocol
+
+
+class Clock(Protocol):
+    def now(self) -> float:
+        """Seconds since an arbitrary epoch (monotonic)."""
+
+    def sleep_until(self, t: float) -> None:
+        """Return once `now() >= t`."""
+
+
+class WallClock:
+    """Monotonic wall time; `sleep_until` sleeps."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        dt = t - time.monotonic()
+        if dt > 0:
+            time.sleep(dt)
+
+
+class SimClock:
+    """Simulated time starting at `start`; listeners are advanced before time moves on."""
+
+    def __init__(self, start: float = 0.0, realtime: bool = False, speed: float = 1.0) -> None:
+        self._t = float(start)
+        self._listeners: list[Callable[[float], None]] = []
+        self.realtime = realtime
+        self.speed = speed
+        self._wall0 = time.monotonic()
+        self._sim0 = self._t
+
+    def add_listener(self, advance: Callable[[float], None]) -> None:
+        """`advance(t)` is called with the new time on every `sleep_until` (e.g. sim.advance)."""
+        self._listeners.append(advance)
+
+    def now(self) -> float:
+        return self._t
+
+    def sleep_until(self, t: float) -> None:
+        if t <= self._t:
+            return
+        for advance in self._listeners:
+            advance(t)
+        if self.realtime:
+            wall_target = self._wall0 + (t - self._sim0) / self.speed
+            dt = wall_target - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+        self._t = t
