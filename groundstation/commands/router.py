@@ -1,0 +1,36 @@
+"""`groundstation router`: a Zenoh router (zenoh-python in router mode) for multi-machine labs."""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+
+from ..bus import Bus
+from ..config import BusSection, load_config
+
+NAME = "router"
+HELP = "run a Zenoh router so stations, consoles and tools on several machines find each other"
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="endpoint(s) to listen on (default tcp/127.0.0.1:7447; tcp/0.0.0.0:7447 for the lab network)")
+    p.add_argument("--config", help="station config: its [bus] section supplies zenoh options (TLS, auth, ACL)")
+    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
+
+
+def run(args: argparse.Namespace) -> int:
+    base = load_config(args.config).bus if args.config else BusSection()
+    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    bus = Bus(BusSection(mode="peer", listen=listen, connect=[], prefix=base.prefix, zenoh=base.zenoh),
+              listen=listen, mode="router")
+    print(f"zenoh router listening on {', '.join(listen)}", flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait(args.duration or None)
+    finally:
+        bus.close()
+    return 0

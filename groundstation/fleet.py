@@ -1,0 +1,356 @@
+"""The fleet control loop: one fixed-rate tick for every drone, with an injected clock.
+
+Each tick: read mocap -> estimate -> apply queued commands -> advance the state machine
+-> control (vectorised over drones) -> send setpoints through the drivers -> publish
+pose, state and setpoint of every drone. Commands from the bus are queued by other
+threads and applied at the start of the next tick, so they take effect within one tick.
+The loop knows drones only through `drivers.base.Driver` and `PoseSource`.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.base import Driver, PoseSource
+
+from . import messages as msg
+from .clock import Clock
+from .config import StationConfig
+from .control.config import ControlConfig
+from .control.controller import FleetController
+from .control.estimator import FleetEstimator
+from .errors import UserError
+from .statemachine import AIRBORNE, State, TransitionError, next_state
+
+log = logging.getLogger(__name__)
+
+LANDED_HEIGHT = 0.06  # m: below this at the end of a landing, the motors are cut
+Publish = Callable[[str, Any], None]  # (key, message)
+Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)) -> waypoints (k,3)
+
+
+def straight_line(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    return np.stack([start, goal])
+
+
+@dataclass
+class TickStats:
+    """Wall-clock cost of each tick's work (s), and deadlines missed in wall-clock mode."""
+
+    durations: list[float]
+    missed: int = 0
+
+    def p99_ms(self) -> float:
+        return float(np.percentile(self.durations, 99) * 1e3) if self.durations else 0.0
+
+
+class Fleet:
+    """All drones of one station: state machines, estimator, controller, drivers."""
+
+    def __init__(self, cfg: StationConfig, drivers: dict[str, Driver], pose_source: PoseSource, clock: Clock,
+                 publish: Publish, control: ControlConfig | None = None, planner: Planner = straight_line,
+                 wall_deadlines: bool = False) -> None:
+        self.cfg = cfg
+        self.names = [d.name for d in cfg.drones]
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.bodies = [d.mocap_body or d.name for d in cfg.drones]
+        self.drivers = [drivers[n] for n in self.names]
+        self.pose_source = pose_source
+        self.clock = clock
+        self.publish = publish
+        self.planner = planner
+        self.keys_prefix = cfg.bus.prefix
+        n = len(self.names)
+        self.dt = 1.0 / cfg.station.rate
+        self.control = control or ControlConfig()
+        self.controller = FleetController(n, self.control, None)
+        self.estimator = FleetEstimator(self.names, self.control, self.dt)
+        self.states = [State.DISCONNECTED] * n
+        self.targets = np.array([d.start for d in cfg.drones], dtype=float)
+        self.tasks = [""] * n
+        self.last_pose_t = np.full(n, -np.inf)
+        self.estimate = None
+        self.command = None
+        self._pending: queue.SimpleQueue[tuple[Callable[[], msg.Reply], Future]] = queue.SimpleQueue()
+        self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
+        self._stop_sent = np.zeros(n, dtype=int)
+        self.stats = TickStats(durations=[])
+        self.wall_deadlines = wall_deadlines
+        self.tick_count = 0
+        self.listeners: list[Callable[["Fleet"], None]] = []  # e.g. the group system, failsafes
+        self.alerts: list[msg.Alert] = []
+        from .keys import Keys
+        self.keys = Keys(cfg.bus.prefix)
+
+    # ---- connection -----------------------------------------------------------------------
+    def connect_all(self, timeout: float = 10.0) -> None:
+        for i, d in enumerate(self.drivers):
+            d.connect(timeout)
+            self._transition(i, "connected")
+
+    def disconnect_all(self) -> None:
+        for i, d in enumerate(self.drivers):
+            try:
+                d.disconnect()
+            except Exception as exc:  # never let one bad link keep the others connected
+                log.warning("%s: disconnect failed: %s", self.names[i], exc)
+
+    # ---- commands (queued from any thread, applied in the loop thread) ---------------------
+    def submit(self, action: Callable[[], msg.Reply], timeout: float = 2.0) -> msg.Reply:
+        """Run `action` in the loop thread at the next tick and return its reply."""
+        fut: Future = Future()
+        self._pending.put((action, fut))
+        try:
+            return fut.result(timeout=timeout)
+        except TimeoutError:
+            return msg.Reply(ok=False, message=f"station loop did not answer within {timeout:g} s")
+
+    def _apply_pending(self) -> None:
+        while True:
+            try:
+                action, fut = self._pending.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                fut.set_result(action())
+            except (UserError, TransitionError) as exc:
+                fut.set_result(msg.Reply(ok=False, message=str(exc)))
+            except Exception as exc:  # a bug in one command must not stop the loop
+                log.exception("command failed")
+                fut.set_result(msg.Reply(ok=False, message=f"internal error: {exc}"))
+
+    def drone_index(self, name: str) -> int:
+        i = self.index.get(name)
+        if i is None:
+            raise UserError(f"unknown drone {name!r} (known: {', '.join(self.names)})")
+        return i
+
+    def takeoff(self, i: int, height: float | None = None) -> msg.Reply:
+        h = self.cfg.station.takeoff_height if height is None else float(height)
+        if not 0.1 <= h <= self.cfg.ceiling - 0.1:
+            raise UserError(f"takeoff height {h} m is outside 0.1..{self.cfg.ceiling - 0.1:g} m")
+        self._transition(i, "takeoff")
+        p = self._position(i)
+        goal = np.array([p[0], p[1], h])
+        self._set_path(i, np.stack([p, goal]), self.cfg.station.takeoff_speed, "takeoff")
+        self._unlock[i] = True
+        return msg.Reply(True, f"{self.names[i]} taking off to {h:.2f} m")
+
+    def land(self, i: int) -> msg.Reply:
+        self._transition(i, "land")
+        p = self._position(i)
+        goal = np.array([p[0], p[1], 0.0])
+        self._set_path(i, np.stack([p, goal]), self.cfg.station.landing_speed, "land")
+        return msg.Reply(True, f"{self.names[i]} landing")
+
+    def goto(self, i: int, position: np.ndarray, yaw: float = 0.0, task: str = "") -> msg.Reply:
+        goal = self.check_position(position)
+        if self.states[i] not in (State.HOVERING, State.FLYING):
+            raise TransitionError(f"cannot goto while {self.states[i].value} (take off first)")
+        start = self._position(i)
+        waypoints = self.planner(start, goal)
+        self._transition(i, "goto")
+        self._set_path(i, waypoints, None, "goto")
+        self.tasks[i] = task
+        return msg.Reply(True, f"{self.names[i]} flying to {np.round(goal, 2).tolist()}",
+                         {"waypoints": np.round(waypoints, 3).tolist()})
+
+    def fly_path(self, i: int, waypoints: np.ndarray, task: str = "") -> msg.Reply:
+        """Fly a path planned elsewhere (the group system), last waypoint = goal."""
+        self.check_position(waypoints[-1])
+        self._transition(i, "goto")
+        self._set_path(i, np.asarray(waypoints, dtype=float), None, task or "path")
+        self.tasks[i] = task
+        return msg.Reply(True, f"{self.names[i]} flying a {len(waypoints)}-point path")
+
+    def hover(self, i: int) -> msg.Reply:
+        self._transition(i, "hover")
+        self._hold(i, self._position(i))
+        return msg.Reply(True, f"{self.names[i]} holding position")
+
+    def estop(self, i: int) -> msg.Reply:
+        """Emergency stop: motors off at once (this tick), state emergency."""
+        if self.states[i] in (State.DISCONNECTED, State.LOST):
+            return msg.Reply(True, f"{self.names[i]} not connected; nothing to stop")
+        if self.states[i] != State.EMERGENCY:
+            self._transition(i, "estop")
+        self.drivers[i].stop()
+        self.controller.set_idle(i)
+        self._stop_sent[i] = 0
+        self.alert(i, "estop", "emergency stop: motors off", "critical")
+        return msg.Reply(True, f"{self.names[i]} motors stopped")
+
+    def reset(self, i: int) -> msg.Reply:
+        self._transition(i, "reset")
+        return msg.Reply(True, f"{self.names[i]} reset to idle")
+
+    def check_position(self, position: Any) -> np.ndarray:
+        """A goal from outside: 3 finite numbers inside the arena and its ceiling, not in an obstacle."""
+        p = np.asarray(position, dtype=float).ravel() if msg.finite(list(np.ravel(position))) else None
+        if p is None or p.shape != (3,):
+            raise UserError(f"position must be 3 finite numbers [x, y, z], got {position!r}")
+        a = self.cfg.arena
+        size = np.array(list(a.size[:2]) + [self.cfg.ceiling])
+        if np.any(p[:2] < 0) or np.any(p > size) or p[2] < 0.1:
+            raise UserError(f"position {p.tolist()} is outside the arena (x, y within {size[:2].tolist()}, z within 0.1..{size[2]:g} m)")
+        if a.in_obstacle(p[: a.dim]):
+            raise UserError(f"position {p.tolist()} is inside an obstacle")
+        return p
+
+    # ---- internals ------------------------------------------------------------------------
+    def _transition(self, i: int, event: str) -> None:
+        new = next_state(self.states[i], event)
+        self.states[i] = new
+
+    def _position(self, i: int) -> np.ndarray:
+        if self.estimate is not None and self.estimate.valid[i]:
+            return np.array(self.estimate.position[i], dtype=float)
+        return self.targets[i].copy()
+
+    def _set_path(self, i: int, waypoints: np.ndarray, speed: float | None, purpose: str) -> None:
+        speeds = None if speed is None else np.full(len(waypoints) - 1, speed)
+        self.controller.set_path(i, waypoints, speeds)
+        self.targets[i] = waypoints[-1]
+        sp = self.controller.path_speeds(i) if hasattr(self.controller, "path_speeds") else speeds
+        self.publish(self.keys.path(self.names[i]), msg.Path(
+            t=self.clock.now(), name=self.names[i], waypoints=np.round(waypoints, 4).tolist(),
+            speeds=[] if sp is None else np.round(np.asarray(sp, dtype=float), 4).tolist(), purpose=purpose))
+
+    def _hold(self, i: int, p: np.ndarray) -> None:
+        self.controller.set_hold(i, p, 0.0)
+        self.targets[i] = p
+
+    def alert(self, i: int | None, kind: str, text: str, severity: str = "warning") -> None:
+        name = self.names[i] if i is not None else ""
+        a = msg.Alert(t=self.clock.now(), drone=name, kind=kind, text=text, severity=severity)  # type: ignore[arg-type]
+        self.alerts.append(a)
+        log.warning("%s %s: %s", name or "fleet", kind, text)
+        self.publish(self.keys.alerts, a)
+
+    # ---- the tick -------------------------------------------------------------------------
+    def tick(self) -> None:
+        wall0 = time.perf_counter()
+        t = self.clock.now()
+        n = len(self.names)
+        poses = self.pose_source.latest()
+        meas = np.full((n, 3), np.nan)
+        yaws = np.full(n, np.nan)
+        quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        for i, body in enumerate(self.bodies):
+            pose = poses.get(body)
+            if pose is not None and pose.t > self.last_pose_t[i]:
+                self.last_pose_t[i] = pose.t
+                meas[i] = pose.position
+                q = np.asarray(pose.quaternion, dtype=float)
+                quats[i] = q
+                x, y, z, w = q
+                yaws[i] = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        self.estimate = est = self.estimator.update(t, meas, yaws)
+        self._apply_pending()
+        self._advance_states(est)
+        for listener in self.listeners:
+            listener(self)
+        active = np.array([s in AIRBORNE for s in self.states])
+        self.command = cmd = self.controller.step(self.dt, est, active)
+        self._send(cmd, active, est)
+        self._publish_tick(t, est, cmd, active, quats)
+        self.tick_count += 1
+        self.stats.durations.append(time.perf_counter() - wall0)
+
+    def _advance_states(self, est: Any) -> None:
+        done = self.controller.path_done()
+        for i, s in enumerate(self.states):
+            tel = self.drivers[i].telemetry()
+            if s not in (State.DISCONNECTED, State.LOST) and not tel.connected:
+                self.states[i] = next_state(s, "link_lost")
+                self.controller.set_idle(i)
+                self.alert(i, "link_lost", "radio link lost: no commands are sent until it is back", "critical")
+                continue
+            if s == State.LOST and tel.connected:
+                self.states[i] = next_state(s, "reconnected")  # never resumes old commands
+                self.controller.set_idle(i)
+                self.alert(i, "reconnected", "link back; drone idle, old commands dropped", "info")
+                continue
+            if tel.onboard_state in ("crashed", "motor_fault") and s in AIRBORNE:
+                self.states[i] = next_state(s, "estop")
+                self.drivers[i].stop()
+                self.controller.set_idle(i)
+                self.alert(i, tel.onboard_state, f"drone reports {tel.onboard_state}: motors stopped", "critical")
+                continue
+            if s == State.TAKING_OFF and done[i]:
+                self.states[i] = next_state(s, "airborne")
+                self._hold(i, self.targets[i])
+            elif s == State.FLYING and done[i]:
+                self.states[i] = next_state(s, "arrived")
+                self._hold(i, self.targets[i])
+            elif s == State.LANDING and done[i] and est.position[i, 2] < LANDED_HEIGHT:
+                self.states[i] = next_state(s, "landed")
+                self.controller.set_idle(i)
+                self.drivers[i].stop()
+                self.tasks[i] = ""
+
+    def _send(self, cmd: Any, active: np.ndarray, est: Any) -> None:
+        onboard = self.control.mode == "onboard"
+        for i, d in enumerate(self.drivers):
+            s = self.states[i]
+            if active[i]:
+                if self._unlock[i]:
+                    d.send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
+                    self._unlock[i] = False
+                    continue
+                if onboard:
+                    d.send_velocity(cmd.velocity_setpoint[i], 0.0)
+                else:
+                    d.send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]), float(cmd.thrust[i]))
+            elif s == State.EMERGENCY and self._stop_sent[i] < 10:
+                d.stop()  # repeat a few times: a lost packet must not leave motors running
+                self._stop_sent[i] += 1
+
+    def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray, quats: np.ndarray) -> None:
+        pos = np.round(est.position, 4).tolist()
+        vel = np.round(est.velocity, 4).tolist()
+        onboard = self.control.mode == "onboard"
+        for i, name in enumerate(self.names):
+            tel = self.drivers[i].telemetry()
+            self.publish(self.keys.pose(name), msg.DronePose(
+                t=t, name=name, position=pos[i], velocity=vel[i], yaw=round(float(est.yaw[i]), 4),
+                quaternion=np.round(quats[i], 5).tolist(), pose_age=round(float(est.pose_age[i]), 4)))
+            self.publish(self.keys.state(name), msg.DroneState(
+                t=t, name=name, state=self.states[i].value, onboard_state=tel.onboard_state,
+                battery_v=round(tel.battery_v, 3), link_quality=round(tel.link_quality, 3), connected=tel.connected,
+                target=np.round(self.targets[i], 3).tolist(), cross_track_error=round(float(cmd.cross_track_error[i]), 4),
+                uri=self.cfg.drones[i].uri, mocap_body=self.bodies[i], task=self.tasks[i]))
+            if not active[i]:
+                sp = msg.Setpoint(t=t, name=name, kind="stop" if self.states[i] == State.EMERGENCY else "none")
+            elif onboard:
+                sp = msg.Setpoint(t=t, name=name, kind="velocity", velocity=np.round(cmd.velocity_setpoint[i], 4).tolist())
+            else:
+                sp = msg.Setpoint(t=t, name=name, kind="attitude", roll=round(float(cmd.roll[i]), 5),
+                                  pitch=round(float(cmd.pitch[i]), 5), yaw_rate=round(float(cmd.yaw_rate[i]), 5),
+                                  thrust=round(float(cmd.thrust[i]), 5))
+            self.publish(self.keys.setpoint(name), sp)
+
+    # ---- running --------------------------------------------------------------------------
+    def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:
+        """Tick at the configured rate until `until(fleet)` is true (checked every tick)."""
+        t_next = self.clock.now()
+        t_end = None if max_time is None else t_next + max_time
+        while not until(self):
+            self.tick()
+            t_next += self.dt
+            if self.wall_deadlines and self.clock.now() > t_next:
+                self.stats.missed += 1
+                t_next = self.clock.now()  # skip, don't try to catch up with a burst
+            self.clock.sleep_until(t_next)
+            if t_end is not None and self.clock.now() >= t_end:
+                raise UserError(f"fleet did not finish within {max_time:g} s of station time")
+
+    @property
+    def airborne(self) -> np.ndarray:
+        return np.array([s in AIRBORNE for s in self.states])

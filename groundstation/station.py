@@ -1,0 +1,223 @@
+"""The ground-station process: backend + fleet loop + bus commands + recording.
+
+`Station(cfg)` opens the bus, connects the drones, serves the command queryables and
+records every message it publishes (and every command it answers) to MCAP.
+`shutdown()` never leaves a drone flying without a controller: airborne drones are
+landed under control (up to a timeout), then every motor is stopped.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from . import messages as msg
+from .backend import Backend, build_backend
+from .bus import Bus
+from .config import StationConfig
+from .errors import UserError
+from .fleet import Fleet
+from .recorder import McapRecorder, PeriodicFlusher, recording_path
+from .statemachine import AIRBORNE, State
+
+log = logging.getLogger(__name__)
+
+
+class Outbox:
+    """Encode each message once; send it on the bus and into the recording."""
+
+    def __init__(self, bus: Bus | None, clock_now: Callable[[], float]) -> None:
+        self.bus = bus
+        self.recorder: McapRecorder | None = None
+        self._now = clock_now
+        self._epoch_ns = time.time_ns() - int(clock_now() * 1e9)
+        self.count = 0
+        self.taps: list[Callable[[str, bytes], None]] = []  # in-process listeners (console, foxglove)
+
+    def log_time_ns(self) -> int:
+        return self._epoch_ns + int(self._now() * 1e9)
+
+    def __call__(self, key: str, message: Any) -> None:
+        payload = msg.encode(message)
+        self.put_bytes(key, payload)
+
+    def put_bytes(self, key: str, payload: bytes) -> None:
+        self.count += 1
+        if self.bus is not None:
+            self.bus.put_bytes(key, payload)
+        rec = self.recorder
+        if rec is not None:
+            rec.write(key, payload, self.log_time_ns())
+        for tap in self.taps:
+            tap(key, payload)
+
+
+class Station:
+    def __init__(self, cfg: StationConfig, where: str = "config", *, bus: bool = True,
+                 listen: list[str] | None = None, record: bool | None = None,
+                 recording_dir: str | None = None, realtime: bool | None = None) -> None:
+        self.cfg = cfg
+        self.backend: Backend = build_backend(cfg, where, realtime=realtime)
+        self.clock = self.backend.clock
+        self.bus = Bus(cfg.bus, listen=listen) if bus else None
+        self.outbox = Outbox(self.bus, self.clock.now)
+        self.recording: Path | None = None
+        self._flusher: PeriodicFlusher | None = None
+        from .control.config import ControlConfig
+        from . import schema
+        control = schema.load(ControlConfig, cfg.control, where, "control")
+        self.fleet = Fleet(cfg, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
+                           control=control, wall_deadlines=not self.backend.simulated)
+        self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {}
+        if record if record is not None else cfg.recording.enabled:
+            self.start_recording(recording_dir or cfg.recording.folder)
+        self._closed = False
+        self._last_clock_pub = -np.inf
+
+    # ---- recording ------------------------------------------------------------------------
+    def start_recording(self, folder: str) -> Path:
+        if self.outbox.recorder is not None:
+            return self.recording  # type: ignore[return-value]
+        path = recording_path(folder)
+        rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval)
+        self.outbox.recorder = rec
+        self._flusher = PeriodicFlusher(rec, self.cfg.recording.flush_interval)
+        self.recording = path
+        log.info("recording to %s", path)
+        return path
+
+    def stop_recording(self) -> Path | None:
+        rec, self.outbox.recorder = self.outbox.recorder, None
+        if self._flusher:
+            self._flusher.stop()
+            self._flusher = None
+        if rec is not None:
+            rec.close()
+        return self.recording
+
+    # ---- start / serve --------------------------------------------------------------------
+    def start(self, connect_timeout: float = 10.0) -> None:
+        self.fleet.connect_all(connect_timeout)
+        if self.bus is not None:
+            keys = self.fleet.keys
+            self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
+            self.bus.serve(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
+            self.bus.alive_token()
+
+    def _record_command(self, key: str, request: Any, reply: msg.Reply) -> None:
+        self.outbox.put_bytes(key, msg.encode(request))
+        self.outbox.put_bytes(f"{key}/reply", msg.encode(reply))
+
+    def _on_drone_cmd(self, cmd: msg.Command, key: str) -> msg.Reply:
+        name = key.split("/")[-2]
+        reply = self.fleet.submit(lambda: self.drone_command(name, cmd))
+        self._record_command(key, cmd, reply)
+        return reply
+
+    def _on_fleet_cmd(self, cmd: msg.Command, key: str) -> msg.Reply:
+        reply = self.fleet.submit(lambda: self.fleet_command(cmd))
+        self._record_command(key, cmd, reply)
+        return reply
+
+    def drone_command(self, name: str, cmd: msg.Command) -> msg.Reply:
+        """Apply one drone command (in the loop thread)."""
+        f = self.fleet
+        i = f.drone_index(name)
+        a = cmd.action
+        if a == "takeoff":
+            return f.takeoff(i, cmd.args.get("height"))
+        if a == "land":
+            return f.land(i)
+        if a == "goto":
+            return f.goto(i, np.asarray(cmd.position, dtype=float) if cmd.position else cmd.position, cmd.yaw)
+        if a == "hover":
+            return f.hover(i)
+        if a == "estop":
+            return f.estop(i)
+        if a == "reset":
+            return f.reset(i)
+        if a == "gains":
+            return self._set_gains(i, cmd.gains)
+        if a in self.handlers:
+            return self.handlers[a](cmd)
+        raise UserError(f"unknown drone command {a!r} (takeoff, land, goto, hover, estop, reset, gains)")
+
+    def fleet_command(self, cmd: msg.Command) -> msg.Reply:
+        f = self.fleet
+        a = cmd.action
+        if a == "estop":
+            for i in range(len(f.names)):
+                f.estop(i)
+            return msg.Reply(True, f"all {len(f.names)} drones stopped")
+        if a in ("takeoff", "land"):
+            done, refused = [], []
+            for i, name in enumerate(f.names):
+                try:
+                    (f.takeoff(i) if a == "takeoff" else f.land(i))
+                    done.append(name)
+                except (UserError, ValueError) as exc:
+                    refused.append(f"{name}: {exc}")
+            ok = bool(done) or not refused
+            text = f"{a}: {', '.join(done) or 'none'}" + (f"; refused {'; '.join(refused)}" if refused else "")
+            return msg.Reply(ok, text)
+        if a == "recording":
+            if cmd.args.get("on", True):
+                return msg.Reply(True, f"recording to {self.start_recording(self.cfg.recording.folder)}")
+            return msg.Reply(True, f"recording stopped: {self.stop_recording()}")
+        if a in self.handlers:
+            return self.handlers[a](cmd)
+        raise UserError(f"unknown fleet command {a!r} (takeoff, land, estop, recording{''.join(', ' + h for h in self.handlers)})")
+
+    def _set_gains(self, i: int, gains: dict[str, float]) -> msg.Reply:
+        from .control.config import DroneGains
+        from . import schema
+        current = schema.to_dict(self.fleet.controller.gains[i]) if hasattr(self.fleet.controller, "gains") else {}
+        current.update(gains)
+        new = schema.load(DroneGains, current, "gains")
+        self.fleet.controller.set_gains(i, new)
+        return msg.Reply(True, f"{self.fleet.names[i]} gains set", {"gains": schema.to_dict(new)})
+
+    # ---- run ------------------------------------------------------------------------------
+    def run(self, until: Callable[[Fleet], bool], max_time: float | None = None) -> None:
+        f = self.fleet
+
+        def stop_or_publish_clock(fleet: Fleet) -> bool:
+            t = self.clock.now()
+            if t - self._last_clock_pub >= 1.0:
+                self._last_clock_pub = t
+                self.outbox(fleet.keys.clock, msg.Clock(t=t, tick_p99_ms=round(fleet.stats.p99_ms(), 3),
+                                                        missed_deadlines=fleet.stats.missed))
+            return until(fleet)
+
+        f.run(stop_or_publish_clock, max_time=max_time)
+
+    def shutdown(self, land_timeout: float = 20.0) -> None:
+        """Land whatever flies (under control), then stop all motors, stop recording, close the bus."""
+        if self._closed:
+            return
+        self._closed = True
+        f = self.fleet
+        try:
+            for i, s in enumerate(f.states):
+                if s in (State.TAKING_OFF, State.HOVERING, State.FLYING):
+                    f.land(i)
+            if any(s in AIRBORNE for s in f.states):
+                f.run(lambda fl: not any(s in AIRBORNE for s in fl.states), max_time=land_timeout)
+        except Exception as exc:
+            log.error("controlled landing failed (%s); stopping motors", exc)
+        finally:
+            for i, d in enumerate(f.drivers):
+                try:
+                    if f.states[i] in AIRBORNE or f.states[i] == State.EMERGENCY:
+                        d.stop()
+                except Exception:
+                    pass
+            f.disconnect_all()
+            self.stop_recording()
+            self.backend.close()
+            if self.bus is not None:
+                self.bus.close()

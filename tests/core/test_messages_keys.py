@@ -1,0 +1,72 @@
+"""Message encoding, decoding errors, JSON Schemas and the key space."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from groundstation import messages as m
+from groundstation.errors import UserError
+from groundstation.keys import Keys
+
+
+def sample(cls):
+    return {
+        m.DronePose: m.DronePose(t=1.0, name="cf1", position=[1, 2, 3], velocity=[0, 0, 0], yaw=0.1, quaternion=[0, 0, 0, 1]),
+        m.DroneState: m.DroneState(t=1.0, name="cf1", state="idle", onboard_state="ready", battery_v=4.1, link_quality=1.0,
+                                   connected=True, target=[0, 0, 0]),
+        m.Setpoint: m.Setpoint(t=1.0, name="cf1", kind="attitude", thrust=0.3),
+        m.Path: m.Path(t=1.0, name="cf1", waypoints=[[0, 0, 0], [1, 1, 1]], speeds=[0.5]),
+        m.Command: m.Command(action="goto", position=[1, 1, 1]),
+        m.Reply: m.Reply(ok=True, message="fine", data={"id": 3}),
+        m.EventRequest: m.EventRequest(position=[1.0, 2.0], m=2, service=3.0),
+        m.EventStatus: m.EventStatus(t=1.0, id=1, position=[1, 2], m=1, service=2, arrival=0.5, status="queued"),
+        m.Coverage: m.Coverage(t=1.0, uavs=["cf1"], positions=[[1, 1]], cost=1.5),
+        m.Clock: m.Clock(t=3.0),
+        m.Alert: m.Alert(t=1.0, drone="cf1", kind="link_lost", text="gone"),
+    }[cls]
+
+
+@pytest.mark.parametrize("cls", list(m.MESSAGE_TYPES.values()))
+def test_round_trip_and_schema(cls):
+    msg = sample(cls)
+    data = m.encode(msg)
+    back = m.decode(cls, data)
+    assert json.loads(m.encode(back)) == json.loads(data)
+    schema = m.json_schema(cls)
+    obj = json.loads(data)
+    assert set(obj) <= set(schema["properties"])
+    assert set(schema["required"]) <= set(obj)
+    assert schema["title"] == obj["type"]
+
+
+@pytest.mark.parametrize("payload,problem", [
+    (b"not json", "not valid JSON"),
+    (b"[1,2]", "expected a JSON object"),
+    (b'{"type":"gs.Clock","v":1}', "t: missing required field"),
+    (b'{"type":"gs.Clock","v":1,"t":"now"}', "t: expected a number"),
+    (b'{"type":"gs.Clock","v":1,"t":NaN}', "not valid JSON"),
+    (b'{"type":"gs.Clock","v":1,"t":1e999}', "finite"),
+    (b'{"type":"gs.Clock","v":2,"t":1}', "schema version"),
+    (b'{"type":"gs.Alert","v":1,"t":1}', "expected 'gs.Clock'"),
+    (b'{"type":"gs.Clock","v":1,"t":1,"x":2}', "x: unknown key"),
+    (b'\xff\xfe', "not valid JSON"),
+])
+def test_decode_errors_are_one_line(payload, problem):
+    with pytest.raises(UserError) as exc:
+        m.decode(m.Clock, payload, where="gs/clock")
+    assert problem in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_key_space():
+    k = Keys("lab/a")
+    assert k.pose("cf1") == "lab/a/drone/cf1/pose"
+    assert k.drone_cmd("cf1") == "lab/a/drone/cf1/cmd"
+    assert k.event(12) == "lab/a/events/12" and k.event_new == "lab/a/events/new"
+    assert k.coverage == "lab/a/group/coverage" and k.clock == "lab/a/clock"
+    assert k.message_type("lab/a/drone/cf1/state") is m.DroneState
+    assert k.message_type("lab/a/drone/cf1/setpoint") is m.Setpoint
+    assert k.message_type("lab/a/events/7") is m.EventStatus
+    assert k.message_type("lab/a/events/new") is None
+    assert k.message_type("other/drone/cf1/pose") is None
+    assert k.message_type("lab/a/alerts") is m.Alert

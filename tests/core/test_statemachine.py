@@ -1,0 +1,37 @@
+"""The flight state machine refuses every illegal transition and allows the legal ones."""
+from __future__ import annotations
+
+import pytest
+
+from groundstation.statemachine import EVENTS, TRANSITIONS, State, TransitionError, next_state
+
+
+@pytest.mark.parametrize("state", list(State))
+@pytest.mark.parametrize("event", sorted(EVENTS))
+def test_every_pair(state, event):
+    if (state, event) in TRANSITIONS:
+        assert next_state(state, event) == TRANSITIONS[(state, event)]
+    else:
+        with pytest.raises(TransitionError) as exc:
+            next_state(state, event)
+        assert f"cannot {event} while {state.value}" in str(exc.value)
+
+
+def test_unknown_event():
+    with pytest.raises(TransitionError, match="unknown command"):
+        next_state(State.IDLE, "fly_to_moon")
+
+
+def test_key_paths():
+    s = State.DISCONNECTED
+    for ev in ["connected", "takeoff", "airborne", "goto", "arrived", "land", "landed"]:
+        s = next_state(s, ev)
+    assert s == State.IDLE
+    assert next_state(State.FLYING, "estop") == State.EMERGENCY
+    assert next_state(State.LOST, "reconnected") == State.IDLE
+    # a lost drone cannot be commanded, and an idle drone cannot land
+    for ev in ["takeoff", "goto", "land"]:
+        with pytest.raises(TransitionError):
+            next_state(State.LOST, ev)
+    with pytest.raises(TransitionError):
+        next_state(State.IDLE, "land")
