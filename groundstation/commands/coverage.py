@@ -1,0 +1,89 @@
+"""`groundstation coverage SCENARIO.toml`: optimal idle positions for a coverage scenario.
+
+`--json` prints exactly FORMAT.md's object {"positions": [...], "cost": J} on stdout;
+progress and notes go to stderr. `--plot out.png` draws Fig. 3/4-like panels; `--table`
+also builds (and caches on disk) the configurations for every number of free UAVs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from ..errors import UserError
+
+NAME = "coverage"
+HELP = "optimal placement of idle UAVs for events needing m UAVs (FORMAT.md scenario)"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file (../shared/scenarios/FORMAT.md)")
+    p.add_argument("--json", action="store_true", help="print only FORMAT.md's JSON object on stdout")
+    p.add_argument("--plot", metavar="OUT.png", help="write a figure: density, paths, Z^1, Z^2")
+    p.add_argument("--method", choices=("fast", "algorithm3"), default="fast",
+                   help="fast optimiser (default) or the report's Algorithm 3 baseline")
+    p.add_argument("--table", action="store_true",
+                   help="also build the table of optimal configurations for k = 1..n free UAVs")
+    p.add_argument("--seed", type=_int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--restarts", type=_positive_int, default=None,
+                   help="number of starts (default: 32 fast, 1 algorithm3)")
+    p.add_argument("--cache-dir", default=None,
+                   help="table cache folder (default ~/.cache/groundstation/coverage/)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..coverage import CoverageProblem, CoverageTable, load_scenario, optimise
+
+    scenario = load_scenario(args.scenario)
+    speeds = scenario.fleet.speeds
+    problem = CoverageProblem.from_scenario(scenario)
+    print(f"coverage: {len(problem.points)} free cells, n = {scenario.fleet.n}, "
+          f"levels m = {list(problem.levels)}, method {args.method}", file=sys.stderr)
+    result = optimise(problem, speeds, start=scenario.fleet.start, method=args.method,
+                      restarts=args.restarts, seed=args.seed)
+    if not np.isfinite(result.cost):
+        raise UserError(f"{args.scenario}: no placement reaches every event: free space is split "
+                        "into parts that cannot all be served")
+    table = None
+    if args.table:
+        table = CoverageTable(scenario, method=args.method, restarts=args.restarts, seed=args.seed,
+                              cache_dir=args.cache_dir, problem=problem)
+        table.build(table.sub_multisets())
+    if args.plot:
+        from ..coverage.plot import plot_result
+        plot_result(problem, result, speeds, args.plot, title=str(args.scenario))
+    if args.json:
+        print(json.dumps({"positions": result.positions.tolist(), "cost": result.cost}))
+        return 0
+    print(f"scenario {args.scenario}: J = {result.cost:.6g} s^2 ({args.method}, "
+          f"{result.iterations} iterations, {result.seconds:.2f} s)")
+    for i, (p, s) in enumerate(zip(result.positions, speeds)):
+        print(f"  UAV {i}: speed {s:g} m/s at ({', '.join(f'{x:.3f}' for x in p)}) m")
+    if table is not None:
+        print(f"table ({table.path}):")
+        for key in table.sub_multisets():
+            pos = table.positions_for(key)
+            where = "; ".join("(" + ", ".join(f"{x:.2f}" for x in p) + ")" for p in pos)
+            print(f"  k = {len(key)}, speeds {list(key)}: J = {table.cost_for(key):.5g} s^2 at {where}")
+    if args.plot:
+        print(f"plot written to {args.plot}")
+    return 0

@@ -1,0 +1,134 @@
+"""Optimisers for the coverage cost: the fast one (Lloyd-type with line search, multi-start
+on a coarse grid then polished on the full grid) and the report's Algorithm 3 baseline.
+
+Fast step (eq. 5 / 19 solved for the stationary point): each UAV moves towards the
+weighted geodesic centroid of its responsibility region U_m Z_i^m,
+p_i <- p_i + alpha * (c_i - p_i), c_i = p_i - grad_i J / (2 sum_{Z_i} W / s_i^2),
+which is the exact minimiser of the region-wise quadratic in the Euclidean case; alpha
+grows by 1.5x after a success (up to 2) and halves until J decreases; positions are
+projected to free space. Stops when an accepted step lowers J by less than `tol` (relative)
+or no step size lowers it. J is not convex: `restarts` random starts (seeded, drawn from
+the event density) are screened on a coarse grid and the best few are polished.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cost import CoverageProblem, Evaluation, evaluate
+
+COARSE_CELLS = 3000      # screening grid size target
+POLISH = 3               # distinct coarse optima polished on the full grid
+
+
+@dataclass
+class CoverageResult:
+    """Best configuration found. `history`: (iters, n, dim) path of the winning start;
+    `paths`: one such path per start; `iterations`: cost evaluations over all starts."""
+
+    positions: np.ndarray
+    cost: float
+    history: np.ndarray
+    iterations: int
+    seconds: float
+    paths: list[np.ndarray] = field(default_factory=list)
+    method: str = "fast"
+
+
+def margin_of(problem: CoverageProblem) -> float:
+    return 1e-3 * problem.arena.resolution
+
+
+def lloyd(problem: CoverageProblem, speeds: np.ndarray, start: np.ndarray,
+          tol: float = 1e-7, max_iter: int = 300, target_cost: float = -np.inf
+          ) -> tuple[np.ndarray, Evaluation, np.ndarray, int]:
+    """One start of the fast optimiser. Returns positions, evaluation, path, evaluations.
+    Stops early once J <= `target_cost` (used to time it against a baseline's result)."""
+    geo, margin = problem.geometry, margin_of(problem)
+    P = geo.project(start, margin)
+    ev = evaluate(problem, P, speeds)
+    path, evals, alpha = [P], 1, 1.0
+    for _ in range(max_iter):
+        step = ev.target - P
+        a = min(2.0, alpha * 1.5)
+        accepted = None
+        while a > 1e-3:
+            Pn = geo.project(P + a * step, margin)
+            en = evaluate(problem, Pn, speeds)
+            evals += 1
+            if en.cost < ev.cost:
+                accepted = (Pn, en)
+                break
+            a *= 0.5
+        if accepted is None:
+            break
+        rel = (ev.cost - accepted[1].cost) / max(ev.cost, 1e-300)
+        (P, ev), alpha = accepted, a
+        path.append(P)
+        if rel < tol or ev.cost <= target_cost:
+            break
+    return P, ev, np.asarray(path), evals
+
+
+def random_starts(problem: CoverageProblem, n: int, count: int, seed: int | None) -> np.ndarray:
+    """(count, n, dim) starts: cells drawn from half event density, half uniform, jittered."""
+    rng = np.random.default_rng(seed)
+    w = problem.weights.sum(axis=0)
+    w = 0.5 * w / w.sum() + 0.5 / len(w)
+    idx = rng.choice(len(w), size=(count, n), p=w)
+    jitter = (rng.random((count, n, problem.dim)) - 0.5) * problem.arena.resolution
+    return problem.points[idx] + jitter
+
+
+def coarse_factor(problem: CoverageProblem) -> int:
+    f = 1
+    while len(problem.points) / f ** problem.dim > COARSE_CELLS:
+        f += 1
+    return f
+
+
+def optimise_fast(problem: CoverageProblem, speeds, start=None, restarts: int = 32,
+                  seed: int | None = 0, tol: float = 1e-7) -> CoverageResult:
+    """Multi-start fast optimiser (module doc). `start` (n, dim), if given, is one start."""
+    t0 = time.perf_counter()
+    speeds = np.asarray(speeds, dtype=float)
+    n = len(speeds)
+    starts = random_starts(problem, n, max(restarts, 1), seed)
+    if start is not None:
+        starts = np.concatenate([np.asarray(start, dtype=float)[None], starts[:-1]])
+    coarse = problem.coarsened(coarse_factor(problem))
+    runs, evals = [], 0
+    for s in starts:
+        P, ev, path, k = lloyd(coarse, speeds, s, tol=1e-5, max_iter=150)
+        runs.append((ev.cost, P, path))
+        evals += k
+    runs.sort(key=lambda r: r[0])
+    chosen: list = []
+    for c, P, path in runs:
+        if all(abs(c - c2) > 1e-4 * c2 for c2, _, _ in chosen):
+            chosen.append((c, P, path))
+        if len(chosen) == POLISH:
+            break
+    if coarse is problem:
+        chosen = chosen[:1]
+    best = None
+    for _, P, path in chosen:
+        Pf, ev, fpath, k = lloyd(problem, speeds, P, tol=tol)
+        evals += k
+        if best is None or ev.cost < best[0]:
+            best = (ev.cost, Pf, np.concatenate([path, fpath]))
+    return CoverageResult(best[1], best[0], best[2], evals, time.perf_counter() - t0,
+                          [r[2] for r in runs], "fast")
+
+
+def optimise(problem: CoverageProblem, speeds, start=None, method: str = "fast",
+             restarts: int | None = None, seed: int | None = 0, **kw) -> CoverageResult:
+    """Minimise J over the positions. method "fast" (default) or "algorithm3" (baseline)."""
+    if method == "fast":
+        return optimise_fast(problem, speeds, start, 32 if restarts is None else restarts, seed, **kw)
+    if method == "algorithm3":
+        from .algorithm3 import optimise_algorithm3
+        return optimise_algorithm3(problem, speeds, start, 1 if restarts is None else restarts, seed, **kw)
+    raise ValueError(f"method: must be 'fast' or 'algorithm3', got {method!r}")
