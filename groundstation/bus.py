@@ -30,6 +30,8 @@ def zenoh_config(bus: BusSection, mode: str | None = None, listen: list[str] | N
     conf.insert_json5("listen/endpoints", json.dumps(eps))
     conf.insert_json5("connect/endpoints", json.dumps(bus.connect))
     conf.insert_json5("scouting/multicast/enabled", "true" if bus.multicast_scouting else "false")
+    if bus.timestamping:
+        conf.insert_json5("timestamping/enabled", "true")
     for key, value in bus.zenoh.items():
         try:
             conf.insert_json5(key, value)

@@ -20,7 +20,10 @@ class Clock(Protocol):
 
 
 class WallClock:
-    """Monotonic wall time; `sleep_until` sleeps."""
+    """Monotonic wall time; `sleep_until` sleeps. `missed` counts calls made after their deadline."""
+
+    def __init__(self) -> None:
+        self.missed = 0
 
     def now(self) -> float:
         return time.monotonic()
@@ -29,6 +32,8 @@ class WallClock:
         dt = t - time.monotonic()
         if dt > 0:
             time.sleep(dt)
+        else:
+            self.missed += 1
 
 
 class SimClock:
@@ -41,6 +46,7 @@ class SimClock:
         self.speed = speed
         self._wall0 = time.monotonic()
         self._sim0 = self._t
+        self.missed = 0  # realtime only: ticks whose work overran the wall-clock deadline
 
     def add_listener(self, advance: Callable[[float], None]) -> None:
         """`advance(t)` is called with the new time on every `sleep_until` (e.g. sim.advance)."""
@@ -59,4 +65,6 @@ class SimClock:
             dt = wall_target - time.monotonic()
             if dt > 0:
                 time.sleep(dt)
+            else:
+                self.missed += 1
         self._t = t

@@ -94,6 +94,7 @@ class BusSection:
     connect: list[str] = field(default_factory=list)
     prefix: str = "gs"
     multicast_scouting: bool = False
+    timestamping: bool = True  # stamp every sample with the publisher's clock (latency, ordering)
     zenoh: dict[str, str] = field(default_factory=dict)  # extra zenoh config: json5 key -> json5 value
 
     def validate(self) -> None:

@@ -344,10 +344,10 @@ class Fleet:
         while not until(self):
             self.tick()
             t_next += self.dt
-            if self.wall_deadlines and self.clock.now() > t_next:
-                self.stats.missed += 1
-                t_next = self.clock.now()  # skip, don't try to catch up with a burst
+            if self.wall_deadlines and self.clock.now() > t_next + self.dt:
+                t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
             self.clock.sleep_until(t_next)
+            self.stats.missed = getattr(self.clock, "missed", 0)
             if t_end is not None and self.clock.now() >= t_end:
                 raise UserError(f"fleet did not finish within {max_time:g} s of station time")
 
