@@ -1,0 +1,206 @@
+"""`[control]` table: the individual system's controller, estimator, profile and avoidance.
+
+All SI (m, s, rad, N). Loaded with `load_control_config(data, where)` (the station config's
+`[control]` table, validated by `groundstation.schema.load`). Per-drone overrides are a
+`DroneGains` (every field optional; `None` inherits the `[control]` value), built from the
+station config's `drone.gains` table with `load_drone_gains`.
+
+Tilt-to-speed mapping (report IV-C, Fig. 9). The report treats a tilt as a velocity setpoint
+and gives its profile in radians of tilt. In the small-angle model a tilt theta gives a
+horizontal acceleration a = g*theta; with the linear drag of eq. (6), m*a = m*g*theta - C*v,
+the speed it settles to is v = g * tau * theta with tau = m / C (the drag time constant).
+We use that mapping, `speed = G * tilt_speed_tau * tilt`, with tau = 1 s by default: the
+Crazyflie's own drag (Förster 2015, about 7e-3 kg/s at hover) gives tau ~ 4 s, i.e. 2.6 m/s
+at the report's v_max, too fast for an indoor arena; with tau = 1 s Fig. 9's
+v_max = 0.065 rad, v_min = 0.015 rad, c = 0.15 rad*m become 0.638 m/s, 0.147 m/s and
+1.47 m^2/s. `c` multiplies 1/r, so its SI unit is m^2/s. The same tau converts the velocity
+command into tilt in the report's literal `position` mode.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Literal
+
+from drivers.units import PWM_MAX, pwm_to_thrust
+
+from .. import schema
+
+G = 9.81  # m/s^2
+TILT_SPEED_TAU = 1.0  # s, default tilt -> speed time constant (see module docstring)
+FIG9_TILT = (0.065, 0.015, 0.15)  # report Fig. 9: v_max (rad), v_min (rad), c (rad*m)
+
+Mode = Literal["position", "velocity", "onboard"]
+Method = Literal["cross_track", "radius", "error_radius", "line_of_sight", "curvature_lengthened"]
+METHODS: tuple[str, ...] = ("cross_track", "radius", "error_radius", "line_of_sight", "curvature_lengthened")
+
+
+def tilt_to_speed(tilt: float, tau: float = TILT_SPEED_TAU) -> float:
+    """Small-angle model: steady speed (m/s) reached with `tilt` rad against drag tau = m/C."""
+    return G * tau * tilt
+
+
+def fig9_profile(tau: float = TILT_SPEED_TAU) -> tuple[float, float, float]:
+    """(v_max m/s, v_min m/s, c m^2/s) of the report's Fig. 9 profile under the tilt mapping."""
+    return tuple(tilt_to_speed(x, tau) for x in FIG9_TILT)  # type: ignore[return-value]
+
+
+_FIG9 = fig9_profile()
+
+
+@dataclass(frozen=True)
+class ProfileConfig:
+    """Curvature velocity profile (eq. 16): v = v_min + max(v_max - v_min - c/r, 0)."""
+
+    v_max: float = _FIG9[0]  # m/s on a straight line
+    v_min: float = _FIG9[1]  # m/s in the sharpest turns
+    c: float = _FIG9[2]  # m^2/s, weight of the curvature 1/r
+    decel: float = 0.5  # m/s^2: segment speeds are limited so this deceleration reaches the next (0 = off)
+
+    def validate(self) -> None:
+        if not 0 < self.v_min <= self.v_max:
+            raise ValueError(f"v_min: need 0 < v_min <= v_max, got v_min={self.v_min}, v_max={self.v_max}")
+        if self.c < 0:
+            raise ValueError("c: must be >= 0")
+        if self.decel < 0:
+            raise ValueError("decel: must be >= 0")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Kalman filter on mocap positions (constant-velocity model) and outlier gate."""
+
+    meas_std: float = 0.001  # m, mocap position noise
+    accel_std: float = 4.0  # m/s^2, white-noise acceleration of the constant-velocity model
+    max_accel: float = 20.0  # m/s^2, physical bound used by the outlier gate
+    gate_margin: float = 0.08  # m, a pose further than margin + max_accel*age^2/2 from prediction is rejected
+    reacquire_after: int = 20  # consecutive rejections after which the filter restarts on the pose
+    max_pose_age: float = 0.5  # s, estimate is invalid once the last accepted pose is older
+
+    def validate(self) -> None:
+        for name in ("meas_std", "accel_std", "max_accel", "gate_margin", "max_pose_age"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}: must be positive")
+        if self.reacquire_after < 1:
+            raise ValueError("reacquire_after: must be >= 1")
+
+
+@dataclass(frozen=True)
+class DroneGains:
+    """Per-drone override of the loop gains and mass; `None` keeps the `[control]` value."""
+
+    pos_kp_xy: float | None = None  # 1/s: position error -> velocity command
+    pos_ki_xy: float | None = None  # 1/s^2
+    pos_kd_xy: float | None = None  # -
+    pos_kp_z: float | None = None
+    pos_ki_z: float | None = None
+    pos_kd_z: float | None = None
+    vel_kp_xy: float | None = None  # 1/s: velocity error -> acceleration
+    vel_ki_xy: float | None = None  # 1/s^2
+    vel_kp_z: float | None = None
+    vel_ki_z: float | None = None
+    yaw_kp: float | None = None  # 1/s
+    mass: float | None = None  # kg including markers
+
+    def validate(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is not None and v < 0:
+                raise ValueError(f"{f.name}: must be >= 0, got {v}")
+        if self.mass is not None and not 0.01 <= self.mass <= 0.2:
+            raise ValueError(f"mass: must be within 0.01..0.2 kg, got {self.mass}")
+
+
+GAIN_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(DroneGains))
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The `[control]` table. Defaults fly a Crazyflie 2.1 with mocap markers in velocity mode."""
+
+    mode: Mode = "velocity"  # position: report IV-C1 (velocity command = tilt); velocity: VIII; onboard
+    # loop gains (defaults for every drone; see DroneGains for per-drone overrides)
+    pos_kp_xy: float = 2.0
+    pos_ki_xy: float = 0.4
+    pos_kd_xy: float = 0.0
+    pos_kp_z: float = 2.0
+    pos_ki_z: float = 0.3
+    pos_kd_z: float = 0.0
+    vel_kp_xy: float = 6.0
+    vel_ki_xy: float = 1.0
+    vel_kp_z: float = 6.0
+    vel_ki_z: float = 3.0
+    yaw_kp: float = 2.0
+    # anti-windup: bound on each integral term's contribution to its loop output
+    pos_i_limit_xy: float = 0.2  # m/s
+    pos_i_limit_z: float = 0.3  # m/s
+    vel_i_limit_xy: float = 1.0  # m/s^2
+    vel_i_limit_z: float = 2.0  # m/s^2
+    # limits
+    max_tilt: float = 0.35  # rad (firmware: 20 deg)
+    max_speed: float = 1.0  # m/s horizontal velocity command
+    max_speed_z: float = 0.5  # m/s
+    max_yaw_rate: float = 1.5  # rad/s
+    thrust_max: float = float(pwm_to_thrust(PWM_MAX))  # N, collective at the firmware's PWM cap
+    # vehicle
+    mass: float = 0.029  # kg, Crazyflie 2.1 (firmware default)
+    marker_mass: float = 0.003  # kg, mocap markers and mount
+    tilt_speed_tau: float = TILT_SPEED_TAU  # s, tilt -> speed in `position` mode (module docstring)
+    # path following (IV-C2, Appendix C)
+    path_method: Method = "cross_track"
+    c_error: float = 0.05  # m, switch segment this far before the normal plane at its end
+    arrive_radius: float = 0.10  # m, path_done once the final waypoint is this close
+    follow_radius: float = 0.15  # m, radius / error-radius / line-of-sight look-ahead (Appendix C)
+    lengthen_k: float = 3.0  # Appendix C-D gain k of c = k (1 - kappa_n)
+    lengthen_r_sharp: float = 0.1  # m, turns this tight (or tighter) count as kappa_n = 1
+    profile: ProfileConfig = field(default_factory=ProfileConfig)
+    # collision avoidance (IV-D, Algorithm 1)
+    avoidance: bool = True
+    avoidance_radius: float = 0.5  # m, r of Algorithm 1 (report: 50 cm)
+    avoidance_bias: float = 1.0  # tangential bias: removed approach speed re-added to the right (0 = report)
+    avoidance_passes: int = 3  # sweeps over the neighbours (1 = Algorithm 1 exactly)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+    def validate(self) -> None:
+        for name in GAIN_FIELDS:
+            if name != "mass" and getattr(self, name) < 0:
+                raise ValueError(f"{name}: must be >= 0")
+        positive = ("max_tilt", "max_speed", "max_speed_z", "max_yaw_rate", "thrust_max", "mass",
+                    "tilt_speed_tau", "c_error", "arrive_radius", "follow_radius", "lengthen_r_sharp",
+                    "avoidance_radius", "pos_i_limit_xy", "pos_i_limit_z", "vel_i_limit_xy", "vel_i_limit_z")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.max_tilt >= 0.8:
+            raise ValueError(f"max_tilt: the small-angle model needs < 0.8 rad, got {self.max_tilt}")
+        if self.marker_mass < 0 or self.lengthen_k < 0 or self.avoidance_bias < 0:
+            raise ValueError("marker_mass, lengthen_k, avoidance_bias: must be >= 0")
+        if self.avoidance_passes < 1:
+            raise ValueError("avoidance_passes: must be >= 1")
+        if self.thrust_max <= self.total_mass * G:
+            raise ValueError(f"thrust_max: {self.thrust_max} N cannot lift {self.total_mass} kg")
+
+    @property
+    def total_mass(self) -> float:
+        return self.mass + self.marker_mass
+
+    def base_gains(self) -> DroneGains:
+        """The `[control]` gains as a fully specified DroneGains (mass includes markers)."""
+        vals = {name: float(getattr(self, name)) for name in GAIN_FIELDS if name != "mass"}
+        return DroneGains(mass=self.total_mass, **vals)
+
+    def resolve(self, override: DroneGains | None) -> DroneGains:
+        """`override` with every `None` filled from this config."""
+        base = self.base_gains()
+        if override is None:
+            return base
+        return replace(base, **{k: getattr(override, k) for k in GAIN_FIELDS if getattr(override, k) is not None})
+
+
+def load_control_config(data: dict, where: str) -> ControlConfig:
+    """Validate the station config's `[control]` table (ConfigError names file and field)."""
+    return schema.load(ControlConfig, data, where, "control")
+
+
+def load_drone_gains(data: dict, where: str, path: str = "drone.gains") -> DroneGains:
+    """Validate a drone's `gains` table into a DroneGains (ConfigError names file and field)."""
+    return schema.load(DroneGains, data, where, path)

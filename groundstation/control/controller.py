@@ -1,0 +1,262 @@
+"""The fleet's individual-system controller (report IV-C/IV-D, Fig. 7), one `step` per tick.
+
+Per drone a target: idle, hold (position control, IV-C1) or path (path following, IV-C2, or
+an Appendix C alternative). Each tick, for every active drone with a valid estimate:
+
+1. outer loop: PID on the position / cross-track error (+ the path's tangent speed) ->
+   world velocity command, clipped to max_speed;
+2. collision avoidance (Algorithm 1 in 3-D, with the tangential bias) across active drones;
+3. inner loop by mode: `velocity` (recommendation VIII) PI on the velocity error -> accel;
+   `position` (IV-C1 as printed) tilt = velocity command / (g tau); `onboard`: the velocity
+   command is the output (`velocity_setpoint`), for the Crazyflie's own controller;
+4. small-angle mapping with the yaw rotation of eq. (14) -> roll, pitch, thrust; P on yaw.
+
+Active drones without a valid estimate get a level attitude at hover thrust (what the
+firmware's watchdog would do); idle or inactive drones get zeros. Everything is arrays over
+drones; the only loops are over neighbours (avoidance) and passed segments (at most 8).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import alternatives as alt
+from .attitude import accel_to_attitude, wrap_angle
+from .avoidance import avoid
+from .config import G, GAIN_FIELDS, ControlConfig, DroneGains
+from .estimator import Estimate
+from .pathfollow import dedupe_waypoints, follow, pack_paths
+from .position import clip_velocity, position_loop
+from .profile import segment_speeds, waypoint_radii
+from .velocity import tilt_as_velocity, velocity_loop
+
+IDLE, HOLD, PATH = 0, 1, 2
+
+
+@dataclass
+class Command:
+    """One tick's output for the fleet; arrays over drones, SI units."""
+
+    roll: np.ndarray  # (n,) rad
+    pitch: np.ndarray  # (n,) rad
+    yaw_rate: np.ndarray  # (n,) rad/s, counter-clockwise
+    thrust: np.ndarray  # (n,) N collective
+    velocity_setpoint: np.ndarray  # (n, 3) world m/s (what `onboard` mode sends)
+    position_setpoint: np.ndarray  # (n, 3) m: hold point, foot point on the path, or App. C setpoint
+    cross_track_error: np.ndarray  # (n,) m: distance to the path (path), to the hold point (hold)
+    avoiding: np.ndarray  # (n,) bool: collision avoidance changed the velocity command
+    mode: str  # the control mode of the config: position | velocity | onboard
+
+
+class FleetController:
+    """Controller state for `n` drones; `gains[i]` overrides the config's gains for drone i."""
+
+    def __init__(self, n: int, config: ControlConfig | None = None, gains: list[DroneGains] | None = None,
+                 obstacles: list | None = None):
+        self.cfg = config or ControlConfig()
+        self.n = n
+        if gains is not None and len(gains) != n:
+            raise ValueError(f"gains: need {n} entries, got {len(gains)}")
+        self._gain_rows = [self.cfg.resolve(gains[i] if gains else None) for i in range(n)]
+        self._build_gains()
+        self.kind = np.zeros(n, dtype=np.int8)
+        self.hold_pos = np.zeros((n, 3))
+        self.yaw_ref = np.full(n, np.nan)
+        self.arriving = np.zeros(n, dtype=bool)
+        self.idx = np.zeros(n, dtype=int)
+        self._paths: list[np.ndarray] = [np.zeros((2, 3))] * n
+        self._speeds: list[np.ndarray] = [np.ones(1)] * n
+        self._repack()
+        self.i_pos = np.zeros((n, 3))
+        self.i_vel = np.zeros((n, 3))
+        self._sat_v = np.zeros((n, 3), dtype=bool)
+        self._sat_a = np.zeros((n, 3), dtype=bool)
+        self._lo, self._hi = alt.box_arrays(obstacles)
+
+    # ---- targets --------------------------------------------------------------------------
+    def set_hold(self, i: int, position: np.ndarray, yaw: float | None = None) -> None:
+        """Position control (IV-C1) at `position` (3,) m, yaw (rad; None keeps the current target)."""
+        p = np.asarray(position, dtype=float).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"set_hold: position must be finite, got {p}")
+        self.kind[i] = HOLD
+        self.hold_pos[i] = p
+        self.arriving[i] = False
+        if yaw is not None:
+            self.yaw_ref[i] = float(yaw)
+
+    def set_path(self, i: int, waypoints: np.ndarray, speeds: np.ndarray | None = None) -> None:
+        """Follow `waypoints` (k, 3) at `speeds` (k-1,) m/s, or the curvature profile (eq. 16) if None."""
+        w = np.asarray(waypoints, dtype=float)
+        if w.ndim != 2 or w.shape[1] != 3 or not np.all(np.isfinite(w)):
+            raise ValueError(f"set_path: waypoints must be finite (k, 3), got shape {w.shape}")
+        if speeds is not None:
+            s = np.asarray(speeds, dtype=float)
+            if s.shape != (len(w) - 1,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+                raise ValueError(f"set_path: speeds must be ({len(w) - 1},) positive, got {s.shape}")
+            keep = np.ones(len(w), dtype=bool)
+            keep[1:] = np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9
+            s = s[keep[1:]]
+            w = w[keep]
+        else:
+            w = dedupe_waypoints(w)
+            s = segment_speeds(w, self.cfg.profile) if len(w) >= 2 else np.ones(0)
+        if len(w) < 2:
+            self.set_hold(i, w[-1])
+            return
+        self._paths[i], self._speeds[i] = w, s
+        self._repack()
+        self.kind[i] = PATH
+        self.idx[i] = 0
+        self.arriving[i] = False
+
+    def set_idle(self, i: int) -> None:
+        """No control (motors off command); integrators cleared."""
+        self.kind[i] = IDLE
+        self.arriving[i] = False
+        self.i_pos[i] = 0.0
+        self.i_vel[i] = 0.0
+
+    def set_gains(self, i: int, gains: DroneGains) -> None:
+        """Change drone i's gains at run time (None fields keep the config's value)."""
+        self._gain_rows[i] = self.cfg.resolve(gains)
+        self._build_gains()
+
+    def gains(self, i: int) -> DroneGains:
+        return self._gain_rows[i]
+
+    def path_done(self) -> np.ndarray:
+        """(n,) bool: not following a path and not still settling onto a path's end."""
+        return (self.kind != PATH) & ~self.arriving
+
+    # ---- internals ------------------------------------------------------------------------
+    def _build_gains(self) -> None:
+        rows = self._gain_rows
+        col = {f: np.array([getattr(r, f) for r in rows], dtype=float) for f in GAIN_FIELDS}
+        c = self.cfg
+        xyz = lambda a, b: np.stack((a, a, b), axis=1)  # noqa: E731
+        ones = np.ones(len(rows))
+        self._g = {
+            "pos_kp": xyz(col["pos_kp_xy"], col["pos_kp_z"]),
+            "pos_ki": xyz(col["pos_ki_xy"], col["pos_ki_z"]),
+            "pos_kd": xyz(col["pos_kd_xy"], col["pos_kd_z"]),
+            "vel_kp": xyz(col["vel_kp_xy"], col["vel_kp_z"]),
+            "vel_ki": xyz(col["vel_ki_xy"], col["vel_ki_z"]),
+            "pos_ilim": xyz(ones * c.pos_i_limit_xy, ones * c.pos_i_limit_z),
+            "vel_ilim": xyz(ones * c.vel_i_limit_xy, ones * c.vel_i_limit_z),
+            "yaw_kp": col["yaw_kp"],
+            "mass": col["mass"],
+        }
+
+    def _repack(self) -> None:
+        K = max(len(w) for w in self._paths)
+        self._W, self._T, _ = pack_paths(self._paths, K)
+        self._S = np.ones((self.n, K - 1))
+        self._R = np.full((self.n, K), np.inf)
+        for j, (w, s) in enumerate(zip(self._paths, self._speeds)):
+            self._S[j, : len(s)] = s
+            self._R[j, : len(w)] = waypoint_radii(w)
+        self._nwp = np.array([len(w) for w in self._paths])
+        self._nseg = self._nwp - 1
+
+    def _alternative(self, sel: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Appendix C methods for drones `sel`: (setpoint (m, 3), cross-track (m,), finished (m,))."""
+        c = self.cfg
+        W, nwp, cur = self._W[sel], self._nwp[sel], self.idx[sel]
+        m = np.arange(len(sel))
+        if c.path_method == "radius":
+            cur = alt.radius_select(x, W, nwp, cur, c.follow_radius)
+        elif c.path_method == "line_of_sight":
+            cur = alt.line_of_sight_select(x, W, nwp, cur, c.follow_radius, self._lo, self._hi)
+        else:  # error_radius, curvature_lengthened
+            cur = alt.error_radius_select(x, W, nwp, cur, c.follow_radius)
+        self.idx[sel] = cur
+        target = W[m, cur]
+        if c.path_method == "curvature_lengthened":
+            sp = alt.lengthened_setpoint(x, target, self._R[sel][m, cur], c.lengthen_k, c.lengthen_r_sharp)
+        else:
+            sp = target
+        a = W[m, np.maximum(cur - 1, 0)]
+        d = target - a
+        t = np.clip(np.sum((x - a) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-12), 0.0, 1.0)
+        ect = np.linalg.norm(x - (a + t[:, None] * d), axis=1)
+        end = W[m, nwp - 1]
+        finished = (cur == nwp - 1) & (np.linalg.norm(end - x, axis=1) < c.arrive_radius)
+        return sp, ect, finished
+
+    # ---- the tick -------------------------------------------------------------------------
+    def step(self, dt: float, est: Estimate, active: np.ndarray) -> Command:
+        """Compute this tick's command for every drone from the fleet estimate."""
+        c, g, n = self.cfg, self._g, self.n
+        active = np.asarray(active, dtype=bool)
+        x_raw, v, yaw = est.position, est.velocity, est.yaw
+        fly = active & est.valid & (self.kind != IDLE) & np.all(np.isfinite(x_raw), axis=1)
+        x = np.where(fly[:, None], x_raw, 0.0)
+        unset = np.isnan(self.yaw_ref) & fly
+        self.yaw_ref[unset] = yaw[unset]
+
+        err = np.zeros((n, 3))
+        v_ff = np.zeros((n, 3))
+        ect = np.zeros(n)
+        sp = x.copy()
+        hold = fly & (self.kind == HOLD)
+        err[hold] = self.hold_pos[hold] - x[hold]
+        sp[hold] = self.hold_pos[hold]
+        ect[hold] = np.linalg.norm(err[hold], axis=1)
+        sel = np.flatnonzero(fly & (self.kind == PATH))
+        if len(sel):
+            xs = x[sel]
+            if c.path_method == "cross_track":
+                idx, e, vf, finished = follow(xs, self._W[sel], self._T[sel], self._S[sel], self.idx[sel],
+                                              self._nseg[sel], c.c_error, c.profile.decel)
+                self.idx[sel] = idx
+                err[sel], v_ff[sel] = e, vf
+                sp[sel] = xs + e
+                ect[sel] = np.linalg.norm(e, axis=1)
+            else:
+                s, ect[sel], finished = self._alternative(sel, xs)
+                err[sel] = s - xs
+                sp[sel] = s
+            done = sel[finished]
+            if len(done):
+                self.kind[done] = HOLD
+                self.hold_pos[done] = self._W[done, self._nwp[done] - 1]
+                self.arriving[done] = True
+        settle = self.arriving & fly & (np.linalg.norm(self.hold_pos - x, axis=1) < c.arrive_radius)
+        self.arriving[settle] = False
+
+        # outer loop: position / cross-track PID -> world velocity command
+        freeze_p = self._sat_v | self._sat_a
+        v_cmd, i_pos = position_loop(err, v_ff - v, v_ff, self.i_pos, g, dt, freeze_p)
+        v_cmd, sat_v = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
+        avoiding = np.zeros(n, dtype=bool)
+        if c.avoidance and fly.sum() > 1:
+            f = np.flatnonzero(fly)
+            vf, mod = avoid(x[f], v_cmd[f], c.avoidance_radius, None, c.avoidance_bias, c.avoidance_passes)
+            v_cmd[f] = vf
+            avoiding[f] = mod
+            v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
+
+        # inner loop by mode -> acceleration -> attitude
+        accel, i_vel = velocity_loop(v_cmd, v, self.i_vel, g, dt, self._sat_a)
+        if c.mode == "position":
+            accel[:, :2] = tilt_as_velocity(v_cmd[:, :2], c.tilt_speed_tau)
+            i_vel[:, :2] = 0.0
+        roll, pitch, thrust, tilt_sat, thrust_sat = accel_to_attitude(accel, yaw, g["mass"], c.max_tilt,
+                                                                      c.thrust_max)
+        yaw_err = wrap_angle(np.where(np.isnan(self.yaw_ref), yaw, self.yaw_ref) - yaw)
+        yaw_rate = np.clip(g["yaw_kp"] * yaw_err, -c.max_yaw_rate, c.max_yaw_rate)
+
+        # commit state for flying drones only
+        self.i_pos[fly], self.i_vel[fly] = i_pos[fly], i_vel[fly]
+        self._sat_v[fly] = sat_v[fly]
+        self._sat_a[fly] = np.stack((tilt_sat, tilt_sat, thrust_sat), axis=1)[fly]
+
+        # drones that should fly but cannot see themselves: level at hover thrust
+        blind = active & (self.kind != IDLE) & ~fly
+        off = ~fly
+        roll, pitch, yaw_rate = (np.where(off, 0.0, a) for a in (roll, pitch, yaw_rate))
+        thrust = np.where(fly, thrust, np.where(blind, g["mass"] * G, 0.0))
+        v_cmd[off] = 0.0
+        return Command(roll, pitch, yaw_rate, thrust, v_cmd, sp, ect, avoiding, c.mode)
