@@ -1,0 +1,418 @@
+"""Crazyflie driver over cflib (radio://, usb://, udp:// links), behind `drivers.base.Driver`.
+
+On connect: open the link with cflib's TOC cache (a cached connection fetches no TOC),
+set the parameters the mode needs (`stabilizer.estimator`, `stabilizer.controller`,
+`kalman.resetEstimation` 1 then 0), start two log blocks (state estimate; battery,
+supervisor bits, Kalman variances, RSSI). Commands never block the caller: they go to
+a per-drone sender thread that keeps only the newest setpoint and pose and sends them at
+most at `RadioConfig.setpoint_hz` / `pose_hz`; stop and notify-stop are queued and never
+dropped. The link counts as lost on cflib's `connection_lost` or after `link_timeout`
+without log data; the driver then reconnects every `reconnect_interval` s.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import math
+import os
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from . import units
+from .base import DriverError, Pose, Telemetry
+from .radio import RadioConfig
+
+log = logging.getLogger(__name__)
+
+# supervisor.info bits (firmware supervisor.h; cflib crazyflie/supervisor.py)
+BIT_CAN_FLY, BIT_IS_FLYING, BIT_IS_LOCKED, BIT_IS_CRASHED = 1 << 3, 1 << 4, 1 << 6, 1 << 7
+WATCHDOG_LEVEL_S, WATCHDOG_CUT_S = 0.5, 2.0  # firmware setpoint watchdog (supervisor)
+
+STATE_VARS = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
+              "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"]
+STATUS_VARS = ["pm.vbat", "supervisor.info", "kalman.varPX", "kalman.varPY", "kalman.varPZ",
+               "stateEstimate.yaw", "radio.rssi"]
+
+
+def init_cflib() -> None:
+    """Register cflib's link drivers once (cflib keeps them in a module list)."""
+    import cflib.crtp
+
+    if not cflib.crtp.CLASSES:
+        cflib.crtp.init_drivers()
+
+
+def onboard_state(info: int, since_setpoint: float, was_flying: bool) -> str:
+    """Telemetry.onboard_state from supervisor.info bits and the time since our last setpoint."""
+    if info & BIT_IS_CRASHED:
+        return "crashed"
+    if info & BIT_IS_LOCKED:
+        return "watchdog_cut" if was_flying else "locked"
+    if info & BIT_IS_FLYING:
+        return "watchdog_level" if since_setpoint > WATCHDOG_LEVEL_S else "flying"
+    return "ready" if info & BIT_CAN_FLY else "locked"
+
+
+class _Sender(threading.Thread):
+    """Newest-value mailbox between the caller and cflib: the caller never waits for the radio."""
+
+    def __init__(self, name: str, setpoint_hz: float, pose_hz: float) -> None:
+        super().__init__(name=f"cf-send-{name}", daemon=True)
+        self._cond = threading.Condition()
+        self._urgent: collections.deque = collections.deque()
+        self._setpoint: tuple | None = None
+        self._pose: tuple | None = None
+        self._sp_dt, self._pose_dt = 1.0 / setpoint_hz, 1.0 / pose_hz
+        self._next_sp = self._next_pose = 0.0
+        self._closed = False
+        self.cf = None
+        self.sent = collections.Counter()
+
+    def urgent(self, fn: str, *args) -> None:
+        with self._cond:
+            self._urgent.append((fn, args))
+            self._cond.notify()
+
+    def setpoint(self, fn: str, *args) -> None:
+        with self._cond:
+            self._setpoint = (fn, args)
+            self._cond.notify()
+
+    def pose(self, *args) -> None:
+        with self._cond:
+            self._pose = ("extpose", args)
+            self._cond.notify()
+
+    def clear(self) -> None:
+        with self._cond:
+            self._setpoint = None
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+
+    def _take(self) -> list[tuple]:
+        now = time.monotonic()
+        out = list(self._urgent)
+        self._urgent.clear()
+        if self._setpoint is not None and now >= self._next_sp:
+            out.append(self._setpoint)
+            self._setpoint, self._next_sp = None, max(self._next_sp + self._sp_dt, now - self._sp_dt)
+        if self._pose is not None and now >= self._next_pose:
+            out.append(self._pose)
+            self._pose, self._next_pose = None, max(self._next_pose + self._pose_dt, now - self._pose_dt)
+        return out
+
+    def _wait_s(self) -> float | None:
+        now = time.monotonic()
+        due = [t for t, slot in ((self._next_sp, self._setpoint), (self._next_pose, self._pose)) if slot is not None]
+        return max(0.0, min(due) - now) if due else None
+
+    def run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._closed:
+                    batch = self._take()
+                    if batch:
+                        break
+                    self._cond.wait(self._wait_s())
+                if self._closed:
+                    return
+            cf = self.cf
+            for fn, args in batch:
+                if cf is None or cf.link is None:
+                    continue
+                try:
+                    if fn == "extpose":
+                        cf.extpos.send_extpose(*args)
+                    else:
+                        getattr(cf.commander, fn)(*args)
+                    self.sent[fn] += 1
+                except Exception as exc:  # a dying link must not kill the sender
+                    log.debug("send %s failed: %s", fn, exc)
+
+
+class CrazyflieDriver:
+    """One Crazyflie over cflib. Units in and out are SI (see `drivers.units` for the wire)."""
+
+    def __init__(self, name: str, uri: str, radio: RadioConfig | None = None,
+                 pose_sink=None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.name = name
+        self.uri = uri
+        self.cfg = radio or RadioConfig()
+        self.pose_sink = pose_sink  # a drivers.radio.PoseBroadcaster when poses go packed
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._cf = None
+        self._sender = _Sender(name, self.cfg.setpoint_hz, self.cfg.pose_hz)
+        self._sender.start()
+        self._connected = False
+        self._lost_reason = ""
+        self._closing = threading.Event()
+        self._monitor: threading.Thread | None = None
+        self._connect_timeout = 5.0
+        self._unlocked = False
+        self._last_setpoint = -math.inf
+        self._was_flying = False
+        self._last_log = -math.inf
+        self._log_times: collections.deque = collections.deque(maxlen=256)
+        self._radio_quality: float | None = None
+        self.connect_time = math.nan  # s, the last successful connection
+        self.connects = 0
+        self.values: dict[str, float] = {"pm.vbat": math.nan, "supervisor.info": 0.0}
+
+    # ---- connection -------------------------------------------------------------------
+    def connect(self, timeout: float = 5.0) -> None:
+        self._connect_timeout = timeout
+        t0 = self._clock()
+        self._open(timeout)
+        self.connect_time = self._clock() - t0
+        log.info("%s: connected to %s in %.3f s", self.name, self.uri, self.connect_time)
+        if self._monitor is None:
+            self._monitor = threading.Thread(target=self._watch, name=f"cf-watch-{self.name}", daemon=True)
+            self._monitor.start()
+
+    def _open(self, timeout: float) -> None:
+        init_cflib()
+        from cflib.crazyflie import Crazyflie
+
+        cache = os.path.expanduser(self.cfg.toc_cache) if self.cfg.toc_cache else None
+        cf = Crazyflie(rw_cache=cache)
+        done, failed = threading.Event(), []
+        cf.fully_connected.add_callback(lambda uri: done.set())
+        cf.connection_failed.add_callback(lambda uri, msg: (failed.append(msg), done.set()))
+        cf.connection_lost.add_callback(lambda uri, msg, cf=cf: self._on_lost(cf, msg))
+        cf.link_statistics.link_quality_updated.add_callback(self._on_radio_quality)
+        cf.open_link(self.uri)
+        if not done.wait(timeout) or failed:
+            why = failed[0].splitlines()[0] if failed else f"no complete answer within {timeout:g} s"
+            try:
+                cf.close_link()
+            except Exception:
+                pass
+            raise DriverError(f"{self.name}: cannot connect to {self.uri}: {why}")
+        try:
+            self._setup(cf, max(1.0, timeout))
+        except Exception as exc:
+            cf.close_link()
+            raise DriverError(f"{self.name}: {self.uri}: setup failed: {exc}") from None
+        with self._lock:
+            self._cf = cf
+            self._sender.cf = cf
+            self._connected, self._lost_reason = True, ""
+            self._last_log = self._clock()
+            self._unlocked = False
+            self.connects += 1
+
+    def _setup(self, cf, timeout: float) -> None:
+        wanted = [("stabilizer.estimator", self.cfg.estimator), ("stabilizer.controller", self.cfg.controller)]
+        if self.cfg.ext_pos_std > 0:
+            wanted.append(("locSrv.extPosStdDev", self.cfg.ext_pos_std))
+        wanted += [("kalman.resetEstimation", 1), ("kalman.resetEstimation", 0)]
+        for name, value in wanted:
+            cf.param.set_value(name, value)
+        deadline = time.monotonic() + timeout
+        for name, value in wanted[-1:] + wanted[:-2]:
+            group, var = name.split(".")
+            while True:
+                got = cf.param.values.get(group, {}).get(var)
+                if got is not None and math.isclose(float(got), float(value), rel_tol=1e-5, abs_tol=1e-9):
+                    break
+                if time.monotonic() > deadline:
+                    raise DriverError(f"parameter {name} did not take the value {value} (reads {got})")
+                time.sleep(0.005)
+        from cflib.crazyflie.log import LogConfig
+
+        for block_name, names in (("gs_state", STATE_VARS), ("gs_status", STATUS_VARS)):
+            lc = LogConfig(block_name, self.cfg.log_period_ms)
+            for n in names:
+                if cf.log.toc.get_element_by_complete_name(n) is not None:
+                    lc.add_variable(n)
+            cf.log.add_config(lc)
+            lc.data_received_cb.add_callback(self._on_log)
+            lc.start()
+
+    def _on_lost(self, cf, msg: str) -> None:
+        with self._lock:
+            if self._connected and cf is self._cf:
+                self._connected = False
+                self._lost_reason = msg.splitlines()[0] if msg else "link error"
+                log.warning("%s: link lost: %s", self.name, self._lost_reason)
+
+    def _on_radio_quality(self, q: float) -> None:
+        self._radio_quality = float(q) / 100.0
+
+    def _on_log(self, timestamp: int, data: dict, logconf) -> None:
+        now = self._clock()
+        with self._lock:
+            self.values.update(data)
+            self._last_log = now
+            self._log_times.append(now)
+            if int(self.values.get("supervisor.info", 0)) & BIT_IS_FLYING:
+                self._was_flying = True
+            elif int(self.values.get("supervisor.info", 0)) & BIT_CAN_FLY:
+                self._was_flying = False
+
+    def _watch(self) -> None:
+        """Declare the link lost after `link_timeout` without log data; reconnect."""
+        next_try = 0.0
+        while not self._closing.wait(0.02):
+            now = self._clock()
+            with self._lock:
+                if self._connected and now - self._last_log > self.cfg.link_timeout:
+                    self._connected = False
+                    self._lost_reason = f"no log data for {now - self._last_log:.2f} s"
+                    log.warning("%s: link lost: %s", self.name, self._lost_reason)
+                lost, cf = not self._connected, self._cf
+            if not lost:
+                continue
+            if cf is not None:
+                with self._lock:
+                    self._cf, self._sender.cf = None, None
+                try:
+                    cf.close_link()
+                except Exception:
+                    pass
+                next_try = now + self.cfg.reconnect_interval
+            if self.cfg.reconnect_interval > 0 and now >= next_try and not self._closing.is_set():
+                try:
+                    self._open(min(self._connect_timeout, 3.0))
+                    log.warning("%s: link back (%s)", self.name, self.uri)
+                except DriverError as exc:
+                    log.info("%s: reconnect failed: %s", self.name, exc)
+                next_try = self._clock() + self.cfg.reconnect_interval
+
+    def disconnect(self) -> None:
+        if self.telemetry().onboard_state in ("flying", "watchdog_level"):
+            self.stop()
+            time.sleep(0.05)
+        self._closing.set()
+        if self._monitor is not None:
+            self._monitor.join(timeout=2.0)
+        self._sender.close()
+        with self._lock:
+            cf, self._cf, self._sender.cf, self._connected = self._cf, None, None, False
+        if cf is not None:
+            cf.close_link()
+
+    # ---- commands (never block) -------------------------------------------------------
+    def _stream(self, fn: str, *args) -> None:
+        self._last_setpoint = self._clock()
+        self._sender.setpoint(fn, *args)
+
+    def send_attitude(self, roll: float, pitch: float, yaw_rate: float, thrust: float) -> None:
+        if not self._unlocked or self._clock() - self._last_setpoint > WATCHDOG_LEVEL_S:
+            self._sender.urgent("send_setpoint", 0.0, 0.0, 0.0, 0)  # thrust lock: zero setpoint first
+            self._unlocked = True
+        self._stream("send_setpoint", *units.attitude_to_cflib(roll, pitch, yaw_rate, thrust))
+
+    def send_velocity(self, velocity: np.ndarray, yaw_rate: float) -> None:
+        vx, vy, vz = (float(v) for v in velocity)
+        self._stream("send_velocity_world_setpoint", vx, vy, vz, units.yaw_rate_to_cflib_world(yaw_rate))
+
+    def send_position(self, position: np.ndarray, yaw: float) -> None:
+        x, y, z = (float(v) for v in position)
+        self._stream("send_position_setpoint", x, y, z, units.yaw_to_cflib(yaw))
+
+    def send_external_pose(self, pose: Pose) -> None:
+        if self.pose_sink is not None:
+            self.pose_sink.submit(self.name, pose)
+            return
+        x, y, z = (float(v) for v in pose.position)
+        qx, qy, qz, qw = (float(v) for v in pose.quaternion)
+        self._sender.pose(x, y, z, qx, qy, qz, qw)
+
+    def notify_setpoint_stop(self) -> None:
+        self._sender.clear()
+        self._unlocked = False
+        self._sender.urgent("send_notify_setpoint_stop")
+
+    def stop(self) -> None:
+        self._sender.clear()
+        self._unlocked = False
+        self._sender.urgent("send_stop_setpoint")
+
+    # ---- telemetry --------------------------------------------------------------------
+    def telemetry(self) -> Telemetry:
+        now = self._clock()
+        with self._lock:
+            v = dict(self.values)
+            recent = sum(1 for t in self._log_times if now - t <= 1.0)
+            connected, last = self._connected, self._last_log
+        expected = 2 * 1000.0 / self.cfg.log_period_ms
+        quality = min(1.0, recent / expected) if connected else 0.0
+        if self._radio_quality is not None and connected:
+            quality = min(quality, self._radio_quality)
+        state = onboard_state(int(v.get("supervisor.info", 0)), now - self._last_setpoint, self._was_flying)
+        return Telemetry(t=last if math.isfinite(last) else now, battery_v=float(v.get("pm.vbat", math.nan)),
+                         link_quality=quality, onboard_state=state,
+                         connected=connected)
+
+    @property
+    def lost_reason(self) -> str:
+        return self._lost_reason
+
+    def estimate(self) -> dict[str, np.ndarray | float]:
+        """The onboard state estimate: position (m), velocity (m/s), yaw (rad), Kalman variances (m^2)."""
+        with self._lock:
+            v = dict(self.values)
+        g = lambda n: float(v.get(n, math.nan))  # noqa: E731
+        return {"position": np.array([g("stateEstimate.x"), g("stateEstimate.y"), g("stateEstimate.z")]),
+                "velocity": np.array([g("stateEstimate.vx"), g("stateEstimate.vy"), g("stateEstimate.vz")]),
+                "yaw": math.radians(g("stateEstimate.yaw")),
+                "variance": np.array([g("kalman.varPX"), g("kalman.varPY"), g("kalman.varPZ")])}
+
+    def estimator_converged(self, threshold: float = 1e-3) -> bool:
+        var = self.estimate()["variance"]
+        return bool(np.all(np.isfinite(var)) and np.all(var < threshold))
+
+
+def make_crazyflie_fleet(cfg, where: str = "config", sim_ids: dict[str, int] | None = None
+                         ) -> dict[str, CrazyflieDriver]:
+    """Drivers (not yet connected) for every `driver = "crazyflie"` drone of a station config,
+    after checking the radio budget; packed poses go through one broadcaster per radio channel."""
+    from groundstation import schema
+
+    from .radio import broadcasters_for, check_radio_budget
+
+    radio = schema.load(RadioConfig, cfg.radio, where, "radio")
+    check_radio_budget(cfg, where)
+    drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
+    sinks = broadcasters_for(drones, radio, sim_ids)
+    return {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
+
+
+def preflight_problems(telemetry: dict[str, Telemetry], poses: dict[str, Pose], bodies: dict[str, str],
+                       converged: dict[str, bool], now: float, min_battery_v: float = 3.8,
+                       min_link_quality: float = 0.8, max_pose_age: float = 0.2) -> list[str]:
+    """The pre-flight checklist: one line per problem (empty list: clear to take off).
+
+    Per drone: link up and quality >= `min_link_quality`; battery >= `min_battery_v` (a
+    resting 1S LiPo under 3.8 V has too little left for a flight); its mocap body seen
+    within `max_pose_age` s; onboard estimator converged (Kalman variances small) and
+    the drone not locked or crashed.
+    """
+    problems = []
+    for name, tel in telemetry.items():
+        body = bodies.get(name, name)
+        if not tel.connected:
+            problems.append(f"{name}: no radio link")
+            continue
+        if tel.link_quality < min_link_quality:
+            problems.append(f"{name}: link quality {tel.link_quality:.0%} < {min_link_quality:.0%}")
+        if not tel.battery_v >= min_battery_v:
+            problems.append(f"{name}: battery {tel.battery_v:.2f} V < {min_battery_v:.2f} V")
+        pose = poses.get(body)
+        if pose is None:
+            problems.append(f"{name}: mocap body {body!r} not tracked")
+        elif now - pose.t > max_pose_age:
+            problems.append(f"{name}: mocap body {body!r} last seen {now - pose.t:.2f} s ago")
+        if not converged.get(name, False):
+            problems.append(f"{name}: estimator not converged (no external poses reaching it?)")
+        if tel.onboard_state in ("crashed", "watchdog_cut", "motor_fault"):
+            problems.append(f"{name}: onboard state {tel.onboard_state}: reboot the Crazyflie")
+    return problems

@@ -1,0 +1,210 @@
+"""Several simulated Crazyflies on cflib's UDP link, one UDP port each, in one thread.
+
+`CrtpServer(world, ports)` binds one UDP socket per drone on loopback (cflib URI
+`udp://127.0.0.1:PORT`: one datagram per CRTP packet, as cflib's `udpdriver` defines),
+advances `world` in real time at `tick_rate`, and streams each drone's log blocks at their
+periods. Everything runs in one thread (a selector loop), so the world is never touched
+concurrently by the server; others reading the world take `server.lock`.
+
+An optional `broadcast_port` models the radio's broadcast address: a datagram sent there
+reaches every drone of the server (no reply), which is how packed external poses
+(`EXT_POSE_PACKED`) reach several Crazyflies with one packet.
+"""
+from __future__ import annotations
+
+import logging
+import selectors
+import socket
+import threading
+import time
+
+import numpy as np
+
+from .firmware import LOGS, SimFirmware
+
+log = logging.getLogger(__name__)
+
+
+def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
+    """`count` distinct UDP ports free right now on `host` (for tests and `sitl --port 0`)."""
+    socks, ports = [], []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((host, 0))
+            socks.append(s)
+            ports.append(s.getsockname()[1])
+    finally:
+        for s in socks:
+            s.close()
+    return ports
+
+
+class CrtpServer:
+    """Serve drones 0..len(ports)-1 of `world` over UDP CRTP links."""
+
+    def __init__(self, world, ports: list[int], host: str = "127.0.0.1", tick_rate: float = 100.0,
+                 address_ids: list[int] | None = None, broadcast_port: int | None = None,
+                 clock=time.monotonic) -> None:
+        self.world = world
+        self.host = host
+        self.ports = list(ports)
+        self.tick = 1.0 / tick_rate
+        ids = address_ids if address_ids is not None else [(k + 1) & 0xFF for k in range(len(ports))]
+        self.firmware = [SimFirmware(world, k, ids[k]) for k in range(len(ports))]
+        self.lock = threading.RLock()
+        self._clock = clock
+        self._sel = selectors.DefaultSelector()
+        self._socks: list[socket.socket | None] = []
+        self._peers: list[tuple | None] = [None] * len(ports)
+        self._alive = [True] * len(ports)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._t0 = 0.0
+        self._sim_t0 = float(getattr(world, "t", 0.0))
+        for k, port in enumerate(self.ports):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            s.bind((host, port))
+            s.setblocking(False)
+            self.ports[k] = s.getsockname()[1]
+            self._socks.append(s)
+            self._sel.register(s, selectors.EVENT_READ, k)
+        self._bsock = None
+        if broadcast_port is not None:
+            b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            b.bind((host, broadcast_port))
+            b.setblocking(False)
+            self.broadcast_port = b.getsockname()[1]
+            self._bsock = b
+            self._sel.register(b, selectors.EVENT_READ, -1)
+
+    @property
+    def uris(self) -> list[str]:
+        return [f"udp://{self.host}:{port}" for port in self.ports]
+
+    @property
+    def broadcast_uri(self) -> str | None:
+        return f"udp://{self.host}:{self.broadcast_port}" if self._bsock else None
+
+    def sim_time(self) -> float:
+        return self._sim_t0 + (self._clock() - self._t0)
+
+    # ---- lifecycle --------------------------------------------------------------------
+    def start(self) -> "CrtpServer":
+        self._t0 = self._clock()
+        self._thread = threading.Thread(target=self._run, name="crtp-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for s in [*self._socks, self._bsock]:
+            if s is not None:
+                s.close()
+        self._sel.close()
+
+    def kill(self, k: int) -> None:
+        """Drone k's radio dies: its port closes and it answers nothing (the physics go on,
+        so the onboard setpoint watchdog levels it out and then cuts the motors)."""
+        with self.lock:
+            self._alive[k] = False
+            s = self._socks[k]
+            if s is not None:
+                self._sel.unregister(s)
+                s.close()
+                self._socks[k] = None
+
+    def __enter__(self) -> "CrtpServer":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def counts(self) -> np.ndarray:
+        """(n, 3) packets received so far per drone: setpoints, poses, everything else."""
+        return np.array([[f.counters.setpoint, f.counters.pose,
+                          sum(f.counters.by_port.values()) - f.counters.setpoint - f.counters.pose]
+                         for f in self.firmware], dtype=float)
+
+    # ---- loop -------------------------------------------------------------------------
+    def _state_rows(self) -> list[dict[str, float]]:
+        w = self.world
+        pos = np.asarray(w.positions, dtype=float)
+        vel = np.asarray(w.velocities, dtype=float)
+        yaw = np.degrees(np.asarray(w.yaws, dtype=float))
+        att = getattr(w, "attitudes", None)  # (n, 3) roll, pitch, yaw rad, if the world has it
+        rp = np.degrees(np.asarray(att, dtype=float)[:, :2]) if att is not None else np.zeros((len(pos), 2))
+        vbat = np.asarray(w.battery_v, dtype=float)
+        rows = []
+        for k in range(len(self.firmware)):
+            rows.append({"x": pos[k, 0], "y": pos[k, 1], "z": pos[k, 2], "vx": vel[k, 0], "vy": vel[k, 1],
+                         "vz": vel[k, 2], "roll": rp[k, 0], "pitch": rp[k, 1], "yaw": yaw[k],
+                         "vbat": vbat[k], "onboard": w.onboard_state(k)})
+        return rows
+
+    def _send(self, k: int, datagrams: list[bytes]) -> None:
+        s, peer = self._socks[k], self._peers[k]
+        if s is None or peer is None:
+            return
+        for d in datagrams:
+            try:
+                s.sendto(d, peer)
+            except OSError:
+                pass
+
+    def _receive(self, k: int, now: float) -> None:
+        sock = self._bsock if k < 0 else self._socks[k]
+        for _ in range(256):
+            try:
+                data, peer = sock.recvfrom(64)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if k < 0:
+                for f in self.firmware:
+                    f.handle(data, now)
+                continue
+            self._peers[k] = peer
+            self._send(k, self.firmware[k].handle(data, now))
+
+    def _run(self) -> None:
+        next_tick = self._clock()
+        rows: list | None = None
+        while not self._stop.is_set():
+            timeout = max(0.0, next_tick - self._clock())
+            events = self._sel.select(timeout) if self._sel.get_map() else time.sleep(timeout) or []
+            with self.lock:
+                now = self.sim_time()
+                for key, _ in events:
+                    if key.fileobj.fileno() >= 0:
+                        self._receive(key.data, now)
+                if self._clock() < next_tick:
+                    continue
+                next_tick += self.tick
+                if self._clock() > next_tick + 10 * self.tick:  # fell far behind: do not spiral
+                    next_tick = self._clock() + self.tick
+                try:
+                    self.world.advance(now)
+                except Exception:  # the physics must not kill the link layer silently
+                    log.exception("world.advance failed")
+                    raise
+                rows = None
+                for k, fw in enumerate(self.firmware):
+                    if not self._alive[k]:
+                        continue
+                    fw.check_watchdogs(now)
+
+                    def row(k=k, fw=fw):
+                        nonlocal rows
+                        if rows is None:
+                            rows = self._state_rows()
+                        return fw.log_row(now, rows[k])
+
+                    self._send(k, fw.due_logs(now, row))
+
+
+__all__ = ["CrtpServer", "free_udp_ports", "LOGS"]
