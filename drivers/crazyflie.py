@@ -45,12 +45,13 @@ def init_cflib() -> None:
         cflib.crtp.init_drivers()
 
 
-def onboard_state(info: int, since_setpoint: float, was_flying: bool) -> str:
-    """Telemetry.onboard_state from supervisor.info bits and the time since our last setpoint."""
+def onboard_state(info: int, since_setpoint: float, was_flying: bool, stopped: bool = False) -> str:
+    """Telemetry.onboard_state from supervisor.info bits, the time since our last setpoint,
+    whether it was flying, and whether we stopped it on purpose since the last setpoint."""
     if info & BIT_IS_CRASHED:
         return "crashed"
     if info & BIT_IS_LOCKED:
-        return "watchdog_cut" if was_flying else "locked"
+        return "watchdog_cut" if was_flying and not stopped and since_setpoint > WATCHDOG_LEVEL_S else "locked"
     if info & BIT_IS_FLYING:
         return "watchdog_level" if since_setpoint > WATCHDOG_LEVEL_S else "flying"
     return "ready" if info & BIT_CAN_FLY else "locked"
@@ -157,8 +158,9 @@ class CrazyflieDriver:
         self._connect_timeout = 5.0
         self._unlocked = False
         self._last_setpoint = -math.inf
+        self._last_stop = -math.inf
         self._was_flying = False
-        self._last_log = -math.inf
+        self._last_log = self._connected_at = -math.inf
         self._log_times: collections.deque = collections.deque(maxlen=256)
         self._radio_quality: float | None = None
         self.connect_time = math.nan  # s, the last successful connection
@@ -204,7 +206,8 @@ class CrazyflieDriver:
             self._cf = cf
             self._sender.cf = cf
             self._connected, self._lost_reason = True, ""
-            self._last_log = self._clock()
+            self._last_log = self._connected_at = self._clock()
+            self._log_times.clear()
             self._unlocked = False
             self.connects += 1
 
@@ -327,11 +330,13 @@ class CrazyflieDriver:
         self._sender.pose(x, y, z, qx, qy, qz, qw)
 
     def notify_setpoint_stop(self) -> None:
+        self._last_stop = self._clock()
         self._sender.clear()
         self._unlocked = False
         self._sender.urgent("send_notify_setpoint_stop")
 
     def stop(self) -> None:
+        self._last_stop = self._clock()
         self._sender.clear()
         self._unlocked = False
         self._sender.urgent("send_stop_setpoint")
@@ -343,11 +348,13 @@ class CrazyflieDriver:
             v = dict(self.values)
             recent = sum(1 for t in self._log_times if now - t <= 1.0)
             connected, last = self._connected, self._last_log
-        expected = 2 * 1000.0 / self.cfg.log_period_ms
-        quality = min(1.0, recent / expected) if connected else 0.0
+        window = min(1.0, now - self._connected_at)  # log packets expected since connecting, at most 1 s
+        expected = 2 * 1000.0 / self.cfg.log_period_ms * window
+        quality = min(1.0, recent / expected) if connected and expected >= 2 else float(connected)
         if self._radio_quality is not None and connected:
             quality = min(quality, self._radio_quality)
-        state = onboard_state(int(v.get("supervisor.info", 0)), now - self._last_setpoint, self._was_flying)
+        state = onboard_state(int(v.get("supervisor.info", 0)), now - self._last_setpoint, self._was_flying,
+                              self._last_stop >= self._last_setpoint)
         return Telemetry(t=last if math.isfinite(last) else now, battery_v=float(v.get("pm.vbat", math.nan)),
                          link_quality=quality, onboard_state=state,
                          connected=connected)

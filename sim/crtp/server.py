@@ -131,19 +131,26 @@ class CrtpServer:
 
     # ---- loop -------------------------------------------------------------------------
     def _state_rows(self) -> list[dict[str, float]]:
+        """Log-variable inputs per drone from the world: the onboard estimate where the world
+        models one (`estimates`), else the truth; attitude from `euler` (rad) if present."""
         w = self.world
-        pos = np.asarray(w.positions, dtype=float)
+        pos = np.asarray(getattr(w, "estimates", None) if hasattr(w, "estimates") else w.positions, dtype=float)
         vel = np.asarray(w.velocities, dtype=float)
-        yaw = np.degrees(np.asarray(w.yaws, dtype=float))
-        att = getattr(w, "attitudes", None)  # (n, 3) roll, pitch, yaw rad, if the world has it
-        rp = np.degrees(np.asarray(att, dtype=float)[:, :2]) if att is not None else np.zeros((len(pos), 2))
+        euler = getattr(w, "euler", None) if hasattr(w, "euler") else None
+        att = np.degrees(np.asarray(euler, dtype=float)) if euler is not None else np.zeros((len(pos), 3))
+        att[:, 2] = np.degrees(np.asarray(w.yaws, dtype=float))
         vbat = np.asarray(w.battery_v, dtype=float)
         rows = []
         for k in range(len(self.firmware)):
             rows.append({"x": pos[k, 0], "y": pos[k, 1], "z": pos[k, 2], "vx": vel[k, 0], "vy": vel[k, 1],
-                         "vz": vel[k, 2], "roll": rp[k, 0], "pitch": rp[k, 1], "yaw": yaw[k],
+                         "vz": vel[k, 2], "roll": att[k, 0], "pitch": att[k, 1], "yaw": att[k, 2],
                          "vbat": vbat[k], "onboard": w.onboard_state(k)})
         return rows
+
+    def _up(self, k: int) -> bool:
+        """Drone k answers: not killed, and the world's radio faults (link_loss) allow it."""
+        link_up = getattr(self.world, "link_up", None)
+        return self._alive[k] and (link_up is None or bool(link_up(k)))
 
     def _send(self, k: int, datagrams: list[bytes]) -> None:
         s, peer = self._socks[k], self._peers[k]
@@ -169,7 +176,9 @@ class CrtpServer:
                     f.handle(data, now)
                 continue
             self._peers[k] = peer
-            self._send(k, self.firmware[k].handle(data, now))
+            replies = self.firmware[k].handle(data, now)
+            if self._up(k):
+                self._send(k, replies)
 
     def _run(self) -> None:
         next_tick = self._clock()
@@ -194,7 +203,7 @@ class CrtpServer:
                     raise
                 rows = None
                 for k, fw in enumerate(self.firmware):
-                    if not self._alive[k]:
+                    if not self._up(k):
                         continue
                     fw.check_watchdogs(now)
 
