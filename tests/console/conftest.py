@@ -1,0 +1,66 @@
+"""Fixtures: headless Debian Chromium through Playwright, a station, a console bridged to it."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from groundstation.bus import Bus
+from groundstation.config import BusSection
+from groundstation.console import start_console
+from tests.conftest import free_port
+
+from .fake_station import FakeStation
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage"]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "console"
+
+
+@pytest.fixture(scope="session")
+def browser():
+    if not os.path.exists(CHROMIUM):
+        pytest.skip(f"{CHROMIUM} is absent: run tests/console/install_chromium.sh (Debian package chromium)")
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True, timeout=30_000)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def station():
+    s = FakeStation(free_port())
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def console(station):
+    """A console as a separate bus client (what `groundstation console` runs)."""
+    bus = Bus(BusSection(listen=[], connect=[station.endpoint], prefix=station.keys.prefix), listen=[])
+    server = start_console(bus)
+    yield server
+    server.close()
+    bus.close()
+
+
+@pytest.fixture
+def page(browser, console):
+    ctx = browser.new_context(viewport={"width": 1500, "height": 1000})
+    pg = ctx.new_page()
+    pg.set_default_timeout(10_000)
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(console.url)
+    yield pg
+    ctx.close()
+    assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+@pytest.fixture
+def artifacts() -> Path:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    return ARTIFACTS

@@ -1,0 +1,163 @@
+"""End to end in headless Chromium: page -> WebSocket -> console -> Zenoh -> station and back."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+
+def wait_until(cond, timeout: float = 5.0, what: str = "condition") -> None:
+    t0 = time.monotonic()
+    while not cond():
+        assert time.monotonic() - t0 < timeout, f"timed out after {timeout} s waiting for {what}"
+        time.sleep(0.02)
+
+
+def row(page, name: str):
+    return page.locator(f'#fleet tr[data-drone="{name}"]:not(.gains)')
+
+
+def state_of(page, name: str) -> str:
+    return row(page, name).locator("td.state").inner_text()
+
+
+def wait_state(page, name: str, state: str, timeout: float = 5.0) -> None:
+    page.wait_for_function(
+        f"""() => {{ const td = document.querySelector('#fleet tr[data-drone="{name}"]:not(.gains) td.state');
+                    return td && td.textContent === "{state}"; }}""", timeout=timeout * 1000)
+
+
+def reply_text(page) -> str:
+    return page.locator("#last-reply").inner_text()
+
+
+def wait_reply(page, contains: str, timeout: float = 5.0) -> str:
+    page.wait_for_function(f"() => document.getElementById('last-reply').textContent.includes({contains!r})",
+                           timeout=timeout * 1000)
+    return reply_text(page)
+
+
+def click_world(page, x: float, y: float) -> None:
+    px, py = page.evaluate(f"() => window.consoleMap.toPx({x}, {y})")
+    box = page.locator("#map").bounding_box()
+    w = page.evaluate("() => document.getElementById('map').width")
+    s = box["width"] / w
+    page.mouse.click(box["x"] + px * s, box["y"] + py * s)
+
+
+def test_console_loads_and_lists_every_drone(page, station):
+    page.wait_for_selector('#fleet tr[data-drone="cf3"]')
+    assert page.locator("#conn").inner_text() == "connected"
+    names = page.locator("#fleet tr[data-drone]:not(.gains)").evaluate_all("rs => rs.map(r => r.dataset.drone)")
+    assert names == ["cf1", "cf2", "cf3"]
+    wait_state(page, "cf2", "idle")
+    r = row(page, "cf2")
+    assert r.locator("td.uri").inner_text() == "radio://0/80/2M/E7E7E7E702"
+    assert r.locator("td.body").inner_text() == "body2"
+    assert r.locator("td.battery").inner_text().endswith(" V")
+    assert r.locator("td.link").inner_text() == "97 %"
+    assert r.locator("td.age").inner_text() == "10 ms"
+    # the map got the arena and the regions; every gain field has an input
+    page.wait_for_function("() => window.consoleMap.arena && window.consoleMap.regionLayers.z1")
+    assert page.evaluate("() => window.consoleMap.arena.obstacles.length") == 1
+    assert page.locator('tr.gains[data-drone="cf1"] input[data-gain]').count() >= 10
+
+
+def test_takeoff_changes_state_and_land_returns_to_idle(page, station):
+    page.wait_for_selector('#fleet tr[data-drone="cf1"]')
+    row(page, "cf1").locator('button[data-action="takeoff"]').click()
+    assert "ok: cf1 taking off" in wait_reply(page, "taking off")
+    wait_state(page, "cf1", "hovering", timeout=5)
+    assert station.state[0] == "hovering" and abs(station.pos[0, 2] - 0.5) < 1e-6
+    assert [c.action for n, c in station.commands] == ["takeoff"]
+    row(page, "cf1").locator('button[data-action="land"]').click()
+    wait_reply(page, "landing")
+    wait_state(page, "cf1", "idle", timeout=5)
+
+
+def test_refused_command_shows_the_error_text(page, station):
+    page.wait_for_selector('#fleet tr[data-drone="cf2"]')
+    r = row(page, "cf2")
+    r.locator("input.goto-x").fill("1")
+    r.locator("input.goto-y").fill("1")
+    r.locator("input.goto-z").fill("0.5")
+    r.locator('button[data-action="goto"]').click()
+    text = wait_reply(page, "refused")
+    assert "cannot goto while idle (take off first)" in text
+    assert "err" in page.locator("#last-reply").get_attribute("class")
+
+
+def test_gains_are_sent_with_one_button(page, station):
+    page.wait_for_selector('#fleet tr[data-drone="cf1"]')
+    row(page, "cf1").locator('button[data-action="gains-toggle"]').click()
+    g = page.locator('tr.gains[data-drone="cf1"]')
+    g.locator('input[data-gain="pos_kp_xy"]').fill("2.5")
+    g.locator('input[data-gain="vel_kp_xy"]').fill("7")
+    g.locator('button[data-action="gains"]').click()
+    wait_reply(page, "gains set")
+    assert station.gains["cf1"] == {"pos_kp_xy": 2.5, "vel_kp_xy": 7.0}
+    sent = [c for n, c in station.commands if c.action == "gains"]
+    assert len(sent) == 1 and sent[0].gains == {"pos_kp_xy": 2.5, "vel_kp_xy": 7.0}
+
+
+def test_click_on_map_creates_an_event(page, station):
+    page.wait_for_function("() => window.consoleMap.arena")
+    page.fill("#event-m", "2")
+    page.fill("#event-service", "7.5")
+    click_world(page, 1.0, 3.0)
+    wait_reply(page, "event 1 queued")
+    assert len(station.event_requests) == 1
+    req = station.event_requests[0]
+    assert req.m == 2 and req.service == 7.5
+    assert abs(req.position[0] - 1.0) < 0.03 and abs(req.position[1] - 3.0) < 0.03 and len(req.position) == 2
+    # the station's EventStatus comes back over the bus into the events table and the map
+    page.wait_for_selector('#events tr[data-event="1"]')
+    assert "queued" in page.locator('#events tr[data-event="1"]').inner_text()
+    # a click outside the arena sends nothing
+    click_world(page, -0.5, 1.0)
+    time.sleep(0.3)
+    assert len(station.event_requests) == 1
+
+
+def test_group_and_recording_buttons_send_fleet_commands(page, station):
+    page.wait_for_selector('#fleet tr[data-drone="cf1"]')
+    page.click("#group-pause")
+    wait_reply(page, "group system paused")
+    page.wait_for_function("() => document.getElementById('group-state').textContent === 'paused'")
+    assert station.group_enabled is False
+    page.click("#rec-start")
+    wait_reply(page, "recording to")
+    assert station.recording is True
+    page.click("#rec-stop")
+    wait_reply(page, "recording stopped")
+    fleet = [(c.action, c.args) for n, c in station.commands if n == "fleet"]
+    assert fleet == [("group", {"enabled": False}), ("recording", {"on": True}), ("recording", {"on": False})]
+
+
+def test_emergency_stop_all_stops_everything(page, station, artifacts):
+    page.wait_for_selector('#fleet tr[data-drone="cf3"]')
+    for name in ("cf1", "cf2", "cf3"):
+        row(page, name).locator('button[data-action="takeoff"]').click()
+    for name in ("cf1", "cf2", "cf3"):
+        wait_state(page, name, "hovering")
+    click_world(page, 3.0, 3.0)
+    page.wait_for_selector('#events tr[data-event="1"]')
+    time.sleep(0.3)
+    page.screenshot(path=str(artifacts / "console-hovering.png"), full_page=True)
+    t0 = time.monotonic()
+    page.click("#estop-all")
+    assert "all 3 drones stopped" in wait_reply(page, "all 3 drones stopped", timeout=3)
+    latency = time.monotonic() - t0
+    assert latency < 1.0, f"estop round trip took {latency:.2f} s"
+    assert station.state == ["emergency"] * 3
+    for name in ("cf1", "cf2", "cf3"):
+        wait_state(page, name, "emergency", timeout=2)
+    wait_until(lambda: (station.pos[:, 2] == 0).all(), 3.0, "drones on the floor")
+    page.screenshot(path=str(artifacts / "console-estop.png"), full_page=True)
+    page.click('nav .tab[data-view="plots"]')
+    assert page.locator("#estop-all").is_visible()  # reachable from every view
+    time.sleep(0.3)
+    page.screenshot(path=str(artifacts / "console-plots.png"), full_page=True)
+    assert (artifacts / "console-estop.png").stat().st_size > 10_000
