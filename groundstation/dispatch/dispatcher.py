@@ -1,0 +1,369 @@
+"""First-come-first-served event handling (report sections I-A, II, V-D; Fig. 1, Fig. 17).
+
+`Dispatcher` is a pure, clock-free state object: time, UAV positions and which UAVs are
+flying and healthy are passed in; it returns actions (`GoTo` paths, `StatusChange`
+snapshots to publish, `Notice`s). For each event, ONE distance field from the event gives
+every UAV's path length; the m free UAVs with the shortest travel times go (ties prefer
+non-crossing paths, selection.py). m UAVs cannot share a point, so they are given slots
+around the event at the safe separation (geometry.spread).
+
+Queue policy: strict FCFS, as in the report: an event that cannot get m UAVs waits and
+so do all later ones (no overtaking), so a big event is never starved by small ones.
+`allow_overtake=True` lets later events that can be served now go first.
+Option `use_busy` (the report's recommendation VIII): a UAV in service, whose free time is
+known (service start + service time), is a candidate with travel time = time until free
++ path length / speed; if chosen it is reserved and flies to the new event when done.
+
+Lifecycle: queued -> assigned (UAVs en route) -> in_service (all m arrived; waiting time
+= service start - arrival) -> done after the service time (UAVs free again). Failed with
+a reason if an assigned UAV is lost, the event is cancelled, or fewer than m UAVs can
+reach it at all. When the set of free UAVs changes and a `coverage` callable is given,
+the free UAVs are re-assigned to the optimal configuration (recoverage.py).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
+from ..planning import _search
+from ..planning.path import SpeedsFn
+from .events import FINAL, Event, EventError, EventStatus, validate_event
+from .geometry import SeparationConfig, _to3, spread
+from .recoverage import CoverageFn, recover
+from .selection import choose
+
+
+@dataclass(frozen=True)
+class DispatchConfig:
+    """Dispatch settings (s, m)."""
+
+    tie_tolerance: float = 0.05      # s: travel times this close to the m-th count as tied
+    arrive_tolerance: float = 0.15   # m: a UAV this close to its slot has arrived
+    use_busy: bool = False           # recommendation VIII: consider UAVs that will be free sooner
+    allow_overtake: bool = False     # FCFS by default: no later event overtakes a waiting one
+    snap: float | None = None        # m: serve points this close to a free cell; default inflation + 1 cell
+    max_tie_combinations: int = 256
+    separation: SeparationConfig = field(default_factory=SeparationConfig)
+
+    def validate(self) -> None:
+        if self.tie_tolerance < 0:
+            raise ValueError("tie_tolerance: must be >= 0")
+        if not self.arrive_tolerance > 0:
+            raise ValueError("arrive_tolerance: must be positive")
+        self.separation.validate()
+
+
+@dataclass(frozen=True)
+class GoTo:
+    """Fly `uav` along `path` (for an event, or to a coverage position)."""
+
+    uav: int
+    path: PlannedPath
+    purpose: Literal["event", "coverage"]
+    event_id: str | None = None
+
+
+@dataclass(frozen=True)
+class StatusChange:
+    """The new snapshot of an event whose status changed (publish it)."""
+
+    event: Event
+
+
+@dataclass(frozen=True)
+class Notice:
+    """Something the operator should see (e.g. a re-coverage that could not be planned)."""
+
+    text: str
+
+
+Action = GoTo | StatusChange | Notice
+
+
+class Dispatcher:
+    """Event queue and assignment state for a fleet of `len(speeds)` UAVs on `grid`."""
+
+    def __init__(self, grid: PlanningGrid, speeds, config: DispatchConfig | None = None,
+                 coverage: CoverageFn | None = None, speeds_fn: SpeedsFn | None = None):
+        self.grid = grid
+        self.speeds = np.asarray(speeds, float).reshape(-1)
+        self.n = len(self.speeds)
+        self.config = config or DispatchConfig()
+        self.config.validate()
+        self.coverage = coverage
+        self.speeds_fn = speeds_fn
+        self.snap = grid.inflation + grid.res if self.config.snap is None else self.config.snap
+        self._events: dict[str, Event] = {}
+        self._queue: list[str] = []
+        self._busy: dict[int, str] = {}       # uav -> event it is flying to or serving
+        self._reserved: dict[int, str] = {}   # uav -> next event (use_busy)
+        self._slot: dict[int, np.ndarray] = {}
+        self._next_slot: dict[int, np.ndarray] = {}
+        self._arrived: dict[str, set[int]] = {}
+        self._moving: dict[int, np.ndarray] = {}   # active path waypoints, for crossing checks
+        self._free_key: tuple[int, ...] | None = None
+        self._out: list[Action] = []
+        self._count = 0
+        self.recoverage_log: list[tuple[float, float]] = []   # (total length, added by separation)
+
+    # ---- queries -------------------------------------------------------------------------
+    @property
+    def events(self) -> dict[str, Event]:
+        return dict(self._events)
+
+    @property
+    def queue(self) -> list[str]:
+        return list(self._queue)
+
+    def event(self, event_id: str) -> Event:
+        return self._events[event_id]
+
+    def task_of(self, uav: int) -> str | None:
+        """Event id the UAV is flying to or serving, None when free."""
+        return self._busy.get(uav)
+
+    def free_uavs(self, available) -> list[int]:
+        avail = np.asarray(available, bool)
+        return [u for u in range(self.n) if avail[u] and u not in self._busy and u not in self._reserved]
+
+    def next_id(self) -> str:
+        while True:
+            self._count += 1
+            eid = f"e{self._count}"
+            if eid not in self._events:
+                return eid
+
+    # ---- inputs --------------------------------------------------------------------------
+    def submit(self, event: Event) -> str:
+        """Validate and queue an event (EventError with a one-line reason). Returns its id."""
+        ev = validate_event(event, self.grid.arena, self.n)
+        if ev.id in self._events:
+            raise EventError(f"event {ev.id}: id already used")
+        try:
+            self.grid.locate(ev.position, f"event {ev.id}", self.snap)
+        except PlanningError as exc:
+            raise EventError(f"event {ev.id}: cannot be served safely: {exc}") from None
+        ev = ev.with_status(EventStatus.QUEUED, uavs=(), reason="")
+        self._events[ev.id] = ev
+        self._queue.append(ev.id)
+        self._out.append(StatusChange(ev))
+        return ev.id
+
+    def fail(self, event_id: str, reason: str, t: float) -> None:
+        """Stop an event (cancel, or lost UAV): its UAVs become free."""
+        ev = self._events[event_id]
+        if ev.status in FINAL:
+            return
+        if event_id in self._queue:
+            self._queue.remove(event_id)
+        self._release(ev, t)
+        self._set(ev.with_status(EventStatus.FAILED, end_time=t, reason=reason))
+
+    def on_uav_arrived(self, uav: int, t: float) -> None:
+        """The UAV reached its slot at its current event (also detected from positions)."""
+        eid = self._busy.get(uav)
+        if eid is None or self._events[eid].status != EventStatus.ASSIGNED:
+            return
+        self._arrived[eid].add(uav)
+        self._moving.pop(uav, None)
+        ev = self._events[eid]
+        if len(self._arrived[eid]) == ev.m:
+            self._set(ev.with_status(EventStatus.IN_SERVICE, service_start=t))
+
+    def tick(self, t: float, positions, available) -> list[Action]:
+        """Advance the event handling to time `t`; returns the actions to carry out.
+
+        `positions` (n, 2|3): UAV positions; `available` (n,) bool: UAVs flying and healthy
+        (the dispatcher itself knows which of them are busy).
+        """
+        pos = _to3(self.grid, positions)
+        avail = np.asarray(available, bool).reshape(-1)
+        if len(pos) != self.n or len(avail) != self.n:
+            raise ValueError(f"tick: need {self.n} positions and availability flags")
+        self._lost(avail, t)
+        self._arrivals(pos, t)
+        self._finish(pos, t)
+        self._dispatch(pos, avail, t)
+        self._recover(pos, avail, t)
+        out, self._out = self._out, []
+        return out
+
+    # ---- lifecycle -----------------------------------------------------------------------
+    def _set(self, ev: Event) -> None:
+        self._events[ev.id] = ev
+        self._out.append(StatusChange(ev))
+
+    def _release(self, ev: Event, t: float) -> None:
+        for u in ev.uavs:
+            if self._busy.get(u) == ev.id:
+                del self._busy[u]
+                self._slot.pop(u, None)
+                self._moving.pop(u, None)
+            if self._reserved.get(u) == ev.id:
+                del self._reserved[u]
+                self._next_slot.pop(u, None)
+        self._arrived.pop(ev.id, None)
+
+    def _lost(self, avail: np.ndarray, t: float) -> None:
+        for u in range(self.n):
+            if avail[u]:
+                continue
+            self._moving.pop(u, None)
+            for eid in {self._busy.get(u), self._reserved.get(u)} - {None}:
+                self.fail(eid, f"UAV {u} lost", t)
+
+    def _arrivals(self, pos: np.ndarray, t: float) -> None:
+        tol = self.config.arrive_tolerance
+        for u, eid in list(self._busy.items()):
+            if self._events[eid].status == EventStatus.ASSIGNED and u not in self._arrived[eid]:
+                if np.linalg.norm(pos[u] - self._slot[u]) <= tol:
+                    self.on_uav_arrived(u, t)
+        for u, path in list(self._moving.items()):
+            if u not in self._busy and np.linalg.norm(pos[u] - path[-1]) <= tol:
+                del self._moving[u]
+
+    def _finish(self, pos: np.ndarray, t: float) -> None:
+        for ev in list(self._events.values()):
+            if ev.status != EventStatus.IN_SERVICE or t < ev.service_start + ev.service_time - 1e-9:
+                continue
+            self._release(ev, t)
+            self._set(ev.with_status(EventStatus.DONE, end_time=ev.service_start + ev.service_time))
+            for u in ev.uavs:
+                nxt = self._reserved.pop(u, None)
+                if nxt is not None:
+                    slot = self._next_slot.pop(u)
+                    self._busy[u] = nxt
+                    self._slot[u] = slot
+                    try:
+                        path = plan(self.grid, pos[u], slot, snap=self.snap, speeds_fn=self.speeds_fn)
+                    except PlanningError as exc:
+                        self.fail(nxt, f"UAV {u} cannot fly to it: {exc}", t)
+                        continue
+                    self._emit_path(u, path, nxt)
+
+    def _emit_path(self, u: int, path: PlannedPath, eid: str | None) -> None:
+        self._moving[u] = path.waypoints
+        self._out.append(GoTo(u, path, "event" if eid else "coverage", eid))
+
+    # ---- dispatch ------------------------------------------------------------------------
+    def _dispatch(self, pos: np.ndarray, avail: np.ndarray, t: float) -> None:
+        for eid in list(self._queue):
+            outcome = self._try(eid, pos, avail, t)
+            if outcome != "wait":
+                if eid in self._queue:      # fail() already removed it
+                    self._queue.remove(eid)
+            elif not self.config.allow_overtake:
+                break
+
+    def _try(self, eid: str, pos: np.ndarray, avail: np.ndarray, t: float) -> str:
+        ev = self._events[eid]
+        centre = _to3(self.grid, ev.position)[0]
+        field = DistanceField(self.grid, centre, towards=pos[avail], snap=self.snap,
+                              what=f"event {eid}")
+        goal = field.goal_point
+        lengths = field.lengths(pos)
+        reach = np.isfinite(lengths) & avail
+        if reach.sum() < ev.m:
+            self.fail(eid, f"only {int(reach.sum())} UAVs can reach it, it needs {ev.m}", t)
+            return "failed"
+        free = self.free_uavs(avail)
+        cand = list(free)
+        etas = [lengths[u] / self.speeds[u] for u in free]
+        if self.config.use_busy:
+            for u, beid in self._busy.items():
+                bev = self._events[beid]
+                if bev.status == EventStatus.IN_SERVICE and u not in self._reserved and reach[u]:
+                    cand.append(u)
+                    etas.append(max(0.0, bev.service_start + bev.service_time - t) + lengths[u] / self.speeds[u])
+        if len(cand) < ev.m:
+            return "wait"
+        paths: dict[int, PlannedPath] = {}
+
+        def path_of(i: int) -> np.ndarray:
+            u = cand[i]
+            if u not in paths:
+                paths[u] = field.path_from(pos[u], speeds_fn=self.speeds_fn)
+            return paths[u].waypoints
+
+        others = [w for u, w in self._moving.items() if u not in cand]
+        pick = choose(np.array(etas), ev.m, self.config.tie_tolerance, path_of, others,
+                      end_radius=self.config.separation.distance, max_combinations=self.config.max_tie_combinations)
+        if pick is None:
+            return "wait"
+        chosen = [cand[i] for i in pick]
+        for i in pick:
+            path_of(int(i))
+        slots = self._slots(goal, chosen, paths, pos)
+        for u, slot in zip(chosen, slots):
+            if u in free:
+                self._busy[u] = eid
+                self._slot[u] = slot
+                self._emit_path(u, self._to_slot(paths[u], pos[u], slot), eid)
+            else:
+                self._reserved[u] = eid
+                self._next_slot[u] = slot
+        self._arrived[eid] = set()
+        self._set(ev.with_status(EventStatus.ASSIGNED, uavs=tuple(int(u) for u in chosen), assigned_time=t))
+        return "assigned"
+
+    def _slots(self, goal: np.ndarray, chosen: list[int], paths: dict[int, PlannedPath],
+               pos: np.ndarray) -> list[np.ndarray]:
+        """One slot per chosen UAV around the event, matched to the side it arrives from."""
+        if len(chosen) == 1:
+            return [goal]
+        approach = np.array([paths[u].waypoints[-2] if len(paths[u].waypoints) > 1 else pos[u] for u in chosen])
+        pts = spread(goal, len(chosen), self.grid, self.config.separation, towards=approach)
+        d = np.linalg.norm(approach[:, None, :] - pts[None, :, :], axis=2)
+        r, c = linear_sum_assignment(d)
+        out = [None] * len(chosen)
+        for i, j in zip(r, c):
+            out[i] = pts[j]
+        return out
+
+    def _to_slot(self, path: PlannedPath, start: np.ndarray, slot: np.ndarray) -> PlannedPath:
+        """The field's path to the event centre, ending at the UAV's slot instead."""
+        w = path.waypoints
+        if np.allclose(w[-1], slot):
+            return path
+        g = self.grid
+        h_slot = g.horizontal(slot)
+        clear = g.point_clear(h_slot[None])[0] and g.cell_free(h_slot[None])[0]
+        if clear and len(w) >= 2 and _search.segment_clear(g.horizontal(w[-2]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
+            new = np.vstack([w[:-1], slot[None]])
+        elif clear and _search.segment_clear(g.horizontal(w[-1]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
+            new = np.vstack([w, slot[None]])
+        else:
+            try:
+                return plan(g, start, slot, snap=self.snap, speeds_fn=self.speeds_fn)
+            except PlanningError:
+                return path
+        if g.dim == 2:   # keep the height ramp ending at the slot's height
+            new[-1, 2] = slot[2]
+        length = float(np.linalg.norm(np.diff(new, axis=0), axis=1).sum())
+        speeds = None if self.speeds_fn is None else np.asarray(self.speeds_fn(new), float)
+        return PlannedPath(new, length, path.grid_length, speeds)
+
+    # ---- re-coverage ---------------------------------------------------------------------
+    def _recover(self, pos: np.ndarray, avail: np.ndarray, t: float) -> None:
+        free = tuple(self.free_uavs(avail))
+        if self.coverage is None or free == self._free_key:
+            return
+        self._free_key = free
+        if not free:
+            return
+        try:
+            rc = recover(self.grid, np.array(free), pos[list(free)], self.speeds[list(free)], self.coverage,
+                         self.config.separation, self.snap, self.speeds_fn)
+        except PlanningError as exc:
+            self._out.append(Notice(f"re-coverage not possible: {exc}"))
+            return
+        self.recoverage_log.append((rc.total_length, rc.added_length))
+        if rc.separated:
+            self._out.append(Notice(f"re-coverage: {rc.separated} coincident positions separated, "
+                                    f"+{rc.added_length:.2f} m total path length"))
+        for u, path in zip(rc.uavs, rc.paths):
+            self._emit_path(int(u), path, None)

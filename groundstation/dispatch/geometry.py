@@ -1,0 +1,130 @@
+"""Plane geometry for the group system: path crossings and safe separation of points.
+
+`crossings(paths, others)` counts proper crossings between the horizontal projections
+of polylines (section IV-B: among equally short combinations prefer paths that do not
+cross). `spread(centre, count, distance, grid, towards)` places `count` drones that
+should all be at one point (an event needing m UAVs, or coincident optimal coverage
+positions, Fig. 3) at pairwise distance >= `distance`: on a circle around the point
+("split", rotated to the cheapest free placement) or stacked in height ("stack").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..planning import PlanningGrid
+
+
+@dataclass(frozen=True)
+class SeparationConfig:
+    """How drones that should share a point are kept apart. Metres."""
+
+    mode: Literal["split", "stack"] = "split"
+    distance: float = 0.35      # horizontal spacing ("split"); >= the 0.25 m safety distance
+    vertical: float = 0.5       # vertical spacing ("stack"): more, because of downwash
+    ceiling: float = 2.0        # highest z allowed when stacking in a 2-D arena
+    floor: float = 0.3          # lowest z allowed when stacking in a 2-D arena
+    angles: int = 24            # rotations tried for a split
+
+    def validate(self) -> None:
+        for name in ("distance", "vertical"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be positive")
+        if not self.floor < self.ceiling:
+            raise ValueError("floor: must be below ceiling")
+        if self.angles < 1:
+            raise ValueError("angles: must be at least 1")
+
+
+def _orient(a, b, c):
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+
+
+def polylines_cross(p: np.ndarray, q: np.ndarray) -> bool:
+    """True when the x-y projections of polylines p and q properly cross (not just touch)."""
+    if len(p) < 2 or len(q) < 2:
+        return False
+    a0, a1 = p[:-1, None, :2], p[1:, None, :2]
+    b0, b1 = q[None, :-1, :2], q[None, 1:, :2]
+    d1, d2 = _orient(a0, a1, b0), _orient(a0, a1, b1)
+    d3, d4 = _orient(b0, b1, a0), _orient(b0, b1, a1)
+    eps = 1e-12
+    return bool(np.any((d1 * d2 < -eps) & (d3 * d4 < -eps)))
+
+
+def trim_end(p: np.ndarray, r: float) -> np.ndarray:
+    """The polyline without its last `r` metres (paths meeting at one event all touch there)."""
+    if r <= 0 or len(p) < 2:
+        return p
+    seg = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+    total = seg.sum()
+    if total <= r:
+        return p[:1]
+    keep_len = total - r
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    k = int(np.searchsorted(cum, keep_len, side="right")) - 1
+    k = min(k, len(seg) - 1)
+    frac = (keep_len - cum[k]) / seg[k] if seg[k] > 0 else 0.0
+    end = p[k] + frac * (p[k + 1] - p[k])
+    return np.vstack([p[: k + 1], end[None]])
+
+
+def crossings(paths: list[np.ndarray], others: list[np.ndarray] = (), end_radius: float = 0.0) -> int:
+    """Crossing pairs among `paths` (each trimmed by `end_radius` at its end) and between
+    `paths` and `others` (paths of other moving UAVs)."""
+    cut = [trim_end(np.asarray(p), end_radius) for p in paths]
+    n = 0
+    for i in range(len(cut)):
+        for j in range(i + 1, len(cut)):
+            n += polylines_cross(cut[i], cut[j])
+        for o in others:
+            n += polylines_cross(cut[i], np.asarray(o))
+    return n
+
+
+def _to3(grid: PlanningGrid, pts: np.ndarray) -> np.ndarray:
+    pts = np.atleast_2d(np.asarray(pts, float))
+    if pts.shape[1] == 3:
+        return pts.copy()
+    return np.column_stack([pts, np.full(len(pts), grid.config.altitude)])
+
+
+def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,
+           towards: np.ndarray | None = None) -> np.ndarray:
+    """`count` points (count, 3) around `centre`, pairwise >= the separation distance.
+
+    "split": on a circle of radius d / (2 sin(pi/count)) around the centre, the rotation
+    chosen among `sep.angles` so that every point is clear of the inflated obstacles
+    (most clear first) and, if `towards` (UAV positions) is given, the straight-line
+    assignment from them is shortest. Falls back to the best partial placement.
+    "stack": same x-y, heights spaced by `sep.vertical` around the centre's height,
+    shifted to fit between floor and ceiling (2-D) or the arena's height (3-D).
+    """
+    c = _to3(grid, centre)[0]
+    if count <= 1:
+        return c[None].copy()
+    if sep.mode == "stack":
+        z = c[2] + (np.arange(count) - (count - 1) / 2) * sep.vertical
+        lo, hi = (sep.floor, sep.ceiling) if grid.dim == 2 else (grid.wall_lo[2], grid.wall_hi[2])
+        z = z + max(0.0, lo - z.min()) - max(0.0, z.max() - hi)
+        return np.column_stack([np.tile(c[:2], (count, 1)), z])
+    radius = sep.distance / (2 * np.sin(np.pi / count))
+    k = np.arange(count)
+    best, best_key = None, None
+    for a in range(sep.angles):
+        th = 2 * np.pi * (a / sep.angles) / count + 2 * np.pi * k / count
+        pts = np.column_stack([c[0] + radius * np.cos(th), c[1] + radius * np.sin(th), np.full(count, c[2])])
+        ok = grid.point_clear(pts) & grid.cell_free(pts)
+        cost = 0.0
+        if towards is not None and len(towards):
+            t = np.atleast_2d(np.asarray(towards, float))[:, :2]
+            d = np.linalg.norm(t[:, None, :] - pts[None, :, :2], axis=2)
+            r, col = linear_sum_assignment(d)
+            cost = float(d[r, col].sum())
+        key = (-int(ok.sum()), round(cost, 9), a)
+        if best_key is None or key < best_key:
+            best, best_key = pts, key
+    return best

@@ -1,0 +1,195 @@
+"""Dispatcher: m closest by path length, non-crossing ties, FCFS waiting, lifecycle."""
+import numpy as np
+import pytest
+
+from groundstation.arena import Arena, Box
+from groundstation.dispatch import (DispatchConfig, Dispatcher, Event, EventError, EventStatus, GoTo,
+                                    SeparationConfig, StatusChange, polylines_cross)
+from groundstation.planning import PlanningGrid, path_clear
+
+
+class Kinematic:
+    """UAVs that fly their GoTo waypoints at constant speed (test stand-in for the fleet)."""
+
+    def __init__(self, positions, speeds):
+        self.pos = np.array(positions, float)
+        self.speeds = np.asarray(speeds, float)
+        self.paths = {}
+
+    def apply(self, actions):
+        for a in actions:
+            if isinstance(a, GoTo):
+                self.paths[a.uav] = [w for w in a.path.waypoints[1:]]
+
+    def step(self, dt):
+        for u, wps in list(self.paths.items()):
+            budget = self.speeds[u] * dt
+            while wps and budget > 0:
+                d = wps[0] - self.pos[u]
+                n = np.linalg.norm(d)
+                if n <= budget:
+                    self.pos[u] = wps.pop(0)
+                    budget -= n
+                else:
+                    self.pos[u] += d / n * budget
+                    budget = 0
+            if not wps:
+                del self.paths[u]
+
+
+def run(d, sim, t_end, dt=0.05, available=None, t0=0.0, events=()):
+    """Lockstep loop; submits `events` at their arrival times. Returns all actions."""
+    pending = sorted(events, key=lambda e: e.arrival_time)
+    log = []
+    t = t0
+    avail = np.ones(d.n, bool) if available is None else available
+    while t <= t_end + 1e-9:
+        while pending and pending[0].arrival_time <= t + 1e-9:
+            d.submit(pending.pop(0))
+        acts = d.tick(t, sim.pos, avail)
+        sim.apply(acts)
+        log += [(t, a) for a in acts]
+        sim.step(dt)
+        t = round(t + dt, 9)
+    return log
+
+
+def statuses(log, eid):
+    return [a.event.status for _, a in log if isinstance(a, StatusChange) and a.event.id == eid]
+
+
+WALL = Arena([10.0, 10.0], 0.1, [Box([4.0, 0.0], [4.4, 8.0])])
+
+
+def test_picks_the_m_closest_by_path_length_not_straight_line():
+    grid = PlanningGrid(WALL)
+    # event right of the wall; UAV 0 is straight-line closest but behind the wall
+    pos = np.array([[3.0, 2.0, 1.0], [8.0, 7.0, 1.0], [9.0, 2.0, 1.0], [1.0, 9.0, 1.0]])
+    d = Dispatcher(grid, np.ones(4))
+    d.submit(Event("e", (5.5, 2.0), m=2, service_time=1.0))
+    acts = d.tick(0.0, pos, np.ones(4, bool))
+    goto = {a.uav: a for a in acts if isinstance(a, GoTo)}
+    assert set(goto) == {1, 2}
+    assert d.event("e").status is EventStatus.ASSIGNED and set(d.event("e").uavs) == {1, 2}
+    for a in goto.values():
+        assert a.purpose == "event" and a.event_id == "e"
+        assert path_clear(grid, a.path.waypoints)
+    ends = np.array([a.path.waypoints[-1] for a in goto.values()])
+    assert np.linalg.norm(ends[0] - ends[1]) >= SeparationConfig().distance - 1e-9
+    assert np.all(np.linalg.norm(ends[:, :2] - [5.5, 2.0], axis=1) <= SeparationConfig().distance)
+
+
+def _tie_setup(with_crossing_traffic):
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    # UAVs 0 and 1 are exactly as far from the event at (5.05, 5.05); UAV 2 flies x = 4.05
+    # from (4.05, 8.05) to (4.05, 1.05), crossing UAV 0's way to the event but not UAV 1's.
+    pos = np.array([[3.05, 5.05, 1.0], [7.05, 5.05, 1.0], [4.05, 8.05, 1.0]])
+    d = Dispatcher(grid, np.ones(3))
+    if with_crossing_traffic:
+        d.submit(Event("far", (4.05, 1.05), m=1, service_time=100.0))
+        first = d.tick(0.0, pos, np.array([False, False, True]))
+        assert [a.uav for a in first if isinstance(a, GoTo)] == [2]
+    d.submit(Event("tie", (5.05, 5.05), m=1, service_time=1.0))
+    acts = d.tick(0.1, pos, np.ones(3, bool))
+    return [a for a in acts if isinstance(a, GoTo) and a.event_id == "tie"]
+
+
+def test_tie_prefers_paths_that_do_not_cross():
+    plain = _tie_setup(False)
+    assert [a.uav for a in plain] == [0]         # pure tie: lowest index
+    crossing = _tie_setup(True)
+    assert [a.uav for a in crossing] == [1]      # UAV 0's path would cross UAV 2's
+    assert not polylines_cross(crossing[0].path.waypoints, np.array([[4.05, 8.05], [4.05, 1.05]]))
+
+
+def test_event_needing_more_uavs_than_free_waits_and_is_served_later_fcfs():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = [[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [9.0, 9.0, 1.0]]
+    events = [Event("big1", (1.5, 3.0), m=2, service_time=2.0, arrival_time=0.0),
+              Event("big2", (8.0, 8.0), m=2, service_time=1.0, arrival_time=0.5),
+              Event("small", (9.0, 5.0), m=1, service_time=1.0, arrival_time=1.0)]
+    d = Dispatcher(grid, np.ones(3))
+    sim = Kinematic(pos, np.ones(3))
+    log = run(d, sim, 40.0, events=events)
+    for eid in ("big1", "big2", "small"):
+        assert statuses(log, eid) == [EventStatus.QUEUED, EventStatus.ASSIGNED, EventStatus.IN_SERVICE,
+                                      EventStatus.DONE]
+    e1, e2, e3 = d.event("big1"), d.event("big2"), d.event("small")
+    # big2 had to wait for big1's UAVs to be released; small (FCFS) did not overtake it
+    assert e2.assigned_time >= e1.end_time - 1e-9
+    assert e3.assigned_time >= e2.assigned_time
+    assert 2 in e2.uavs and 0 < e2.waiting_time
+    # in service exactly when the m-th UAV arrived; done after the service time
+    assert e1.end_time == pytest.approx(e1.service_start + 2.0)
+
+
+def test_allow_overtake_serves_a_later_smaller_event_first():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [9.0, 9.0, 1.0]])
+    d = Dispatcher(grid, np.ones(3), DispatchConfig(allow_overtake=True))
+    d.submit(Event("big1", (1.5, 3.0), m=2, service_time=5.0))
+    d.tick(0.0, pos, np.ones(3, bool))
+    d.submit(Event("big2", (8.0, 8.0), m=2, service_time=1.0))
+    d.submit(Event("small", (9.0, 5.0), m=1, service_time=1.0))
+    d.tick(0.1, pos, np.ones(3, bool))
+    assert d.event("big2").status is EventStatus.QUEUED
+    assert d.event("small").status is EventStatus.ASSIGNED and d.event("small").uavs == (2,)
+
+
+def test_lost_uav_fails_its_event_and_frees_the_other():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [9.0, 9.0, 1.0]])
+    d = Dispatcher(grid, np.ones(3))
+    d.submit(Event("e", (1.5, 3.0), m=2, service_time=5.0))
+    d.tick(0.0, pos, np.ones(3, bool))
+    acts = d.tick(0.5, pos, np.array([True, False, True]))
+    ev = d.event("e")
+    assert ev.status is EventStatus.FAILED and "UAV 1 lost" in ev.reason
+    assert any(isinstance(a, StatusChange) and a.event.status is EventStatus.FAILED for a in acts)
+    assert d.task_of(0) is None and d.free_uavs(np.array([True, False, True])) == [0, 2]
+
+
+def test_unreachable_event_fails_with_reason_and_bad_submissions_are_rejected():
+    ring = [Box([6.0, 6.0], [9.0, 6.3]), Box([6.0, 8.7], [9.0, 9.0]), Box([6.0, 6.0], [6.3, 9.0]),
+            Box([8.7, 6.0], [9.0, 9.0])]
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1, ring))
+    d = Dispatcher(grid, np.ones(2))
+    d.submit(Event("inside", (7.5, 7.5)))
+    d.tick(0.0, np.array([[1.0, 1.0], [2.0, 1.0]]), np.ones(2, bool))
+    assert d.event("inside").status is EventStatus.FAILED and "can reach" in d.event("inside").reason
+    with pytest.raises(EventError, match="id already used"):
+        d.submit(Event("inside", (1.0, 1.0)))
+    with pytest.raises(EventError, match="out of range"):
+        d.submit(Event(d.next_id(), (1.0, 1.0), m=3))
+
+
+def test_busy_uav_that_will_be_free_sooner_is_used_when_enabled():
+    grid = PlanningGrid(Arena([12.0, 4.0], 0.1))
+    pos = [[1.0, 2.0, 1.0], [11.0, 2.0, 1.0]]
+    events = [Event("first", (1.5, 2.0), m=1, service_time=2.0, arrival_time=0.0),
+              Event("next", (2.5, 2.0), m=1, service_time=1.0, arrival_time=1.0)]
+    waits = {}
+    for use_busy in (False, True):
+        d = Dispatcher(grid, np.ones(2), DispatchConfig(use_busy=use_busy))
+        sim = Kinematic(pos, np.ones(2))
+        run(d, sim, 20.0, events=events)
+        assert d.event("next").status is EventStatus.DONE
+        waits[use_busy] = (d.event("next").waiting_time, d.event("next").uavs)
+    assert waits[False][1] == (1,)        # the free UAV 10 m away
+    assert waits[True][1] == (0,)         # the busy one, free after ~1.5 s, 1 m away
+    assert waits[True][0] < waits[False][0] - 5.0
+
+
+def test_recoverage_runs_when_the_free_set_changes():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    table = {1: [[5.0, 5.0]], 2: [[3.0, 5.0], [7.0, 5.0]], 3: [[2.0, 5.0], [5.0, 5.0], [8.0, 5.0]]}
+    d = Dispatcher(grid, np.ones(3), coverage=lambda s: np.array(table[len(s)]))
+    sim = Kinematic([[1.0, 1.0, 1.0], [5.0, 1.0, 1.0], [9.0, 1.0, 1.0]], np.ones(3))
+    log = run(d, sim, 12.0, events=[Event("e", (5.0, 8.0), m=1, service_time=1.0, arrival_time=6.0)])
+    cov = [(t, a.uav) for t, a in log if isinstance(a, GoTo) and a.purpose == "coverage"]
+    assert sorted(u for t, u in cov if t == 0.0) == [0, 1, 2]
+    assert d.event("e").status is EventStatus.DONE
+    # after the event took UAV 1 (the centre one), the other two spread to the 2-UAV table
+    after = {u for t, u in cov if 6.0 <= t < 7.0}
+    assert after == {0, 2}
+    np.testing.assert_allclose(np.sort(sim.pos[[0, 2], 0]), [2.0, 8.0], atol=0.2)  # moved back at the end
