@@ -152,6 +152,7 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
         C0, _ = length_matrix(grid, pos, _to3(grid, raw), snap)
         col0 = assign(C0, allowed)
         added = float(lengths.sum() - C0[rows, col0].sum())
-    paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn) for i in rows]
+    paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn, end_height=float(targets[col[i], 2]))
+             for i in rows]
     ends = np.array([p.goal for p in paths])
     return Recoverage(uavs, ends, paths, lengths, float(lengths.sum()), added, moved)

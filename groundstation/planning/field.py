@@ -76,8 +76,12 @@ class DistanceField:
             out[ok] = self.dist[cells[ok]] + off
         return out
 
-    def path_from(self, point, *, smooth: bool | None = None, speeds_fn: SpeedsFn | None = None) -> PlannedPath:
-        """The shortest path from `point` to the source, read off the parent pointers."""
+    def path_from(self, point, *, smooth: bool | None = None, speeds_fn: SpeedsFn | None = None,
+                  end_height: float | None = None) -> PlannedPath:
+        """The shortest path from `point` to the source, read off the parent pointers.
+
+        2-D arenas: `end_height` sets the height the path ends at (default: the source's).
+        """
         cell = self._cell(point)
         if cell < 0:
             self.grid.locate(point, "start", max(self.snap, self.grid.inflation + self.grid.res))
@@ -85,7 +89,10 @@ class DistanceField:
         if not np.isfinite(self.dist[cell]):
             raise PlanningError(f"no path from {_pt(point)} to {_pt(self.source)}: separated by obstacles")
         cells = _search.chain(self.parent, cell, self.source_cell)
-        return cells_to_path(self.grid, np.asarray(point, float), self.goal_point, cells,
+        goal = self.goal_point
+        if end_height is not None and self.grid.dim == 2:
+            goal = np.array([goal[0], goal[1], end_height])
+        return cells_to_path(self.grid, np.asarray(point, float), goal, cells,
                              float(self.dist[cell]), smooth, speeds_fn)
 
 
