@@ -1,0 +1,155 @@
+"""Foxglove: the schema translator, the live server (spoken to with the Foxglove WebSocket protocol), MCAP export."""
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import time
+
+import numpy as np
+import pytest
+import websockets
+
+from groundstation import messages as m
+from groundstation.bus import Bus
+from groundstation.config import BusSection
+from groundstation.console.regions import Arena, Regions
+from groundstation.foxglove_live import FoxgloveLive, export_mcap
+from groundstation.foxglove_schemas import SCHEMAS, region_runs, translate
+from groundstation.recorder import McapRecorder
+from groundstation.keys import Keys
+from groundstation.recording_reader import read_messages, summarize
+from tests.conftest import free_port
+
+
+def pose(name="cf1", t=1.25, p=(1.0, 2.0, 0.5), yaw=0.0, q=(0.0, 0.0, 0.0, 1.0)):
+    return m.encode(m.DronePose(t=t, name=name, position=list(p), velocity=[0.0] * 3, yaw=yaw, quaternion=list(q)))
+
+
+def test_pose_becomes_pose_in_frame_and_transform():
+    out = translate("gs/drone/cf1/pose", pose(yaw=np.pi / 2), time_offset=1000.0)
+    assert [(o[0], o[1]) for o in out] == [("/drones/cf1/pose", "foxglove.PoseInFrame"), ("/tf", "foxglove.FrameTransform")]
+    p = json.loads(out[0][3])
+    assert p["timestamp"] == {"sec": 1001, "nsec": 250_000_000} and p["frame_id"] == "world"
+    assert p["pose"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.5}
+    o = p["pose"]["orientation"]  # identity mocap quaternion disagrees with the yaw estimate: the yaw wins
+    assert abs(o["z"] - np.sin(np.pi / 4)) < 1e-9 and abs(o["w"] - np.cos(np.pi / 4)) < 1e-9
+    tf = json.loads(out[1][3])
+    assert tf["parent_frame_id"] == "world" and tf["child_frame_id"] == "cf1" and tf["translation"]["y"] == 2.0
+    for _, name, schema, data in out:  # every required field of the schema is present
+        assert set(schema["required"]) <= set(json.loads(data))
+        assert schema is SCHEMAS[name]
+
+
+def test_scene_updates_for_arena_regions_paths_events():
+    arena = translate("gs/group/arena", m.encode(Arena(t=0.0, size=[4.0, 4.0], resolution=0.1,
+                                                         obstacles=[[[1.8, 1.8], [2.2, 2.2]]], ceiling=2.0)))
+    (topic, name, _, data), = arena
+    e = json.loads(data)["entities"][0]
+    assert topic == "/scene/arena" and name == "foxglove.SceneUpdate"
+    assert e["cubes"][0]["size"] == pytest.approx({"x": 0.4, "y": 0.4, "z": 2.0})
+    assert e["lines"][0]["type"] == 1 and len(e["lines"][0]["points"]) == 4
+    z1 = np.zeros((40, 40), int)
+    z1[20:] = 1
+    z1[18:22, 18:22] = -1
+    reg = json.loads(translate("gs/group/regions", m.encode(Regions.from_arrays(1.0, z1, (z1 + 1) % 2 - (z1 < 0) * 2, 0.1, ["a", "b"])))[0][3])
+    cubes = reg["entities"][0]["cubes"]
+    area = sum(c["size"]["x"] * c["size"]["y"] for c in cubes)
+    assert area == pytest.approx((1600 - 16) * 0.01)  # every owned cell covered once, holes left out
+    assert [e["id"] for e in reg["entities"]] == ["regions/z1", "regions/z2"]
+    path = json.loads(translate("gs/drone/cf2/path", m.encode(m.Path(t=2.0, name="cf2", waypoints=[[0, 0, 0.5], [1, 1, 0.5], [2, 1, 0.5]],
+                                                                       speeds=[0.5, 0.5])))[0][3])
+    assert path["entities"][0]["id"] == "path/cf2" and len(path["entities"][0]["lines"][0]["points"]) == 3
+    gone = json.loads(translate("gs/drone/cf2/path", m.encode(m.Path(t=3.0, name="cf2", waypoints=[], speeds=[])))[0][3])
+    assert gone["entities"] == [] and gone["deletions"][0]["id"] == "path/cf2"
+    ev = json.loads(translate("gs/events/4", m.encode(m.EventStatus(t=1.0, id=4, position=[1.0, 3.0], m=2, service=5.0, arrival=1.0,
+                                                                     status="in_service", uavs=["cf1", "cf3"])))[0][3])
+    assert ev["entities"][0]["id"] == "event/4" and "in_service" in ev["entities"][0]["texts"][0]["text"]
+    assert translate("gs/drone/cf1/setpoint", b'{"type":"gs.Setpoint"}') == []
+    assert translate("gs/drone/cf1/pose", b"not json") == []
+    assert translate("gs/drone/cf1/pose", b'{"type":"gs.DronePose","name":"cf1"}') == []  # malformed: nothing
+
+
+def test_region_runs_never_cross_rows():
+    g = np.array([[0, 0, 1], [1, 1, 1], [-1, 2, 2]])
+    i, j0, n, o = region_runs(g)
+    assert list(zip(i, j0, n, o)) == [(0, 0, 2, 0), (0, 2, 1, 1), (1, 0, 3, 1), (2, 1, 2, 2)]
+
+
+async def _foxglove_client(url: str, topics: set[str], want: int, timeout: float):
+    """Speak the Foxglove WebSocket protocol: read advertisements, subscribe, collect messageData."""
+    got: dict[str, list[dict]] = {t: [] for t in topics}
+    channels: dict[int, dict] = {}
+    subs: dict[int, str] = {}
+    # foxglove-sdk 0.30 names the protocol foxglove.sdk.v1 (the successor of foxglove.websocket.v1,
+    # same framing: JSON control ops, binary messageData with opcode 0x01); offer both as the app does
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=5) as ws:
+        assert ws.subprotocol in ("foxglove.sdk.v1", "foxglove.websocket.v1")
+        deadline = time.monotonic() + timeout
+        server_info = None
+        while time.monotonic() < deadline and not all(len(v) >= want for v in got.values()):
+            raw = await asyncio.wait_for(ws.recv(), timeout=max(0.01, deadline - time.monotonic()))
+            if isinstance(raw, str):
+                msg = json.loads(raw)
+                if msg["op"] == "serverInfo":
+                    server_info = msg
+                elif msg["op"] == "advertise":
+                    new = []
+                    for ch in msg["channels"]:
+                        channels[ch["id"]] = ch
+                        if ch["topic"] in topics and ch["id"] not in subs.values():
+                            sid = len(subs) + 1
+                            subs[sid] = ch["topic"]
+                            new.append({"id": sid, "channelId": ch["id"]})
+                    if new:
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            else:
+                assert raw[0] == 0x01  # messageData
+                sid, log_time = struct.unpack_from("<IQ", raw, 1)
+                got[subs[sid]].append({"log_time": log_time, "data": json.loads(raw[13:])})
+    by_topic = {ch["topic"]: ch for ch in channels.values()}
+    return server_info, by_topic, got
+
+
+def test_live_server_speaks_foxglove_protocol_with_advertised_schemas(station):
+    bus = Bus(BusSection(listen=[], connect=[station.endpoint], prefix="gs"), listen=[])
+    live = FoxgloveLive(bus, port=0)
+    try:
+        topics = {"/drones/cf1/pose", "/tf", "/scene/arena", "/drones/cf2/state"}
+        info, chans, got = asyncio.run(_foxglove_client(live.url, topics, want=3, timeout=15))
+    finally:
+        live.close()
+        bus.close()
+    assert info is not None and info["name"] == "groundstation"
+    assert chans["/drones/cf1/pose"]["schemaName"] == "foxglove.PoseInFrame"
+    assert chans["/tf"]["schemaName"] == "foxglove.FrameTransform"
+    assert chans["/scene/arena"]["schemaName"] == "foxglove.SceneUpdate"
+    for t in topics:
+        ch = chans[t]
+        assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        schema = json.loads(ch["schema"])
+        for msg in got[t]:
+            assert set(schema.get("required", [])) <= set(msg["data"]), t
+    poses = [g["data"] for g in got["/drones/cf1/pose"]]
+    assert len(poses) >= 3
+    assert all(abs(p["pose"]["position"]["x"] - 0.5) < 1e-6 for p in poses)  # cf1 rests at (0.5, 0.5)
+    stamps = [p["timestamp"]["sec"] + p["timestamp"]["nsec"] / 1e9 for p in poses]
+    assert all(abs(s - time.time()) < 30 for s in stamps)  # station time mapped onto the wall clock
+    assert got["/drones/cf2/state"][0]["data"]["type"] == "gs.DroneState"
+
+
+def test_export_adds_foxglove_channels_to_a_recording(tmp_path):
+    src, dst = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
+    rec = McapRecorder(src, Keys("gs"))
+    for k in range(20):
+        rec.write("gs/drone/cf1/pose", pose(t=k * 0.1, p=(0.1 * k, 1.0, 0.5)), 1_000_000_000 + k * 100_000_000)
+    rec.write("gs/group/arena", m.encode(Arena(t=2.0, size=[4.0, 4.0], resolution=0.1)), 3_000_000_000)
+    rec.close()
+    added = export_mcap(src, dst)
+    assert added == 41
+    s = summarize(dst)
+    assert not s.truncated
+    assert s.counts["gs/drone/cf1/pose"] == 20 and s.counts["/drones/cf1/pose"] == 20 and s.counts["/tf"] == 20
+    assert s.schemas["/drones/cf1/pose"] == "foxglove.PoseInFrame" and s.schemas["/scene/arena"] == "foxglove.SceneUpdate"
+    xs = [json.loads(d)["pose"]["position"]["x"] for t, _, d in read_messages(dst, {"/drones/cf1/pose"})]
+    assert xs == pytest.approx([0.1 * k for k in range(20)])
