@@ -15,6 +15,7 @@ so the result respects every neighbour in practice. passes = 1, bias = 0 is Algo
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .attitude import rot2
 
@@ -31,47 +32,59 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
     return s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), 1e-12)
 
 
+@njit(cache=True)
+def _avoid_kernel(p, v, act, r, bias, passes, modified):  # pragma: no cover - compiled
+    n = p.shape[0]
+    r2 = r * r
+    for _ in range(passes):
+        for a in range(n):
+            if not act[a]:
+                continue
+            for b in range(n):  # neighbours in index order, as Algorithm 1's inner loop
+                if b == a or not act[b]:
+                    continue
+                dx, dy, dz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if not (d2 < r2) or d2 < 1e-18:
+                    continue
+                d = np.sqrt(d2)
+                px, py, pz = dx / d, dy / d, dz / d
+                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2]
+                if vn <= 1e-12:
+                    continue
+                v[a, 0] -= vn * px
+                v[a, 1] -= vn * py
+                v[a, 2] -= vn * pz
+                if bias > 0.0:
+                    sx, sy, sz = py, -px, 0.0  # p^ x e_z
+                    ns = np.sqrt(sx * sx + sy * sy)
+                    if ns <= 0.1:
+                        sx, sy, sz = 0.0, pz, -py  # p^ x e_x
+                        ns = np.sqrt(sy * sy + sz * sz)
+                    k = bias * vn / max(ns, 1e-12)
+                    v[a, 0] += k * sx
+                    v[a, 1] += k * sy
+                    v[a, 2] += k * sz
+                modified[a] = True
+
+
 def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = None, bias: float = 0.0,
           passes: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on world-frame velocities: p, v (n, 3) -> new v (n, 3), modified (n,) bool.
 
     Only drones with `active` True take part (as obstacles and as avoiders). Neighbours of a
-    drone are handled in index order, as in the algorithm's inner loop.
+    drone are handled in index order, as in the algorithm's inner loop. Compiled (numba):
+    the pair loop is O(n^2) scalar work, a few microseconds for 50 drones.
     """
-    p = np.asarray(p, dtype=float)
-    v = np.array(v, dtype=float, copy=True)
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    out = np.array(v, dtype=np.float64, copy=True, order="C")
     n = len(p)
-    act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-    modified = np.zeros(n, dtype=bool)
-    if n < 2:
-        return v, modified
-    diff = p[None, :, :] - p[:, None, :]  # [n, i] = p_i - p_n
-    dist = np.linalg.norm(diff, axis=-1)
-    near = (dist < r) & act[:, None] & act[None, :]
-    np.fill_diagonal(near, False)
-    near &= np.isfinite(dist)
-    kmax = int(near.sum(axis=1).max())
-    if kmax == 0:
-        return v, modified
-    order = np.argsort(~near, axis=1, kind="stable")[:, :kmax]  # neighbours first, in index order
-    valid = np.take_along_axis(near, order, axis=1)
-    rows = np.arange(n)[:, None]
-    d = np.maximum(dist[rows, order], 1e-9)
-    phat = diff[rows, order] / d[..., None]  # (n, kmax, 3) unit vectors towards each neighbour
-    side = side_direction(phat) if bias > 0 else None
-    for _ in range(passes):
-        for k in range(kmax):  # at most the largest neighbour count, vectorised over drones
-            ph = phat[:, k]
-            vn = np.sum(ph * v, axis=-1)
-            hit = valid[:, k] & (vn > 1e-12)
-            if not hit.any():
-                continue
-            nv = v - vn[:, None] * ph
-            if side is not None:
-                nv = nv + (bias * vn)[:, None] * side[:, k]
-            v = np.where(hit[:, None], nv, v)
-            modified |= hit
-    return v, modified
+    act = np.ones(n, dtype=np.bool_) if active is None else np.ascontiguousarray(active, dtype=np.bool_)
+    act = act & np.all(np.isfinite(p), axis=1)
+    modified = np.zeros(n, dtype=np.bool_)
+    if n >= 2:
+        _avoid_kernel(p, out, act, float(r), float(bias), int(passes), modified)
+    return out, modified
 
 
 def algorithm1(v_des_body: np.ndarray, p: np.ndarray, yaw: np.ndarray, r: float) -> np.ndarray:

@@ -13,7 +13,9 @@ an Appendix C alternative). Each tick, for every active drone with a valid estim
 
 Active drones without a valid estimate get a level attitude at hover thrust (what the
 firmware's watchdog would do); idle or inactive drones get zeros. Everything is arrays over
-drones; the only loops are over neighbours (avoidance) and passed segments (at most 8).
+drones. The tick itself runs in the compiled kernel (kernel.control_tick), which does the
+arithmetic of the numpy laws (pathfollow, position, velocity, avoidance, attitude) in one
+pass; the Appendix C selectors stay numpy. tests/control/test_kernel.py checks both agree.
 """
 from __future__ import annotations
 
@@ -22,14 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import alternatives as alt
-from .attitude import accel_to_attitude, wrap_angle
-from .avoidance import avoid
-from .config import G, GAIN_FIELDS, ControlConfig, DroneGains
+from . import kernel
+from .config import GAIN_FIELDS, ControlConfig, DroneGains
 from .estimator import Estimate
-from .pathfollow import dedupe_waypoints, follow, pack_paths
-from .position import clip_velocity, position_loop
+from .pathfollow import dedupe_waypoints, pack_paths
 from .profile import segment_speeds, waypoint_radii
-from .velocity import tilt_as_velocity, velocity_loop
 
 IDLE, HOLD, PATH = 0, 1, 2
 
@@ -73,6 +72,12 @@ class FleetController:
         self._sat_v = np.zeros((n, 3), dtype=bool)
         self._sat_a = np.zeros((n, 3), dtype=bool)
         self._lo, self._hi = alt.box_arrays(obstacles)
+        self._ext_err = np.zeros((n, 3))
+        self._ext_sp = np.zeros((n, 3))
+        self._ext_ect = np.zeros(n)
+        self._out = {k: np.zeros(n) for k in ("roll", "pitch", "yaw_rate", "thrust", "ect")}
+        self._out.update(vcmd=np.zeros((n, 3)), sp=np.zeros((n, 3)), avoiding=np.zeros(n, dtype=bool),
+                         finished=np.zeros(n, dtype=bool))
 
     # ---- targets --------------------------------------------------------------------------
     def set_hold(self, i: int, position: np.ndarray, yaw: float | None = None) -> None:
@@ -125,6 +130,10 @@ class FleetController:
 
     def gains(self, i: int) -> DroneGains:
         return self._gain_rows[i]
+
+    def path_speeds(self, i: int) -> np.ndarray:
+        """Segment speeds (m/s) of drone i's current path (as given, or from the profile)."""
+        return self._speeds[i].copy()
 
     def path_done(self) -> np.ndarray:
         """(n,) bool: not following a path and not still settling onto a path's end."""
@@ -190,73 +199,43 @@ class FleetController:
         """Compute this tick's command for every drone from the fleet estimate."""
         c, g, n = self.cfg, self._g, self.n
         active = np.asarray(active, dtype=bool)
-        x_raw, v, yaw = est.position, est.velocity, est.yaw
+        x_raw = est.position
         fly = active & est.valid & (self.kind != IDLE) & np.all(np.isfinite(x_raw), axis=1)
+        blind = active & (self.kind != IDLE) & ~fly
         x = np.where(fly[:, None], x_raw, 0.0)
+        v = np.ascontiguousarray(est.velocity, dtype=float)
+        yaw = np.ascontiguousarray(est.yaw, dtype=float)
         unset = np.isnan(self.yaw_ref) & fly
         self.yaw_ref[unset] = yaw[unset]
-
-        err = np.zeros((n, 3))
-        v_ff = np.zeros((n, 3))
-        ect = np.zeros(n)
-        sp = x.copy()
-        hold = fly & (self.kind == HOLD)
-        err[hold] = self.hold_pos[hold] - x[hold]
-        sp[hold] = self.hold_pos[hold]
-        ect[hold] = np.linalg.norm(err[hold], axis=1)
-        sel = np.flatnonzero(fly & (self.kind == PATH))
-        if len(sel):
-            xs = x[sel]
-            if c.path_method == "cross_track":
-                idx, e, vf, finished = follow(xs, self._W[sel], self._T[sel], self._S[sel], self.idx[sel],
-                                              self._nseg[sel], c.c_error, c.profile.decel)
-                self.idx[sel] = idx
-                err[sel], v_ff[sel] = e, vf
-                sp[sel] = xs + e
-                ect[sel] = np.linalg.norm(e, axis=1)
-            else:
-                s, ect[sel], finished = self._alternative(sel, xs)
-                err[sel] = s - xs
-                sp[sel] = s
-            done = sel[finished]
-            if len(done):
-                self.kind[done] = HOLD
-                self.hold_pos[done] = self._W[done, self._nwp[done] - 1]
-                self.arriving[done] = True
+        on_path = fly & (self.kind == PATH)
+        ext_err, ext_sp, ext_ect = self._ext_err, self._ext_sp, self._ext_ect
+        alt_done = None
+        if c.path_method == "cross_track":
+            use_path = on_path
+        else:
+            use_path = np.zeros(n, dtype=bool)
+            sel = np.flatnonzero(on_path)
+            if len(sel):
+                s, ext_ect[sel], fin = self._alternative(sel, x[sel])
+                ext_err[sel] = s - x[sel]
+                ext_sp[sel] = s
+                alt_done = sel[fin]
+        out = self._out
+        kernel.control_tick(
+            x, v, yaw, fly, blind, self.kind, self.hold_pos, self._W, self._T, self._S, self._nseg, self.idx,
+            use_path, c.c_error, c.profile.decel, ext_err, ext_sp, ext_ect,
+            g["pos_kp"], g["pos_ki"], g["pos_kd"], g["pos_ilim"], g["vel_kp"], g["vel_ki"], g["vel_ilim"],
+            g["yaw_kp"], g["mass"], self.i_pos, self.i_vel, self._sat_v, self._sat_a, self.yaw_ref, float(dt),
+            c.max_speed, c.max_speed_z, c.avoidance and fly.sum() > 1, c.avoidance_radius, c.avoidance_bias,
+            c.avoidance_passes, c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
+            out["roll"], out["pitch"], out["yaw_rate"], out["thrust"], out["vcmd"], out["sp"], out["ect"],
+            out["avoiding"], out["finished"])
+        done = np.flatnonzero(out["finished"]) if alt_done is None else alt_done
+        if len(done):
+            self.kind[done] = HOLD
+            self.hold_pos[done] = self._W[done, self._nwp[done] - 1]
+            self.arriving[done] = True
         settle = self.arriving & fly & (np.linalg.norm(self.hold_pos - x, axis=1) < c.arrive_radius)
         self.arriving[settle] = False
-
-        # outer loop: position / cross-track PID -> world velocity command
-        freeze_p = self._sat_v | self._sat_a
-        v_cmd, i_pos = position_loop(err, v_ff - v, v_ff, self.i_pos, g, dt, freeze_p)
-        v_cmd, sat_v = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
-        avoiding = np.zeros(n, dtype=bool)
-        if c.avoidance and fly.sum() > 1:
-            f = np.flatnonzero(fly)
-            vf, mod = avoid(x[f], v_cmd[f], c.avoidance_radius, None, c.avoidance_bias, c.avoidance_passes)
-            v_cmd[f] = vf
-            avoiding[f] = mod
-            v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
-
-        # inner loop by mode -> acceleration -> attitude
-        accel, i_vel = velocity_loop(v_cmd, v, self.i_vel, g, dt, self._sat_a)
-        if c.mode == "position":
-            accel[:, :2] = tilt_as_velocity(v_cmd[:, :2], c.tilt_speed_tau)
-            i_vel[:, :2] = 0.0
-        roll, pitch, thrust, tilt_sat, thrust_sat = accel_to_attitude(accel, yaw, g["mass"], c.max_tilt,
-                                                                      c.thrust_max)
-        yaw_err = wrap_angle(np.where(np.isnan(self.yaw_ref), yaw, self.yaw_ref) - yaw)
-        yaw_rate = np.clip(g["yaw_kp"] * yaw_err, -c.max_yaw_rate, c.max_yaw_rate)
-
-        # commit state for flying drones only
-        self.i_pos[fly], self.i_vel[fly] = i_pos[fly], i_vel[fly]
-        self._sat_v[fly] = sat_v[fly]
-        self._sat_a[fly] = np.stack((tilt_sat, tilt_sat, thrust_sat), axis=1)[fly]
-
-        # drones that should fly but cannot see themselves: level at hover thrust
-        blind = active & (self.kind != IDLE) & ~fly
-        off = ~fly
-        roll, pitch, yaw_rate = (np.where(off, 0.0, a) for a in (roll, pitch, yaw_rate))
-        thrust = np.where(fly, thrust, np.where(blind, g["mass"] * G, 0.0))
-        v_cmd[off] = 0.0
-        return Command(roll, pitch, yaw_rate, thrust, v_cmd, sp, ect, avoiding, c.mode)
+        return Command(out["roll"].copy(), out["pitch"].copy(), out["yaw_rate"].copy(), out["thrust"].copy(),
+                       out["vcmd"].copy(), out["sp"].copy(), out["ect"].copy(), out["avoiding"].copy(), c.mode)

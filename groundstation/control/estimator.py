@@ -5,7 +5,8 @@ acceleration Q = filterpy's `Q_discrete_white_noise(2, dt, accel_std^2)`, measur
 position with R = meas_std^2. The three axes and all drones share F, Q and R, so the filters
 are run as one batch: state (n, 3, 2), covariance (n, 2, 2) (identical for the three axes of a
 drone). This is exactly filterpy's `KalmanFilter.predict/update` per drone (tests compare them
-number for number) but one tick for 50 drones costs microseconds instead of ~3 ms.
+number for number) but one tick for 50 drones costs microseconds instead of ~3 ms; the
+per-drone arithmetic runs compiled in kernel.kf_tick.
 
 Missing poses (NaN rows) only predict: the filter coasts through dropouts. A pose further
 from the prediction than `gate_margin + max_accel * age^2 / 2` (age: time since the last
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 
+from . import kernel
 from .config import ControlConfig, EstimatorConfig
 
 log = logging.getLogger(__name__)
@@ -69,6 +71,7 @@ class FleetEstimator:
         self.t: float | None = None
         self._R = cfg.meas_std ** 2
         self._q_cache: dict[float, np.ndarray] = {}
+        self._Q0 = np.zeros((2, 2))
 
     def _Q(self, dt: float) -> np.ndarray:
         key = round(dt, 9)
@@ -80,75 +83,36 @@ class FleetEstimator:
             self._q_cache[key] = q
         return q
 
-    def predict(self, dt: float) -> None:
-        """Advance all filters by dt (s)."""
-        if dt <= 0:
-            return
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        self.x = self.x @ F.T  # x_axis <- F x_axis
-        self.P = F @ self.P @ F.T + self._Q(dt)
-
     def update(self, t: float, positions: np.ndarray, yaws: np.ndarray | None = None) -> Estimate:
         """Predict to time t, fuse the new poses (NaN rows: none), return the estimate."""
-        z = np.asarray(positions, dtype=float).reshape(len(self.names), 3)
-        if self.t is not None:
-            self.predict(t - self.t)
+        z = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(len(self.names), 3))
+        dt = 0.0 if self.t is None else t - self.t
         self.t = t
-        has = np.all(np.isfinite(z), axis=1)
+        n = len(self.names)
+        status = np.zeros(n, dtype=np.int64)
+        jump = np.zeros(n)
+        gate = np.zeros(n)
+        c = self.cfg
+        kernel.kf_tick(self.x, self.P, z, dt, self._Q(dt) if dt > 0 else self._Q0, self._R, self.seen,
+                       self.last_accept, self.reject_count, float(t), c.gate_margin, c.max_accel,
+                       c.reacquire_after, status, jump, gate)
         rejected: list[Rejection] = []
         reacquired: list[str] = []
-        new = has & ~self.seen
-        if new.any():
-            self._reset(new, z)
-        old = has & ~new
-        if old.any():
-            pred = self.x[:, :, 0]
-            jump = np.linalg.norm(z - pred, axis=1)
-            age = t - self.last_accept
-            gate = self.cfg.gate_margin + 0.5 * self.cfg.max_accel * age * age
-            bad = old & (jump > gate)
-            good = old & ~bad
-            if bad.any():
-                self.reject_count[bad] += 1
-                again = bad & (self.reject_count >= self.cfg.reacquire_after)
-                for i in np.flatnonzero(bad & ~again):
-                    rej = Rejection(self.names[i], t, z[i].copy(), pred[i].copy(), float(jump[i]), float(gate[i]))
-                    rejected.append(rej)
-                    log.warning("mocap outlier for %s at t=%.3f: jump %.3f m > %.3f m allowed; pose dropped",
-                                rej.name, t, rej.jump, rej.gate)
-                if again.any():
-                    for i in np.flatnonzero(again):
-                        reacquired.append(self.names[i])
-                        log.warning("estimator for %s restarted on mocap after %d rejected poses",
-                                    self.names[i], self.reject_count[i])
-                    self._reset(again, z)
-            if good.any():
-                self._correct(good, z)
+        if np.any(status >= kernel.ST_REJECT):
+            for i in np.flatnonzero(status == kernel.ST_REJECT):
+                rej = Rejection(self.names[i], t, z[i].copy(), self.x[i, :, 0].copy(), float(jump[i]), float(gate[i]))
+                rejected.append(rej)
+                log.warning("mocap outlier for %s at t=%.3f: jump %.3f m > %.3f m allowed; pose dropped",
+                            rej.name, t, rej.jump, rej.gate)
+            for i in np.flatnonzero(status == kernel.ST_REACQUIRE):
+                reacquired.append(self.names[i])
+                log.warning("estimator for %s restarted on mocap after %d rejected poses", self.names[i],
+                            c.reacquire_after)
         if yaws is not None:
             y = np.asarray(yaws, dtype=float)
-            ok = has & np.isfinite(y) & self.seen
+            ok = np.isfinite(y) & self.seen & np.all(np.isfinite(z), axis=1)
             self.yaw[ok] = y[ok]
         return self.estimate(t, rejected, reacquired)
-
-    def _reset(self, mask: np.ndarray, z: np.ndarray) -> None:
-        self.x[mask, :, 0] = z[mask]
-        self.x[mask, :, 1] = 0.0
-        self.P[mask] = np.diag([self._R, 1.0])
-        self.seen[mask] = True
-        self.last_accept[mask] = self.t
-        self.reject_count[mask] = 0
-
-    def _correct(self, mask: np.ndarray, z: np.ndarray) -> None:
-        P = self.P[mask]  # (m, 2, 2), H = [1, 0]
-        S = P[:, 0, 0] + self._R
-        K = P[:, :, 0] / S[:, None]  # (m, 2)
-        innov = z[mask] - self.x[mask, :, 0]  # (m, 3)
-        self.x[mask] += innov[:, :, None] * K[:, None, :]
-        IKH = np.eye(2)[None] - K[:, :, None] * np.array([1.0, 0.0])[None, None, :]
-        # Joseph form, as filterpy's update: (I-KH) P (I-KH)' + K R K'
-        self.P[mask] = IKH @ P @ IKH.transpose(0, 2, 1) + self._R * K[:, :, None] * K[:, None, :]
-        self.last_accept[mask] = self.t
-        self.reject_count[mask] = 0
 
     def estimate(self, t: float, rejected: list[Rejection] | None = None,
                  reacquired: list[str] | None = None) -> Estimate:
