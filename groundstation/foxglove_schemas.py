@@ -159,16 +159,24 @@ def translate(key: str, payload: bytes, time_offset: float = 0.0) -> list[Out]:
         return []  # malformed message from the bus: nothing to draw
 
 
+def pose_quaternion(quaternion: list[float], yaw: float) -> tuple[float, float, float, float]:
+    """The mocap quaternion (x, y, z, w) when it agrees with the estimated yaw, else a yaw-only rotation.
+
+    A DronePose carries the last mocap quaternion, identity on ticks without a fresh pose;
+    the estimate's yaw is always valid, so it wins when the two disagree by > 0.1 rad."""
+    qx, qy, qz, qw = (float(v) for v in quaternion)
+    q_yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    if abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 1e-3 or abs(math.remainder(q_yaw - yaw, math.tau)) > 0.1:
+        return 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)
+    return qx, qy, qz, qw
+
+
 def _drone_pose(d: dict, payload: bytes, off: float) -> list[Out]:
     """Hot path (every tick, every drone): formatted directly instead of json.dumps."""
     name = d["name"]
     ts = stamp(d["t"] + off)
     x, y, z = _xyz(d["position"])
-    yaw = float(d["yaw"])
-    qx, qy, qz, qw = (float(v) for v in d["quaternion"])
-    q_yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    if abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 1e-3 or abs(math.remainder(q_yaw - yaw, math.tau)) > 0.1:
-        qx, qy, qz, qw = 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)  # no fresh mocap orientation: the estimate's yaw
+    qx, qy, qz, qw = pose_quaternion(d["quaternion"], float(d["yaw"]))
     for v in (x, y, z, qx, qy, qz, qw):
         if not math.isfinite(v):
             return []
