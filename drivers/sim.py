@@ -1,0 +1,120 @@
+"""The simulated drone behind the `drivers.base.Driver` interface.
+
+`SimDriver` converts SI commands to what cflib would send (drivers.units) and hands them to
+the world's command inbox (`sim.world.SimWorld`), so the firmware model decodes exactly
+the real wire values. Radio faults act in the world: packet_loss drops packets, link_loss
+drops everything and `telemetry().connected` turns false (the last telemetry received is
+returned, stale). `make_sim_fleet` builds world, drivers and simulated mocap and registers
+`world.advance` on a `SimClock`, so the fleet loop runs in lockstep with the physics
+(SimClock(realtime=False): as fast as possible; realtime=True: paced to the wall clock).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drivers import units
+from drivers.base import DriverError, Pose, Telemetry
+from sim.config import SimConfig
+from sim.mocap import SimMocap
+from sim.world import SimWorld
+
+_SQRT_B2 = units.THRUST_B * units.THRUST_B
+
+
+def _pwm(thrust_n: float) -> int:
+    """units.thrust_to_pwm + attitude_to_cflib's rounding for one float, in plain math (the
+    numpy version costs ~15 us a call, this sits in the 100 Hz per-drone path)."""
+    f = max(thrust_n, 0.0) * 0.25
+    disc = _SQRT_B2 + 4.0 * units.THRUST_A * max(f - units.THRUST_C, 0.0)
+    pwm = (-units.THRUST_B + math.sqrt(disc)) / (2.0 * units.THRUST_A)
+    p = int(round(min(max(pwm, 0.0), units.PWM_MAX)))
+    return 0 if p < units.PWM_MIN_EFFECTIVE else p
+
+
+class SimDriver:
+    """Driver for drone `index` (named `name`) of a SimWorld."""
+
+    def __init__(self, world: SimWorld, index: int, name: str) -> None:
+        self.world = world
+        self.index = index
+        self.name = name
+        self.connected = False
+        self._last: Telemetry | None = None
+
+    # ---- link ------------------------------------------------------------------------------
+    def connect(self, timeout: float = 5.0) -> None:
+        if not self.world.link_up(self.index):
+            raise DriverError(f"{self.name}: no answer from the drone (simulated link loss)")
+        self.connected = True
+        self._last = self._fresh()
+
+    def disconnect(self) -> None:
+        if self.connected and self.world.onboard_state(self.index) in ("flying", "watchdog_level"):
+            self.world.send_stop_setpoint(self.index)
+        self.connected = False
+
+    def _check(self) -> None:
+        if not self.connected:
+            raise DriverError(f"{self.name}: not connected")
+
+    # ---- commands (SI in, cflib units out) --------------------------------------------------
+    def send_attitude(self, roll: float, pitch: float, yaw_rate: float, thrust: float) -> None:
+        self._check()
+        # == units.attitude_to_cflib(roll, pitch, yaw_rate, thrust), scalar fast path
+        self.world.send_setpoint(self.index, math.degrees(roll), math.degrees(pitch),
+                                 -math.degrees(yaw_rate), _pwm(float(thrust)))
+
+    def send_velocity(self, velocity: np.ndarray, yaw_rate: float) -> None:
+        self._check()
+        v = velocity
+        self.world.send_velocity_world_setpoint(self.index, float(v[0]), float(v[1]), float(v[2]),
+                                                units.yaw_rate_to_cflib_world(yaw_rate))
+
+    def send_position(self, position: np.ndarray, yaw: float) -> None:
+        self._check()
+        p = position
+        self.world.send_position_setpoint(self.index, float(p[0]), float(p[1]), float(p[2]), units.yaw_to_cflib(yaw))
+
+    def send_external_pose(self, pose: Pose) -> None:
+        self._check()
+        p, q = pose.position, pose.quaternion
+        self.world.send_extpose(self.index, float(p[0]), float(p[1]), float(p[2]),
+                                float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+    def notify_setpoint_stop(self) -> None:
+        self._check()
+        self.world.send_notify_setpoint_stop(self.index)
+
+    def stop(self) -> None:
+        self._check()
+        self.world.send_stop_setpoint(self.index)
+
+    # ---- telemetry --------------------------------------------------------------------------
+    def _fresh(self) -> Telemetry:
+        w, i = self.world, self.index
+        return Telemetry(t=w.t, battery_v=w.battery(i), link_quality=float(1.0 - w.packet_loss[i]),
+                         onboard_state=w.onboard_state(i), connected=True)
+
+    def telemetry(self) -> Telemetry:
+        """Fresh values while the link is up; under link loss the last ones, connected=False."""
+        if self.connected and self.world.link_up(self.index):
+            self._last = self._fresh()
+            return self._last
+        last = self._last or Telemetry(t=self.world.t, battery_v=0.0, link_quality=0.0, onboard_state="locked")
+        return Telemetry(t=last.t, battery_v=last.battery_v, link_quality=0.0,
+                         onboard_state=last.onboard_state, connected=False)
+
+
+def make_sim_fleet(names: list[str], starts: np.ndarray, clock, config: SimConfig | None = None,
+                   seed: int | None = None) -> tuple[SimWorld, dict[str, SimDriver], SimMocap]:
+    """One SimWorld for `names` at `starts` (n, 3), a SimDriver per drone and a SimMocap;
+    `world.advance` is registered on `clock` (a groundstation.clock.SimClock)."""
+    config = config or SimConfig()
+    world = SimWorld(list(names), np.asarray(starts, dtype=float), config, seed)
+    drivers = {name: SimDriver(world, i, name) for i, name in enumerate(world.names)}
+    mocap = SimMocap(world, world.names, config, seed)
+    world.advance(clock.now())  # sim time = clock time (drones wait on the floor if it starts late)
+    clock.add_listener(world.advance)
+    return world, drivers, mocap

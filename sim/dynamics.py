@@ -1,0 +1,209 @@
+"""Rigid-body quadrotor dynamics, report section IV-A, eq. 6-9, in quaternion form.
+
+State of one drone, 17 numbers (`X_*` offsets): position xi (3, world, m), velocity (3),
+attitude quaternion q = (x, y, z, w) body->world (4), body rates Omega (3, rad/s), rotor
+speeds w_1..w_4 (4, rad/s). Equations:
+
+    m xi''    = -m g e_z + R e_z T - C (xi' - v_wind)                (eq. 6)
+    I Omega'  = -Omega x I Omega - G + tau                           (eq. 7)
+    T = sum F(w_i),  tau = X-layout moments of the F(w_i)            (eq. 8)
+    G = Omega x (0, 0, I_r sum s_i w_i)                              (eq. 9)
+    q'        = q (x) (Omega, 0) / 2     (replaces the ZYX Euler rates of eq. 10-13)
+    w_i'      = (w_target_i - w_i) / tau_m                           (first-order motors)
+
+The quaternion form is equivalent to eq. 10-13 (R of eq. 10 is `quat_to_rotation`) without
+the gimbal singularity of W^-1 at pitch = +-90 deg. eq. 8 is written for a "+" frame; the
+Crazyflie flies "x": motor i sits at (+-d, +-d) with d = arm per axis, M1 front right
+(CW), M2 back right (CCW), M3 back left (CW), M4 front left (CCW), s_i = -1 for CW rotors.
+F(w) composes Förster's two fits (w = s p + o, F = a p^2 + b p + c), i.e. eq. 8's
+b w^2 with b = F(w) / w^2 (~1.9e-8 N s^2 at hover); below w = o it falls as w^2.
+C = K * sum(w_i) (Förster's rotor-speed-proportional drag), diagonal in the world frame.
+
+`rk4_step` advances one drone in place (numba); `derivatives_np` is the same model in
+plain vectorised numpy for all drones at once (test oracle and benchmark baseline).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .params import (P_ARM, P_DRAG_ON, P_G, P_INV_IXX, P_INV_IYY, P_INV_IZZ, P_INV_M, P_INV_TAU, P_INV_WO,
+                     P_INV_WS, P_IR, P_IXX, P_IYY, P_IZZ, P_KAPPA, P_KDXY, P_KDZ, P_MASS, P_TA, P_TAU, P_TB,
+                     P_TC, P_WO, P_WS)
+
+X_POS, X_VEL, X_Q, X_W, X_ROT, NX = 0, 3, 6, 10, 13, 17
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rotor_force(w, prm):
+    """Thrust (N) of one rotor spinning at w rad/s (Förster 2015 fits composed)."""
+    w0 = prm[P_WO]
+    if w <= w0:
+        r = max(w, 0.0) * prm[P_INV_WO]
+        return prm[P_TC] * r * r
+    p = (w - w0) * prm[P_INV_WS]
+    return (prm[P_TA] * p + prm[P_TB]) * p + prm[P_TC]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rotor_target(pwm, prm):
+    """Steady-state rotor speed (rad/s) for a motor PWM command (0 = motor off)."""
+    if pwm <= 0.0:
+        return 0.0
+    return prm[P_WS] * pwm + prm[P_WO]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def deriv(src, r, out, o, wt, health, wind, i, prm):
+    """out[o] = d src[r] / dt for drone i (eq. 6-9). wt: rotor speed targets (4); health[i]:
+    thrust factors (4); wind[i] (3). Rows of 2-D arrays, no views: keeps the loop allocation-free."""
+    qx, qy, qz, qw = src[r, 6], src[r, 7], src[r, 8], src[r, 9]
+    ox, oy, oz = src[r, 10], src[r, 11], src[r, 12]
+    w1, w2, w3, w4 = src[r, 13], src[r, 14], src[r, 15], src[r, 16]
+    vx, vy, vz = src[r, 3], src[r, 4], src[r, 5]
+    f1 = health[i, 0] * rotor_force(w1, prm)
+    f2 = health[i, 1] * rotor_force(w2, prm)
+    f3 = health[i, 2] * rotor_force(w3, prm)
+    f4 = health[i, 3] * rotor_force(w4, prm)
+    thrust = f1 + f2 + f3 + f4
+    im = prm[P_INV_M]
+    # R e_z, third column of eq. 10's R
+    bx = 2.0 * (qx * qz + qy * qw)
+    by = 2.0 * (qy * qz - qx * qw)
+    bz = 1.0 - 2.0 * (qx * qx + qy * qy)
+    cxy = 0.0
+    cz = 0.0
+    if prm[P_DRAG_ON] != 0.0:
+        wsum = max(w1, 0.0) + max(w2, 0.0) + max(w3, 0.0) + max(w4, 0.0)
+        cxy = prm[P_KDXY] * wsum
+        cz = prm[P_KDZ] * wsum
+    out[o, 0] = vx
+    out[o, 1] = vy
+    out[o, 2] = vz
+    out[o, 3] = (bx * thrust - cxy * (vx - wind[i, 0])) * im
+    out[o, 4] = (by * thrust - cxy * (vy - wind[i, 1])) * im
+    out[o, 5] = (bz * thrust - cz * (vz - wind[i, 2])) * im - prm[P_G]
+    d = prm[P_ARM]
+    tx = d * (-f1 - f2 + f3 + f4)
+    ty = d * (-f1 + f2 + f3 - f4)
+    tz = prm[P_KAPPA] * (f1 - f2 + f3 - f4)
+    hr = prm[P_IR] * (-w1 + w2 - w3 + w4)
+    ixx, iyy, izz = prm[P_IXX], prm[P_IYY], prm[P_IZZ]
+    # I Omega' = -Omega x I Omega - Omega x (0, 0, hr) + tau
+    out[o, 10] = (-(oy * izz * oz - oz * iyy * oy) - oy * hr + tx) * prm[P_INV_IXX]
+    out[o, 11] = (-(oz * ixx * ox - ox * izz * oz) + ox * hr + ty) * prm[P_INV_IYY]
+    out[o, 12] = (-(ox * iyy * oy - oy * ixx * ox) + tz) * prm[P_INV_IZZ]
+    out[o, 6] = 0.5 * (qw * ox + qy * oz - qz * oy)
+    out[o, 7] = 0.5 * (qw * oy + qz * ox - qx * oz)
+    out[o, 8] = 0.5 * (qw * oz + qx * oy - qy * ox)
+    out[o, 9] = -0.5 * (qx * ox + qy * oy + qz * oz)
+    itau = prm[P_INV_TAU]
+    out[o, 13] = (wt[0] - w1) * itau
+    out[o, 14] = (wt[1] - w2) * itau
+    out[o, 15] = (wt[2] - w3) * itau
+    out[o, 16] = (wt[3] - w4) * itau
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_step(x, i, dt, wt, health, wind, prm, work):
+    """Classic fixed-step RK4 of `deriv` for drone i (row of x), in place; work: (5, 17) scratch."""
+    deriv(x, i, work, 0, wt, health, wind, i, prm)
+    for j in range(NX):
+        work[4, j] = x[i, j] + 0.5 * dt * work[0, j]
+    deriv(work, 4, work, 1, wt, health, wind, i, prm)
+    for j in range(NX):
+        work[4, j] = x[i, j] + 0.5 * dt * work[1, j]
+    deriv(work, 4, work, 2, wt, health, wind, i, prm)
+    for j in range(NX):
+        work[4, j] = x[i, j] + dt * work[2, j]
+    deriv(work, 4, work, 3, wt, health, wind, i, prm)
+    h6 = dt / 6.0
+    for j in range(NX):
+        x[i, j] += h6 * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + work[3, j])
+    inq = 1.0 / np.sqrt(x[i, 6] ** 2 + x[i, 7] ** 2 + x[i, 8] ** 2 + x[i, 9] ** 2)
+    for j in range(6, 10):
+        x[i, j] *= inq
+
+
+@njit(cache=True, error_model="numpy")
+def open_loop(s0, wt, health, wind, prm, dt, nsteps):
+    """Integrate one drone with fixed rotor targets (no firmware, no floor); returns (nsteps+1, 17)."""
+    out = np.empty((nsteps + 1, NX))
+    s = np.empty((1, NX))
+    h = np.empty((1, 4))
+    v = np.empty((1, 3))
+    for j in range(NX):
+        s[0, j] = s0[j]
+    for j in range(4):
+        h[0, j] = health[j]
+    for j in range(3):
+        v[0, j] = wind[j]
+    work = np.empty((5, NX))
+    out[0] = s[0]
+    for k in range(nsteps):
+        rk4_step(s, 0, dt, wt, h, v, prm, work)
+        for j in range(NX):
+            out[k + 1, j] = s[0, j]
+    return out
+
+
+def quat_to_rotation(q: np.ndarray) -> np.ndarray:
+    """R (n, 3, 3) of eq. 10 from quaternions (n, 4) in (x, y, z, w) order."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (roll, pitch, yaw) in rad, (n, 3), from (x, y, z, w) quaternions."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], -1)
+
+
+def rotor_force_np(w: np.ndarray, prm: np.ndarray) -> np.ndarray:
+    w0 = prm[P_WO]
+    p = (w - w0) / prm[P_WS]
+    high = (prm[P_TA] * p + prm[P_TB]) * p + prm[P_TC]
+    low = prm[P_TC] * (np.maximum(w, 0.0) / w0) ** 2
+    return np.where(w <= w0, low, high)
+
+
+def derivatives_np(x: np.ndarray, wt: np.ndarray, health: np.ndarray, wind: np.ndarray, prm: np.ndarray) -> np.ndarray:
+    """Vectorised numpy twin of `deriv` for all drones: x (n, 17), wt/health (n, 4), wind (n, 3)."""
+    f = health * rotor_force_np(x[:, 13:17], prm)
+    thrust = f.sum(1)
+    R = quat_to_rotation(x[:, 6:10])
+    wsum = np.maximum(x[:, 13:17], 0.0).sum(1) if prm[P_DRAG_ON] else np.zeros(len(x))
+    c = np.stack([prm[P_KDXY] * wsum, prm[P_KDXY] * wsum, prm[P_KDZ] * wsum], -1)
+    acc = (R[:, :, 2] * thrust[:, None] - c * (x[:, 3:6] - wind)) / prm[P_MASS]
+    acc[:, 2] -= prm[P_G]
+    d = prm[P_ARM]
+    tau = np.stack([d * (-f[:, 0] - f[:, 1] + f[:, 2] + f[:, 3]),
+                    d * (-f[:, 0] + f[:, 1] + f[:, 2] - f[:, 3]),
+                    prm[P_KAPPA] * (f[:, 0] - f[:, 1] + f[:, 2] - f[:, 3])], -1)
+    inertia = np.array([prm[P_IXX], prm[P_IYY], prm[P_IZZ]])
+    om = x[:, 10:13]
+    hr = prm[P_IR] * (x[:, 13:17] * np.array([-1.0, 1.0, -1.0, 1.0])).sum(1)
+    gyro = np.cross(om, np.stack([np.zeros_like(hr), np.zeros_like(hr), hr], -1))
+    domega = (-np.cross(om, inertia * om) - gyro + tau) / inertia
+    qv, qw = x[:, 6:9], x[:, 9:10]
+    dq = np.concatenate([0.5 * (qw * om + np.cross(qv, om)), -0.5 * (qv * om).sum(1, keepdims=True)], 1)
+    dw = (wt - x[:, 13:17]) / prm[P_TAU]
+    return np.concatenate([x[:, 3:6], acc, dq, domega, dw], 1)
+
+
+def rk4_step_np(x: np.ndarray, dt: float, wt, health, wind, prm) -> np.ndarray:
+    """One RK4 step of all drones in numpy (the baseline the benchmark compares against)."""
+    k1 = derivatives_np(x, wt, health, wind, prm)
+    k2 = derivatives_np(x + 0.5 * dt * k1, wt, health, wind, prm)
+    k3 = derivatives_np(x + 0.5 * dt * k2, wt, health, wind, prm)
+    k4 = derivatives_np(x + dt * k3, wt, health, wind, prm)
+    out = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    out[:, 6:10] /= np.linalg.norm(out[:, 6:10], axis=1, keepdims=True)
+    return out

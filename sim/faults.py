@@ -1,0 +1,78 @@
+"""Fault schedule: which injected faults are active at a physics step, as per-drone arrays.
+
+Faults are piecewise constant in time, so `SimWorld.advance` integrates in segments that
+end exactly at fault start/end steps (`next_boundary`) and refreshes the arrays the kernel
+reads (`arrays`) between segments.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import FaultSpec
+
+
+@dataclass(frozen=True)
+class ScheduledFault:
+    spec: FaultSpec
+    index: int  # drone index
+    start: int  # first active physics step
+    end: int  # first inactive step (huge for duration inf)
+
+
+def to_steps(spec: FaultSpec, index: int, rate: int) -> ScheduledFault:
+    start = int(math.ceil(spec.at * rate - 1e-6))
+    end = 2**62 if math.isinf(spec.end) else max(int(math.ceil(spec.end * rate - 1e-6)), start + 1)
+    return ScheduledFault(spec, index, start, end)
+
+
+class FaultSchedule:
+    """All faults of one world; `active(step)` lists those in force at that step."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.faults: list[ScheduledFault] = []
+
+    def add(self, f: ScheduledFault) -> None:
+        self.faults.append(f)
+
+    def has_kind(self, kind: str) -> bool:
+        return any(f.spec.kind == kind for f in self.faults)
+
+    def active(self, step: int) -> list[ScheduledFault]:
+        return [f for f in self.faults if f.start <= step < f.end]
+
+    def next_boundary(self, step: int) -> int:
+        """First fault start or end strictly after `step` (2**62 when none)."""
+        best = 2**62
+        for f in self.faults:
+            for b in (f.start, f.end):
+                if step < b < best:
+                    best = b
+        return best
+
+    def magnitudes(self, kind: str, step: int) -> np.ndarray:
+        """Per-drone magnitude of the active faults of `kind` (max if several; 0 if none)."""
+        out = np.zeros(self.n)
+        for f in self.faults:
+            if f.spec.kind == kind and f.start <= step < f.end:
+                out[f.index] = max(out[f.index], f.spec.magnitude)
+        return out
+
+    def arrays(self, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(health (n, 4) thrust factors, battery drop (n,) V, wind (n, 3) m/s) at `step`."""
+        health = np.ones((self.n, 4))
+        drop = np.zeros(self.n)
+        wind = np.zeros((self.n, 3))
+        for f in self.active(step):
+            s = f.spec
+            if s.kind == "motor_failure":
+                health[f.index, s.motor - 1] *= 1.0 - s.magnitude
+            elif s.kind == "battery_drop":
+                drop[f.index] += s.magnitude
+            elif s.kind == "gust":
+                d = np.asarray(s.direction, dtype=float)
+                wind[f.index] += s.magnitude * d / np.linalg.norm(d)
+        return health, drop, wind

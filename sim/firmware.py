@@ -1,0 +1,267 @@
+"""Onboard firmware model (numba): what a Crazyflie does with the setpoints cflib sends.
+
+Modelled after crazyflie-firmware (controller_pid.c, attitude_pid_controller.c,
+position_controller_pid.c, power_distribution_quadrotor.c, motors.c, commander.c) with its
+default gains (shared/reference/crazyflie.md). Internally SI axes (right-handed, z up,
+positive pitch tilts thrust to +x): the firmware's nose-up pitch convention is a global
+sign flip of the pitch loop and changes nothing else. Angles in the PID loops are in
+degrees, as in the firmware, so the gains apply unchanged.
+
+Per drone and firmware tick (500 Hz): setpoint watchdog, estimator, battery, position /
+velocity controller (100 Hz, every 5th tick), attitude and rate PIDs, power distribution
+with the firmware's thrust-preserving saturation, battery compensation.
+
+Estimator: attitude and body rates are the true ones (a good IMU). Position and velocity
+come from an onboard filter: velocity dead-reckons on the true acceleration plus a small
+per-drone accelerometer bias, and each external pose (extpose) pulls position and velocity
+towards the measurement (fixed-gain alpha-beta filter, alpha 0.3, beta 0.05). A drone that
+has never received extpose is fed the truth plus mocap noise at the mocap rate instead,
+so onboard setpoints work without a mocap loop; once extpose has been received this stops,
+and when extpose stops arriving the estimate drifts as on the real drone.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from .dynamics import rotor_force
+from .params import P_CAP_AS, P_G, P_I_IDLE, P_I_PER_G, P_RINT
+
+# firmware float state columns (fw[i, F_*])
+(F_ROLL_I, F_PITCH_I, F_YAW_I, F_YAW_PREV, F_RR_I, F_RR_PREV, F_PR_I, F_PR_PREV, F_YR_I,
+ F_YR_PREV, F_PX_I, F_PY_I, F_PZ_I, F_VX_I, F_VY_I, F_VZ_I, F_YAW_D, F_EP, _1, _2, F_EV, _3, _4,
+ F_VPREV, _5, _6, F_BIAS, _7, _8, F_ROLL_D, F_PITCH_D, F_THR_D, F_SOC, F_VBAT, F_CURRENT,
+ F_M, _9, _10, _11, F_NOTIFY_REMAIN, F_EXT, _12, _13) = range(43)
+NF = 43
+# firmware int state columns (fwi[i, I_*])
+(I_STATE, I_MODE, I_LOCKED, I_CUTLOCK, I_LEVEL_SENT, I_EXT_FED, I_EXT_NEW, I_CRASHED,
+ I_NOTIFIED, I_SP_STEP, I_NOTIFY_STEP, I_POS_FORCE, I_LOCK_WARNED) = range(13)
+NI = 13
+# onboard states (Telemetry.onboard_state strings in STATE_NAMES order)
+S_LOCKED, S_READY, S_FLYING, S_LEVEL, S_CUT, S_CRASHED = range(6)
+STATE_NAMES = ("locked", "ready", "flying", "watchdog_level", "watchdog_cut", "crashed")
+# setpoint modes; sp[i] holds (roll deg, pitch deg, yaw rate deg/s CCW, thrust PWM) for ATT,
+# (vx, vy, vz, yaw rate) for VEL, (body vx, body vy, yaw rate, z) for HOVER, (x, y, z, yaw deg) for POS
+M_NONE, M_ATT, M_VEL, M_HOVER, M_POS, M_STOP = range(6)
+# kernel event codes
+E_CRASH_FLOOR, E_CRASH_DRONE, E_WD_LEVEL, E_WD_CUT, E_NOTIFY_STOP = 1, 2, 3, 4, 5
+
+FW_RATE = 500  # attitude and rate loops, Hz (firmware ATTITUDE_RATE)
+POS_DIV = 5  # position loop at 100 Hz (POSITION_RATE)
+WD_LEVEL_S = 0.5  # COMMANDER_WDT_TIMEOUT_STABILIZE
+WD_CUT_S = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN
+THRUST_BASE, THRUST_MIN, THRUST_SCALE = 36000.0, 20000.0, 1000.0
+RP_LIMIT = 20.0  # deg, velocity controller roll/pitch limit
+VEL_MAX, ZVEL_MAX = 1.0, 1.0  # m/s
+EST_ALPHA, EST_KV = 0.3, 5.0  # alpha-beta filter, beta = EST_KV * 0.01 s = 0.05
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _clamp(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pid(fw, i, ci, cp, err, kp, ki, kd, ilim, olim, dt):
+    """crazyflie-firmware pid.c: kp e + ki integ(e) + kd de/dt, integral and output limits."""
+    out = kp * err
+    if cp >= 0:
+        out += kd * (err - fw[i, cp]) / dt
+        fw[i, cp] = err
+    integ = _clamp(fw[i, ci] + err * dt, -ilim, ilim)
+    fw[i, ci] = integ
+    out += ki * integ
+    if olim > 0.0:
+        out = _clamp(out, -olim, olim)
+    return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wrap180(a):
+    while a > 180.0:
+        a -= 360.0
+    while a < -180.0:
+        a += 360.0
+    return a
+
+
+@njit(cache=True, error_model="numpy")
+def reset_pids(fw, i, yaw_deg):
+    for c in range(F_ROLL_I, F_VZ_I + 1):
+        fw[i, c] = 0.0
+    fw[i, F_YAW_D] = yaw_deg
+    fw[i, F_ROLL_D] = 0.0
+    fw[i, F_PITCH_D] = 0.0
+    fw[i, F_THR_D] = 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def ocv(soc):
+    """Open-circuit voltage of a 1S LiPo vs state of charge (generic discharge curve)."""
+    s = _clamp(soc, 0.0, 1.0) * 10.0
+    j = min(int(s), 9)
+    v0 = (3.0, 3.5, 3.62, 3.68, 3.73, 3.77, 3.82, 3.87, 3.94, 4.05, 4.2)
+    return v0[j] + (v0[j + 1] - v0[j]) * (s - j)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def compensate(pwm, vbat):
+    """motors.c battery compensation: the PWM the motor really gets, capped once the
+    battery cannot supply the voltage the command needs (-0.0006239 g^2 + 0.088 g volts)."""
+    g = pwm / 65536.0 * 60.0
+    need = -0.0006239 * g * g + 0.088 * g
+    if need <= vbat:
+        return pwm
+    disc = 0.088 * 0.088 - 4.0 * 0.0006239 * max(vbat, 0.0)
+    g_max = (0.088 - math.sqrt(max(disc, 0.0))) / (2.0 * 0.0006239)
+    return g_max / 60.0 * 65536.0
+
+
+@njit(cache=True, error_model="numpy")
+def battery_update(fw, i, s, prm, health, drop, dt):
+    """Drain the battery with the current the motors draw (Bitcraze thrust/current table)."""
+    thrust = 0.0
+    for j in range(4):
+        thrust += health[j] * rotor_force(s[13 + j], prm)
+    current = prm[P_I_IDLE] + prm[P_I_PER_G] * thrust / prm[P_G] * 1000.0
+    fw[i, F_SOC] = max(fw[i, F_SOC] - current * dt / prm[P_CAP_AS], 0.0)
+    fw[i, F_CURRENT] = current
+    fw[i, F_VBAT] = max(ocv(fw[i, F_SOC]) - current * prm[P_RINT] - drop, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def estimator_update(fw, fwi, i, s, dt):
+    """Onboard position/velocity estimate: IMU dead-reckoning plus extpose correction."""
+    for a in range(3):
+        dv = s[3 + a] - fw[i, F_VPREV + a]
+        fw[i, F_VPREV + a] = s[3 + a]
+        v_old = fw[i, F_EV + a]
+        fw[i, F_EV + a] = v_old + dv + fw[i, F_BIAS + a] * dt
+        fw[i, F_EP + a] += 0.5 * (v_old + fw[i, F_EV + a]) * dt
+    if fwi[i, I_EXT_NEW] != 0:
+        fwi[i, I_EXT_NEW] = 0
+        for a in range(3):
+            e = fw[i, F_EXT + a] - fw[i, F_EP + a]
+            fw[i, F_EP + a] += EST_ALPHA * e
+            fw[i, F_EV + a] += EST_KV * e
+
+
+@njit(cache=True, error_model="numpy")
+def position_controller(fw, fwi, i, sp, yaw_deg, dt):
+    """position_controller_pid.c: position PID -> body velocity setpoint -> velocity PID ->
+    roll, pitch (deg, SI signs) and thrust (PWM); written to F_ROLL_D, F_PITCH_D, F_THR_D."""
+    mode = fwi[i, I_MODE]
+    cy = math.cos(math.radians(yaw_deg))
+    sy = math.sin(math.radians(yaw_deg))
+    ex, ey, ez = fw[i, F_EP], fw[i, F_EP + 1], fw[i, F_EP + 2]
+    if mode == M_POS:
+        bx = (sp[i, 0] - ex) * cy + (sp[i, 1] - ey) * sy
+        by = -(sp[i, 0] - ex) * sy + (sp[i, 1] - ey) * cy
+        vbx = _pid(fw, i, F_PX_I, -1, bx, 2.0, 0.0, 0.0, 5000.0, VEL_MAX * 1.1, dt)
+        vby = _pid(fw, i, F_PY_I, -1, by, 2.0, 0.0, 0.0, 5000.0, VEL_MAX * 1.1, dt)
+        vz = _pid(fw, i, F_PZ_I, -1, sp[i, 2] - ez, 2.0, 0.5, 0.0, 5000.0, ZVEL_MAX * 1.1, dt)
+    elif mode == M_VEL:
+        vbx = sp[i, 0] * cy + sp[i, 1] * sy
+        vby = -sp[i, 0] * sy + sp[i, 1] * cy
+        vz = sp[i, 2]
+    else:  # hover: body-frame velocity, absolute z
+        vbx = sp[i, 0]
+        vby = sp[i, 1]
+        vz = _pid(fw, i, F_PZ_I, -1, sp[i, 3] - ez, 2.0, 0.5, 0.0, 5000.0, ZVEL_MAX * 1.1, dt)
+    evx, evy = fw[i, F_EV], fw[i, F_EV + 1]
+    sbx = evx * cy + evy * sy
+    sby = -evx * sy + evy * cy
+    pitch = _pid(fw, i, F_VX_I, -1, vbx - sbx, 25.0, 1.0, 0.0, 5000.0, RP_LIMIT * 1.1, dt)
+    roll = -_pid(fw, i, F_VY_I, -1, vby - sby, 25.0, 1.0, 0.0, 5000.0, RP_LIMIT * 1.1, dt)
+    fw[i, F_PITCH_D] = _clamp(pitch, -RP_LIMIT, RP_LIMIT)
+    fw[i, F_ROLL_D] = _clamp(roll, -RP_LIMIT, RP_LIMIT)
+    traw = _pid(fw, i, F_VZ_I, -1, vz - fw[i, F_EV + 2], 25.0, 15.0, 0.0, 5000.0, 65535.0 / 2.0 / THRUST_SCALE, dt)
+    fw[i, F_THR_D] = _clamp(max(traw * THRUST_SCALE + THRUST_BASE, THRUST_MIN), 0.0, 65535.0)
+
+
+@njit(cache=True, error_model="numpy")
+def attitude_rate_control(fw, i, s, roll_d, pitch_d, yaw_mode_abs, yaw_val, thrust, vbat, dt):
+    """controller_pid.c attitude (6/3/0) and rate (250/500/2.5) loops, then
+    power_distribution_quadrotor.c and motors.c compensation; motor PWMs into F_M..F_M+3."""
+    qx, qy, qz, qw = s[6], s[7], s[8], s[9]
+    roll = math.degrees(math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)))
+    pitch = math.degrees(math.asin(_clamp(2.0 * (qw * qy - qz * qx), -1.0, 1.0)))
+    yaw = math.degrees(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    if yaw_mode_abs:
+        fw[i, F_YAW_D] = _wrap180(yaw_val)
+    else:
+        fw[i, F_YAW_D] = _wrap180(fw[i, F_YAW_D] + yaw_val * dt)
+    rr_d = _pid(fw, i, F_ROLL_I, -1, roll_d - roll, 6.0, 3.0, 0.0, 20.0, 0.0, dt)
+    pr_d = _pid(fw, i, F_PITCH_I, -1, pitch_d - pitch, 6.0, 3.0, 0.0, 20.0, 0.0, dt)
+    yr_d = _pid(fw, i, F_YAW_I, F_YAW_PREV, _wrap180(fw[i, F_YAW_D] - yaw), 6.0, 1.0, 0.35, 360.0, 0.0, dt)
+    p, q, r = math.degrees(s[10]), math.degrees(s[11]), math.degrees(s[12])
+    ur = _clamp(_pid(fw, i, F_RR_I, F_RR_PREV, rr_d - p, 250.0, 500.0, 2.5, 33.3, 0.0, dt), -32767.0, 32767.0)
+    up = _clamp(_pid(fw, i, F_PR_I, F_PR_PREV, pr_d - q, 250.0, 500.0, 2.5, 33.3, 0.0, dt), -32767.0, 32767.0)
+    uy = _clamp(_pid(fw, i, F_YR_I, F_YR_PREV, yr_d - r, 120.0, 16.7, 0.0, 166.7, 0.0, dt), -32767.0, 32767.0)
+    m1 = thrust - 0.5 * ur - 0.5 * up + uy
+    m2 = thrust - 0.5 * ur + 0.5 * up - uy
+    m3 = thrust + 0.5 * ur + 0.5 * up + uy
+    m4 = thrust + 0.5 * ur - 0.5 * up - uy
+    top = max(max(m1, m2), max(m3, m4))
+    excess = top - 65535.0 if top > 65535.0 else 0.0
+    fw[i, F_M] = compensate(_clamp(m1 - excess, 0.0, 65535.0), vbat)
+    fw[i, F_M + 1] = compensate(_clamp(m2 - excess, 0.0, 65535.0), vbat)
+    fw[i, F_M + 2] = compensate(_clamp(m3 - excess, 0.0, 65535.0), vbat)
+    fw[i, F_M + 3] = compensate(_clamp(m4 - excess, 0.0, 65535.0), vbat)
+    return yaw
+
+
+# commander_receive results
+R_OK, R_UNLOCKED, R_REFUSED, R_IGNORED = 0, 1, 2, 3
+
+
+@njit(cache=True, error_model="numpy")
+def commander_receive(fw, fwi, sp, i, mode, a, b, c, d, k):
+    """Decode one streamed setpoint packet of drone i arriving at step k (crtp_commander_rpyt.c,
+    crtp_commander_generic.c, commander.c). ATT: a, b, c, d = roll, pitch (deg, cflib signs),
+    yaw rate (deg/s, cflib: CW positive), thrust (uint16); VEL: vx, vy, vz, yaw rate (deg/s,
+    decoder negates); HOVER: vx, vy, yaw rate (negated), z; POS: x, y, z, yaw (deg CCW).
+    Returns R_* (R_UNLOCKED when this packet released the thrust lock)."""
+    if fwi[i, I_CRASHED] != 0:
+        return R_IGNORED
+    result = R_OK
+    if mode == M_ATT:
+        thrust = min(max(int(d), 0), 65535)
+        if thrust == 0 and fwi[i, I_LOCKED] != 0:
+            fwi[i, I_LOCKED] = 0
+            fwi[i, I_CUTLOCK] = 0
+            fwi[i, I_LOCK_WARNED] = 0
+            if fwi[i, I_STATE] == S_LOCKED or fwi[i, I_STATE] == S_CUT:
+                fwi[i, I_STATE] = S_READY
+            result = R_UNLOCKED
+        if fwi[i, I_LOCKED] != 0:
+            if thrust > 0 and fwi[i, I_LOCK_WARNED] == 0:
+                fwi[i, I_LOCK_WARNED] = 1
+                result = R_REFUSED
+            thrust = 0
+        sp[i, 0] = a
+        sp[i, 1] = b
+        sp[i, 2] = -c
+        sp[i, 3] = 0.0 if thrust < 1000 else float(min(thrust, 60000))
+    else:
+        if fwi[i, I_CUTLOCK] != 0:
+            return R_IGNORED
+        if fwi[i, I_MODE] != M_VEL and fwi[i, I_MODE] != M_HOVER and fwi[i, I_MODE] != M_POS:
+            fwi[i, I_POS_FORCE] = 1
+        sp[i, 0] = a
+        sp[i, 1] = b
+        if mode == M_VEL:
+            sp[i, 2] = c
+            sp[i, 3] = -d
+        elif mode == M_HOVER:
+            sp[i, 2] = -c
+            sp[i, 3] = d
+        else:
+            sp[i, 2] = c
+            sp[i, 3] = d
+    fwi[i, I_MODE] = mode
+    fwi[i, I_SP_STEP] = k
+    fwi[i, I_LEVEL_SENT] = 0
+    fwi[i, I_NOTIFIED] = 0
+    return result

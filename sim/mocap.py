@@ -1,0 +1,124 @@
+"""Simulated motion capture: a `drivers.base.PoseSource` fed by the world's true poses.
+
+The world records the true pose of every drone at the mocap rate (sim/kernel.py ring
+buffer). `latest()` turns the frames that have "arrived" (frame time + latency <= now)
+into measurements: Gaussian position noise (config.mocap_noise, m std; a matching small
+attitude noise), frames lost with probability config.mocap_dropout per body and frame,
+plus the `mocap_dropout` fault's fraction. Timestamps are the frame's sim time. A body
+unseen for more than `DROPOUT_EVENT_S` raises a "mocap_dropout" world event, and
+"mocap_recovered" when it comes back.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.base import Pose
+
+from . import kernel
+from .config import SimConfig
+from .world import SimWorld
+
+DROPOUT_EVENT_S = 0.1
+
+
+def _pose(t: float, position: np.ndarray, quaternion: np.ndarray) -> Pose:
+    """Pose(t, position, quaternion) without the frozen-dataclass __init__ (~5x cheaper;
+    Pose has no __post_init__ or slots), since every body gets a new one each mocap frame."""
+    p = object.__new__(Pose)
+    p.__dict__.update(t=t, position=position, quaternion=quaternion)
+    return p
+
+
+class SimMocap:
+    """PoseSource over `world` for the bodies `names` (default: every drone, same names)."""
+
+    def __init__(self, world: SimWorld, names: list[str] | None = None, config: SimConfig | None = None,
+                 seed: int | None = None) -> None:
+        self.world = world
+        self.config = config or world.config
+        self.names = list(names) if names is not None else list(world.names)
+        self._idx = np.array([world.index(nm) for nm in self.names], dtype=np.int64)
+        self._identity = bool(np.array_equal(self._idx, np.arange(world.n)))
+        m = len(self.names)
+        base = self.config.seed if seed is None else seed
+        self._rng = np.random.default_rng(np.random.SeedSequence([int(base), 0x6D6F636170]))
+        self._next = 0  # next world frame counter to process
+        self.t = np.full(m, -np.inf)  # time of the last delivered frame per body
+        self.pos = np.zeros((m, 3))
+        self.quat = np.tile([0.0, 0.0, 0.0, 1.0], (m, 1))
+        self.seen = np.zeros(m, dtype=bool)
+        self._reported = np.zeros(m, dtype=bool)
+        self._poses: dict[str, Pose] = {}
+        self.closed = False
+
+    def _process(self) -> None:
+        w = self.world
+        total = int(w.counters[kernel.C_RING])
+        nring = len(w.ring)
+        self._next = max(self._next, total - nring + 1)
+        now = w.t + 1e-9
+        lat = self.config.mocap_latency
+        sigma = self.config.mocap_noise
+        m = len(self.names)
+        changed = False
+        while self._next < total:
+            slot = self._next % nring
+            step = int(w.ring_step[slot])
+            tf = step * w.dt
+            if tf + lat > now:
+                break
+            self._next += 1
+            frame = w.ring[slot] if self._identity else w.ring[slot, self._idx]
+            noise = self._rng.standard_normal((m, 6))
+            noise *= sigma
+            q = frame[:, 3:7].copy()
+            q[:, 0:3] += 0.5 * noise[:, 3:6]
+            q /= np.sqrt((q * q).sum(1, keepdims=True))
+            pos = frame[:, 0:3] + noise[:, 0:3]
+            p_drop = self.config.mocap_dropout
+            if p_drop > 0 or w.faults.has_kind("mocap_dropout"):
+                p = np.maximum(p_drop, w.mocap_dropout_at(step)[self._idx])
+                keep = self._rng.random(m) >= p
+                self.pos[keep] = pos[keep]
+                self.quat[keep] = q[keep]
+                self.t[keep] = tf
+                self.seen |= keep
+                self._dropout_events(tf, keep)
+            else:
+                self.pos, self.quat = pos, q
+                self.t[:] = tf
+                self.seen[:] = True
+                if self._reported.any():
+                    self._dropout_events(tf, np.ones(m, dtype=bool))
+            changed = True
+        if changed:
+            pos, quat = self.pos.copy(), self.quat.copy()  # rows handed out as Pose arrays
+            seen, ts = self.seen.tolist(), self.t.tolist()
+            for j, name in enumerate(self.names):
+                if seen[j]:
+                    self._poses[name] = _pose(ts[j], pos[j], quat[j])
+
+    def _dropout_events(self, tf: float, keep: np.ndarray) -> None:
+        back = keep & self._reported
+        gone = ~keep & ~self._reported & self.seen & (tf - self.t >= DROPOUT_EVENT_S - 1e-9)
+        for j in np.flatnonzero(back):
+            self.world.emit(self.names[j], "mocap_recovered", "motion capture sees the body again", tf)
+        for j in np.flatnonzero(gone):
+            self.world.emit(self.names[j], "mocap_dropout",
+                            f"no motion capture frame for {DROPOUT_EVENT_S:g} s", tf)
+        self._reported = (self._reported & ~keep) | gone
+
+    def latest(self) -> dict[str, Pose]:
+        """Most recent measured pose of each body seen so far (bodies never seen are absent)."""
+        if not self.closed:
+            self._process()
+        return dict(self._poses)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(t (m,), positions (m, 3), quaternions (m, 4), seen (m,)) in `names` order, no Pose objects."""
+        if not self.closed:
+            self._process()
+        return self.t.copy(), self.pos.copy(), self.quat.copy(), self.seen.copy()
+
+    def close(self) -> None:
+        self.closed = True

@@ -1,0 +1,337 @@
+"""SimWorld: all simulated Crazyflies in one state array, advanced in lockstep with a SimClock.
+
+The command inbox takes exactly what cflib would put on the wire (degrees, deg/s, uint16
+thrust; see drivers/units.py) and decodes it as the firmware does. Packets sent between two
+`advance` calls arrive at the current sim time. Radio faults (packet_loss, link_loss) drop
+packets here, so every client of the world (SimDriver, the CRTP bridge) sees them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.errors import UserError
+
+from . import kernel
+from .config import FaultSpec, SimConfig
+from .dynamics import NX, quat_to_euler
+from .faults import FaultSchedule, to_steps
+from .firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_WD_CUT, E_WD_LEVEL, E_NOTIFY_STOP, F_BIAS, F_EP, F_EXT,
+                       F_M, F_NOTIFY_REMAIN, F_SOC, F_VBAT, I_CRASHED, I_EXT_FED, I_EXT_NEW, I_LOCK_WARNED,
+                       I_LOCKED, I_MODE, I_NOTIFIED, I_NOTIFY_STEP, I_STATE, M_ATT, M_HOVER, M_NONE, M_POS,
+                       M_STOP, M_VEL, NF, NI, R_REFUSED, R_UNLOCKED, S_CUT, S_LOCKED, STATE_NAMES,
+                       commander_receive, ocv)
+from .params import QuadParams
+
+_KERNEL_EVENTS = {E_CRASH_FLOOR: "crash", E_CRASH_DRONE: "crash", E_WD_LEVEL: "watchdog_level",
+                  E_WD_CUT: "watchdog_cut", E_NOTIFY_STOP: "setpoint_stop"}
+
+
+@dataclass(frozen=True)
+class SimEvent:
+    """Something the simulator noticed: t (sim s), drone name, kind, human text."""
+
+    t: float
+    drone: str
+    kind: str
+    text: str
+
+
+def params_from_config(config: SimConfig) -> QuadParams:
+    return QuadParams(extra_mass=config.extra_mass, drag=config.drag,
+                      battery_capacity_mah=config.battery_capacity_mah, crash_speed=config.crash_speed)
+
+
+class SimWorld:
+    """n Crazyflies: physics (eq. 6-13, RK4) + firmware model, advanced by `advance(t)`."""
+
+    def __init__(self, names: list[str], starts: np.ndarray, config: SimConfig | None = None,
+                 seed: int | None = None, params: QuadParams | None = None) -> None:
+        config = config or SimConfig()
+        config.validate()
+        self.names = list(names)
+        n = len(self.names)
+        if n == 0 or len(set(self.names)) != n:
+            raise UserError("sim: drone names must be non-empty and unique")
+        starts = np.asarray(starts, dtype=float).reshape(n, 3) if n else np.zeros((0, 3))
+        if not np.all(np.isfinite(starts)) or np.any(starts[:, 2] < 0):
+            raise UserError("sim: start positions must be finite and not below the floor (z >= 0)")
+        self.params = params or params_from_config(config)
+        self.params.validate()
+        if n > 1:
+            d = np.linalg.norm(starts[:, None] - starts[None], axis=-1) + np.eye(n) * 1e9
+            if d.min() < self.params.collision_distance:
+                raise UserError(f"sim: two drones start closer than {self.params.collision_distance} m")
+        self.config = config
+        self.n = n
+        self._index = {name: i for i, name in enumerate(self.names)}
+        self.rate = int(config.physics_rate)
+        self.dt = 1.0 / self.rate
+        self.k = 0
+        ss = np.random.SeedSequence(config.seed if seed is None else seed)
+        rng_bias, self._rng_noise, self._rng_link = (np.random.default_rng(s) for s in ss.spawn(3))
+        self.prm = self.params.as_array()
+        self.x = np.zeros((n, NX))
+        self.x[:, 0:3] = starts
+        self.x[:, 9] = 1.0
+        self.fw = np.zeros((n, NF))
+        self.fwi = np.zeros((n, NI), dtype=np.int64)
+        self.sp = np.zeros((n, 4))
+        self.fw[:, F_EP:F_EP + 3] = starts
+        self.fw[:, F_BIAS:F_BIAS + 3] = rng_bias.normal(0.0, self.params.accel_bias_std, (n, 3))
+        self.fw[:, F_SOC] = config.battery_soc
+        self.fw[:, F_VBAT] = ocv(config.battery_soc) - self.params.current_idle * self.params.battery_r_internal
+        self.fwi[:, I_STATE] = S_LOCKED
+        self.fwi[:, I_LOCKED] = 1
+        self.fwi[:, I_MODE] = M_NONE
+        nring = max(256, int(math.ceil((config.mocap_latency + 1.0) * config.mocap_rate)) + 16)
+        self.ring = np.zeros((nring, n, 7))
+        self.ring_step = np.full(nring, -1, dtype=np.int64)
+        self.counters = np.zeros(3, dtype=np.int64)
+        self._ev = np.zeros((64 + 16 * n, 4), dtype=np.int64)
+        self._no_noise = np.zeros((0, n, 3))
+        self._record_frame()
+        self.faults = FaultSchedule(n)
+        self._active: set[int] = set()
+        self._faults_until = 0
+        self._events: list[SimEvent] = []
+        self.link_down = np.zeros(n, dtype=bool)
+        self.packet_loss = np.zeros(n)
+        self.motor_fault = np.zeros(n, dtype=bool)
+        self._health, self._drop, self._wind = self.faults.arrays(0)
+        for f in config.faults:
+            self.inject(f)
+
+    # ---- time ----------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def index(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise UserError(f"sim: no drone named {name!r} (have: {', '.join(self.names)})") from None
+
+    def advance(self, t: float) -> None:
+        """Integrate physics and firmware up to sim time t (SimClock listener)."""
+        target = int(math.floor(t * self.rate + 1e-6))
+        while self.k < target:
+            if self.k >= self._faults_until:
+                self._refresh_faults(self.k)
+            end = min(target, self._faults_until)
+            nf = kernel.frames_between(self.k, end, self.rate, self.config.mocap_rate)
+            if nf and not self.fwi[:, I_EXT_FED].all():
+                noise = self._rng_noise.normal(0.0, self.config.mocap_noise, (nf, self.n, 3))
+            else:
+                noise = self._no_noise
+            self.counters[kernel.C_EV] = 0
+            self.counters[kernel.C_NOISE] = 0
+            kernel.run(self.x, self.fw, self.fwi, self.sp, self.prm, self._health, self._drop, self._wind,
+                       self.k, end - self.k, self.rate, float(self.config.mocap_rate),
+                       self.ring, self.ring_step, self.counters, noise, self._ev)
+            self.k = end
+            if self.counters[kernel.C_EV]:
+                self._collect_kernel_events()
+        if self.k >= self._faults_until:
+            self._refresh_faults(self.k)
+
+    def _record_frame(self) -> None:
+        idx = self.counters[kernel.C_RING] % len(self.ring)
+        self.ring_step[idx] = self.k
+        self.ring[idx, :, 0:3] = self.x[:, 0:3]
+        self.ring[idx, :, 3:7] = self.x[:, 6:10]
+        self.counters[kernel.C_RING] += 1
+
+    def _collect_kernel_events(self) -> None:
+        for c in range(min(int(self.counters[kernel.C_EV]), len(self._ev))):
+            k, i, code, arg = (int(v) for v in self._ev[c])
+            if code == E_CRASH_FLOOR:
+                text = f"hit the floor at {arg / 1000:.2f} m/s: crashed, motors off"
+            elif code == E_CRASH_DRONE:
+                text = f"collided with {self.names[arg]}: crashed, motors off"
+            elif code == E_WD_LEVEL:
+                text = "no setpoint for 0.5 s: levelling out"
+            elif code == E_WD_CUT:
+                text = "no setpoint for 2 s: motors cut, thrust locked"
+            else:
+                text = "setpoint stream stopped (notify_setpoint_stop): motors off, thrust locked"
+            self._events.append(SimEvent(k * self.dt, self.names[i], _KERNEL_EVENTS[code], text))
+
+    # ---- faults --------------------------------------------------------------------------
+    def inject(self, fault: FaultSpec) -> None:
+        """Add a fault (from config or at run time); a start in the past means now."""
+        fault.validate()
+        i = self.index(fault.drone)
+        if fault.at < self.t:
+            fault = replace(fault, at=self.t, duration=fault.duration)
+        self.faults.add(to_steps(fault, i, self.rate))
+        self._refresh_faults(self.k)
+
+    def _refresh_faults(self, step: int) -> None:
+        active = {id(f): f for f in self.faults.active(step)}
+        for f in self.faults.faults:
+            key = id(f)
+            if key in active and key not in self._active:
+                s = f.spec
+                dur = "" if math.isinf(s.duration) else f" for {s.duration:g} s"
+                self._events.append(SimEvent(f.start * self.dt, s.drone, "fault_injected",
+                                             f"{s.kind} (magnitude {s.magnitude:g}){dur}"))
+            elif key in self._active and key not in active:
+                self._events.append(SimEvent(f.end * self.dt, f.spec.drone, "fault_cleared", f"{f.spec.kind} over"))
+        self._active = set(active)
+        self._faults_until = self.faults.next_boundary(step)
+        self._health, self._drop, self._wind = self.faults.arrays(step)
+        self.link_down = np.zeros(self.n, dtype=bool)
+        for f in active.values():
+            if f.spec.kind == "link_loss":
+                self.link_down[f.index] = True
+        self.packet_loss = self.faults.magnitudes("packet_loss", step)
+        self.motor_fault = (self._health < 1.0).any(axis=1)
+
+    def mocap_dropout_at(self, step: int) -> np.ndarray:
+        """Per-drone fraction of mocap frames lost at `step` (the mocap_dropout fault)."""
+        return self.faults.magnitudes("mocap_dropout", step)
+
+    def emit(self, drone: str, kind: str, text: str, t: float | None = None) -> None:
+        self._events.append(SimEvent(self.t if t is None else t, drone, kind, text))
+
+    def drain_events(self) -> list[SimEvent]:
+        out, self._events = self._events, []
+        return out
+
+    # ---- radio inbox (cflib units) -------------------------------------------------------
+    def link_up(self, i: int) -> bool:
+        return not self.link_down[i]
+
+    def _deliver(self, i: int) -> bool:
+        if self.link_down[i]:
+            return False
+        p = self.packet_loss[i]
+        return not (p > 0.0 and self._rng_link.random() < p)
+
+    def _receive(self, i: int, mode: int, a: float, b: float, c: float, d: float) -> bool:
+        if not self._deliver(i):
+            return False
+        r = commander_receive(self.fw, self.fwi, self.sp, i, mode, float(a), float(b), float(c), float(d), self.k)
+        if r == R_UNLOCKED:
+            self.emit(self.names[i], "thrust_unlocked", "zero-thrust setpoint received: thrust unlocked")
+        elif r == R_REFUSED:
+            self.emit(self.names[i], "thrust_refused", "thrust is locked: send one zero-thrust setpoint first")
+        return True
+
+    def send_setpoint(self, i: int, roll_deg: float, pitch_deg: float, yawrate_deg: float, thrust: int) -> bool:
+        """cflib commander.send_setpoint: legacy RPYT (roll, pitch deg; yaw rate deg/s, CW positive;
+        thrust uint16). Thrust stays locked until one zero-thrust packet; < 1000 counts as 0, cap 60000."""
+        return self._receive(i, M_ATT, roll_deg, pitch_deg, yawrate_deg, thrust)
+
+    def send_velocity_world_setpoint(self, i: int, vx: float, vy: float, vz: float, yawrate_deg: float) -> bool:
+        """Generic commander velocity-world packet (m/s, deg/s); the firmware decoder negates the yaw rate."""
+        return self._receive(i, M_VEL, vx, vy, vz, yawrate_deg)
+
+    def send_hover_setpoint(self, i: int, vx: float, vy: float, yawrate_deg: float, z: float) -> bool:
+        """Generic commander hover packet: body-frame vx, vy (m/s), yaw rate (deg/s, negated), z (m)."""
+        return self._receive(i, M_HOVER, vx, vy, yawrate_deg, z)
+
+    def send_position_setpoint(self, i: int, x: float, y: float, z: float, yaw_deg: float) -> bool:
+        """Generic commander position packet: world x, y, z (m), yaw (deg, CCW)."""
+        return self._receive(i, M_POS, x, y, z, yaw_deg)
+
+    def send_stop_setpoint(self, i: int) -> bool:
+        """Motors off now; the sim also re-engages the thrust lock (zero-thrust packet to re-arm)."""
+        if not self._deliver(i):
+            return False
+        fwi = self.fwi[i]
+        if not fwi[I_CRASHED]:
+            fwi[I_MODE] = M_STOP
+            fwi[I_LOCKED] = 1
+            fwi[I_LOCK_WARNED] = 0
+            if fwi[I_STATE] != S_CUT:
+                fwi[I_STATE] = S_LOCKED
+        return True
+
+    def send_notify_setpoint_stop(self, i: int, remain_valid_ms: int = 0) -> bool:
+        """commanderNotifySetpointsStop: the last setpoint stays valid remain_valid_ms, then the
+        motors stop and thrust locks (no high-level commander is modelled to take over)."""
+        if not self._deliver(i):
+            return False
+        fwi = self.fwi[i]
+        if fwi[I_MODE] in (M_NONE, M_STOP):
+            fwi[I_LOCKED] = 1
+            return True
+        fwi[I_NOTIFIED] = 1
+        fwi[I_NOTIFY_STEP] = self.k
+        self.fw[i, F_NOTIFY_REMAIN] = max(0, int(remain_valid_ms)) / 1000.0
+        return True
+
+    def send_extpose(self, i: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float) -> bool:
+        """cflib extpos.send_extpose: position into the onboard estimator (attitude is the IMU's)."""
+        if not self._deliver(i):
+            return False
+        self.fw[i, F_EXT:F_EXT + 3] = (x, y, z)
+        self.fwi[i, I_EXT_NEW] = 1
+        self.fwi[i, I_EXT_FED] = 1
+        return True
+
+    # ---- read-out ------------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        return self.x[:, 0:3].copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.x[:, 3:6].copy()
+
+    @property
+    def quaternions(self) -> np.ndarray:
+        """(n, 4) body->world, (x, y, z, w)."""
+        return self.x[:, 6:10].copy()
+
+    @property
+    def euler(self) -> np.ndarray:
+        """(n, 3) ZYX roll, pitch, yaw (rad)."""
+        return quat_to_euler(self.x[:, 6:10])
+
+    @property
+    def yaws(self) -> np.ndarray:
+        return self.euler[:, 2]
+
+    @property
+    def omegas(self) -> np.ndarray:
+        """(n, 3) body rates (rad/s)."""
+        return self.x[:, 10:13].copy()
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        return self.x[:, 13:17].copy()
+
+    @property
+    def motor_pwm(self) -> np.ndarray:
+        """(n, 4) motor commands M1..M4 after power distribution and battery compensation."""
+        return self.fw[:, F_M:F_M + 4].copy()
+
+    @property
+    def battery_v(self) -> np.ndarray:
+        return self.fw[:, F_VBAT].copy()
+
+    def battery(self, i: int) -> float:
+        return float(self.fw[i, F_VBAT])
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """(n, 3) the onboard estimator's positions."""
+        return self.fw[:, F_EP:F_EP + 3].copy()
+
+    @property
+    def crashed(self) -> np.ndarray:
+        return self.fwi[:, I_CRASHED].astype(bool)
+
+    def onboard_state(self, i: int) -> str:
+        """One of drivers.base.Telemetry's onboard_state strings."""
+        if self.fwi[i, I_CRASHED]:
+            return "crashed"
+        if self.motor_fault[i]:
+            return "motor_fault"
+        return STATE_NAMES[int(self.fwi[i, I_STATE])]
