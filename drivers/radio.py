@@ -250,13 +250,15 @@ class PoseBroadcaster:
         self.transport = transport
         self.packets_sent = 0
         self._new: dict[str, Pose] = {}
-        self._lock = threading.Lock()
+        self._cond = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     def submit(self, name: str, pose: Pose) -> None:
-        with self._lock:
+        with self._cond:
             self._new[name] = pose
+            if len(self._new) >= len(self.ids):  # a complete frame: send it now
+                self._cond.notify()
 
     def send(self, poses: dict[str, Pose]) -> int:
         """Send `poses` now, packed; returns the number of packets."""
@@ -273,19 +275,32 @@ class PoseBroadcaster:
         return len(payloads)
 
     def flush(self) -> int:
-        with self._lock:
+        with self._cond:
             new, self._new = self._new, {}
         return self.send(new)
 
     def start(self, rate: float) -> "PoseBroadcaster":
+        """Send each complete frame as soon as every drone's pose is in, a partial one after
+        1/rate s, and never more than `rate` frames per second (newest pose wins)."""
+
         def loop() -> None:
-            dt, nxt = 1.0 / rate, time.monotonic()
-            while not self._stop.wait(max(0.0, nxt - time.monotonic())):
-                nxt += dt
-                try:
-                    self.flush()
-                except Exception as exc:  # the radio went away: keep trying, never crash the station
-                    log.warning("packed pose send failed: %s", exc)
+            dt = 1.0 / rate
+            last = -math.inf
+            while not self._stop.is_set():
+                with self._cond:
+                    if len(self._new) < len(self.ids):
+                        self._cond.wait(dt)
+                    wait = last + dt - time.monotonic()
+                if wait > 0:
+                    self._stop.wait(wait)
+                if self._stop.is_set():
+                    return
+                if self._new:
+                    last = time.monotonic()
+                    try:
+                        self.flush()
+                    except Exception as exc:  # the radio went away: keep trying, never crash the station
+                        log.warning("packed pose send failed: %s", exc)
 
         self._thread = threading.Thread(target=loop, name="pose-broadcast", daemon=True)
         self._thread.start()
@@ -293,6 +308,8 @@ class PoseBroadcaster:
 
     def close(self) -> None:
         self._stop.set()
+        with self._cond:
+            self._cond.notify()
         if self._thread is not None:
             self._thread.join(timeout=1.0)
         self.transport.close()

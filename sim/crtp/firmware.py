@@ -246,6 +246,10 @@ class SimFirmware:
         self.world.send_extpose(self.index, float(pos[0]), float(pos[1]), float(pos[2]),
                                 float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
+    def packed_pose(self, now: float, x_mm: int, y_mm: int, z_mm: int, comp: int) -> None:
+        """This drone's item of an EXT_POSE_PACKED packet (mm, compressed quaternion)."""
+        self._pose(now, (x_mm / 1000.0, y_mm / 1000.0, z_mm / 1000.0), p.decompress_quaternion(comp))
+
     def _localization(self, channel: int, payload: bytes, now: float) -> None:
         if channel == p.LOC_EXT_POSITION_CH and len(payload) >= 12:
             self._pose(now, struct.unpack_from("<fff", payload))
@@ -255,9 +259,9 @@ class SimFirmware:
                 v = struct.unpack_from("<7f", payload, 1)
                 self._pose(now, v[:3], v[3:])
             elif kind == p.LOC_EXT_POSE_PACKED:
-                ids, pos, quat = p.decode_pose_packed(payload)
-                for k in np.flatnonzero(ids == self.address_id):
-                    self._pose(now, pos[k], quat[k])
+                for ident, x, y, z, comp in p.iter_pose_packed(payload):
+                    if ident == self.address_id:  # other items are peers' poses (peer localization)
+                        self.packed_pose(now, x, y, z, comp)
             elif kind == p.LOC_EMERGENCY_STOP:
                 self.world.send_stop_setpoint(self.index)
             elif kind == p.LOC_EMERGENCY_STOP_WATCHDOG:

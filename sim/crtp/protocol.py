@@ -141,6 +141,29 @@ def decompress_quaternions(comp: np.ndarray) -> np.ndarray:
     return q
 
 
+def decompress_quaternion(comp: int) -> tuple[float, float, float, float]:
+    """One uint32 -> unit quaternion (x, y, z, w); scalar twin of `decompress_quaternions`."""
+    big = comp >> 30
+    q = [0.0, 0.0, 0.0, 0.0]
+    ss = 0.0
+    for i in (3, 2, 1, 0):
+        if i != big:
+            v = (comp & _MASK9) / (_MASK9 * 1.4142135623730951)
+            if (comp >> 9) & 1:
+                v = -v
+            comp >>= 10
+            q[i] = v
+            ss += v * v
+    q[big] = max(1.0 - ss, 0.0) ** 0.5
+    return q[0], q[1], q[2], q[3]
+
+
+def iter_pose_packed(payload: bytes):
+    """Items of an EXT_POSE_PACKED payload as (id, x, y, z, comp) with positions in mm, no
+    decompression (cheap: a receiver decompresses only its own item)."""
+    return POSE_ITEM.iter_unpack(payload[1:1 + ((len(payload) - 1) // POSE_ITEM.size) * POSE_ITEM.size])
+
+
 def decode_pose_packed(payload: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """EXT_POSE_PACKED payload -> ids (n,), positions (n, 3) m, quaternions (n, 4) x, y, z, w."""
     if not payload or payload[0] != LOC_EXT_POSE_PACKED:

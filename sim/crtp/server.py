@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from .firmware import LOGS, SimFirmware
+from .protocol import LOC_EXT_POSE_PACKED, PORT_LOCALIZATION, iter_pose_packed
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +53,9 @@ class CrtpServer:
         self.tick = 1.0 / tick_rate
         ids = address_ids if address_ids is not None else [(k + 1) & 0xFF for k in range(len(ports))]
         self.firmware = [SimFirmware(world, k, ids[k]) for k in range(len(ports))]
+        self._by_id: dict[int, list[int]] = {}
+        for k, fw in enumerate(self.firmware):
+            self._by_id.setdefault(fw.address_id, []).append(k)
         self.lock = threading.RLock()
         self._clock = clock
         self._sel = selectors.DefaultSelector()
@@ -162,6 +166,20 @@ class CrtpServer:
             except OSError:
                 pass
 
+    def _broadcast(self, data: bytes, now: float) -> None:
+        """A datagram on the broadcast address reaches every drone; packed poses are split
+        here once and each item goes to the drone whose address id it names."""
+        header, payload = data[0] if data else 0, data[1:]
+        if header >> 4 == PORT_LOCALIZATION and header & 3 == 1 and payload[:1] == bytes((LOC_EXT_POSE_PACKED,)):
+            for ident, x, y, z, comp in iter_pose_packed(payload):
+                for k in self._by_id.get(ident, ()):
+                    if self._up(k):
+                        self.firmware[k].packed_pose(now, x, y, z, comp)
+            return
+        for k, f in enumerate(self.firmware):
+            if self._up(k):
+                f.handle(data, now)
+
     def _receive(self, k: int, now: float) -> None:
         sock = self._bsock if k < 0 else self._socks[k]
         for _ in range(256):
@@ -172,8 +190,7 @@ class CrtpServer:
             except OSError:
                 return
             if k < 0:
-                for f in self.firmware:
-                    f.handle(data, now)
+                self._broadcast(data, now)
                 continue
             self._peers[k] = peer
             replies = self.firmware[k].handle(data, now)
