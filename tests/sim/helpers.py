@@ -20,10 +20,11 @@ def run(world: SimWorld, duration: float, each_tick=None) -> list:
     (to send setpoints); returns the list of world.positions after each tick."""
     out = []
     steps = int(round(duration / TICK))
-    for _ in range(steps):
+    t0 = round(world.t / TICK) * TICK
+    for j in range(steps):
         if each_tick is not None:
             each_tick(world)
-        world.advance(world.t + TICK)
+        world.advance(t0 + (j + 1) * TICK)
         out.append(world.positions)
     return out
 
