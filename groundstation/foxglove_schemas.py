@@ -215,7 +215,7 @@ def _event(d: dict, payload: bytes, off: float) -> list[Out]:
     r, g, b = EVENT_COLOURS.get(d["status"], (0.6, 0.6, 0.6))
     cyl = {"pose": _pose(x, y, 0.15), "size": {"x": 0.2, "y": 0.2, "z": 0.3}, "bottom_scale": 1.0, "top_scale": 0.0,
            "color": {"r": r, "g": g, "b": b, "a": 0.9}}
-    label = f"#{d['id']} m={d['m']} {d['status']}" + (f" {', '.join(d['uavs'])}" if d.get("uavs") else "")
+    label = f"{d['id']} m={d['m']} {d['status']}" + (f" {', '.join(d['uavs'])}" if d.get("uavs") else "")
     return [_scene("/scene/events", [_entity(ts, f"event/{d['id']}", cylinders=[cyl], texts=[_text(x, y, 0.45, label)],
                                              metadata=[{"key": "status", "value": d["status"]}])])]
 

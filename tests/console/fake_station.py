@@ -34,7 +34,7 @@ class FakeStation:
         self.state = ["idle"] * n
         self.group_enabled = True
         self.recording = False
-        self.events: dict[int, m.EventStatus] = {}
+        self.events: dict[str, m.EventStatus] = {}
         self.commands: list[tuple[str, m.Command]] = []
         self.event_requests: list[m.EventRequest] = []
         self.gains: dict[str, dict[str, float]] = {name: {} for name in names}
@@ -122,7 +122,7 @@ class FakeStation:
                 raise UserError(f"event position {req.position} is outside the arena")
             if req.m > len(self.names):
                 raise UserError(f"event needs m={req.m} UAVs but only {len(self.names)} exist")
-            eid = len(self.events) + 1
+            eid = f"e{len(self.events) + 1}"
             ev = m.EventStatus(t=self.t, id=eid, position=list(req.position), m=req.m, service=req.service,
                                arrival=self.t, status="queued")
             self.events[eid] = ev

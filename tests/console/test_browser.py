@@ -107,14 +107,14 @@ def test_click_on_map_creates_an_event(page, station):
     page.fill("#event-m", "2")
     page.fill("#event-service", "7.5")
     click_world(page, 1.0, 3.0)
-    wait_reply(page, "event 1 queued")
+    wait_reply(page, "event e1 queued")
     assert len(station.event_requests) == 1
     req = station.event_requests[0]
     assert req.m == 2 and req.service == 7.5
     assert abs(req.position[0] - 1.0) < 0.03 and abs(req.position[1] - 3.0) < 0.03 and len(req.position) == 2
     # the station's EventStatus comes back over the bus into the events table and the map
-    page.wait_for_selector('#events tr[data-event="1"]')
-    assert "queued" in page.locator('#events tr[data-event="1"]').inner_text()
+    page.wait_for_selector('#events tr[data-event="e1"]')
+    assert "queued" in page.locator('#events tr[data-event="e1"]').inner_text()
     # a click outside the arena sends nothing
     click_world(page, -0.5, 1.0)
     time.sleep(0.3)
@@ -143,7 +143,7 @@ def test_emergency_stop_all_stops_everything(page, station, artifacts):
     for name in ("cf1", "cf2", "cf3"):
         wait_state(page, name, "hovering")
     click_world(page, 3.0, 3.0)
-    page.wait_for_selector('#events tr[data-event="1"]')
+    page.wait_for_selector('#events tr[data-event="e1"]')
     time.sleep(0.3)
     page.screenshot(path=str(artifacts / "console-hovering.png"), full_page=True)
     t0 = time.monotonic()

@@ -4,6 +4,7 @@ from __future__ import annotations
 import asyncio
 import json
 import struct
+import threading
 import time
 
 import numpy as np
@@ -62,9 +63,9 @@ def test_scene_updates_for_arena_regions_paths_events():
     assert path["entities"][0]["id"] == "path/cf2" and len(path["entities"][0]["lines"][0]["points"]) == 3
     gone = json.loads(translate("gs/drone/cf2/path", m.encode(m.Path(t=3.0, name="cf2", waypoints=[], speeds=[])))[0][3])
     assert gone["entities"] == [] and gone["deletions"][0]["id"] == "path/cf2"
-    ev = json.loads(translate("gs/events/4", m.encode(m.EventStatus(t=1.0, id=4, position=[1.0, 3.0], m=2, service=5.0, arrival=1.0,
+    ev = json.loads(translate("gs/events/4", m.encode(m.EventStatus(t=1.0, id="e4", position=[1.0, 3.0], m=2, service=5.0, arrival=1.0,
                                                                      status="in_service", uavs=["cf1", "cf3"])))[0][3])
-    assert ev["entities"][0]["id"] == "event/4" and "in_service" in ev["entities"][0]["texts"][0]["text"]
+    assert ev["entities"][0]["id"] == "event/e4" and "in_service" in ev["entities"][0]["texts"][0]["text"]
     assert translate("gs/drone/cf1/setpoint", b'{"type":"gs.Setpoint"}') == []
     assert translate("gs/drone/cf1/pose", b"not json") == []
     assert translate("gs/drone/cf1/pose", b'{"type":"gs.DronePose","name":"cf1"}') == []  # malformed: nothing
@@ -74,6 +75,25 @@ def test_region_runs_never_cross_rows():
     g = np.array([[0, 0, 1], [1, 1, 1], [-1, 2, 2]])
     i, j0, n, o = region_runs(g)
     assert list(zip(i, j0, n, o)) == [(0, 0, 2, 0), (0, 2, 1, 1), (1, 0, 3, 1), (2, 1, 2, 2)]
+
+
+def run_in_thread(coro, timeout: float = 30.0):
+    """asyncio.run in a fresh thread: Playwright's sync API keeps an event loop in the main thread."""
+    box: dict = {}
+
+    def target() -> None:
+        try:
+            box["value"] = asyncio.run(coro)
+        except BaseException as exc:
+            box["error"] = exc
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    th.join(timeout)
+    assert not th.is_alive(), "client did not finish"
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
 
 
 async def _foxglove_client(url: str, topics: set[str], want: int, timeout: float):
@@ -116,7 +136,7 @@ def test_live_server_speaks_foxglove_protocol_with_advertised_schemas(station):
     live = FoxgloveLive(bus, port=0)
     try:
         topics = {"/drones/cf1/pose", "/tf", "/scene/arena", "/drones/cf2/state"}
-        info, chans, got = asyncio.run(_foxglove_client(live.url, topics, want=3, timeout=15))
+        info, chans, got = run_in_thread(_foxglove_client(live.url, topics, want=3, timeout=15))
     finally:
         live.close()
         bus.close()

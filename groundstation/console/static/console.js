@@ -172,7 +172,7 @@ function updateRow(name) {
 function updateEvents() {
   const tbody = document.querySelector("#events tbody");
   tbody.textContent = "";
-  const evs = Object.values(st.events).sort((a, b) => b.id - a.id).slice(0, 30);
+  const evs = Object.values(st.events).sort((a, b) => b.arrival - a.arrival).slice(0, 30);
   for (const e of evs) {
     const tr = el("tr", { "data-event": e.id });
     const cells = [e.id, e.position.map((v) => v.toFixed(2)).join(", "), e.m, `${e.service} s`, e.status,

@@ -138,7 +138,7 @@ class ArenaMap {
       c.fillStyle = EVENT_COLOURS[e.status] || "#9e9e9e";
       c.beginPath(); c.moveTo(px, py - 8); c.lineTo(px + 8, py); c.lineTo(px, py + 8); c.lineTo(px - 8, py); c.closePath(); c.fill();
       c.fillStyle = "#1d2430"; c.font = "11px sans-serif";
-      c.fillText(`#${e.id} m=${e.m} ${e.status}`, px + 10, py + 4);
+      c.fillText(`${e.id} m=${e.m} ${e.status}`, px + 10, py + 4);
     }
     // drones
     for (const [name, d] of Object.entries(st.drones)) {
