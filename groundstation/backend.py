@@ -12,7 +12,6 @@ import numpy as np
 
 from drivers.base import Driver, PoseSource
 
-from . import schema
 from .clock import Clock, SimClock, WallClock
 from .config import StationConfig
 from .errors import UserError
@@ -45,9 +44,8 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
         raise UserError(f"{where}: drone.driver: mixing sim and crazyflie drones in one station is not supported")
     if kinds == {"sim"}:
         from drivers.sim import make_sim_fleet
-        from sim.config import SimConfig
 
-        sim_cfg = schema.load(SimConfig, cfg.sim, where, "sim")
+        sim_cfg = cfg.sim
         rt = cfg.station.clock == "realtime" if realtime is None else realtime
         clock = SimClock(realtime=rt)
         names = [d.name for d in cfg.drones]

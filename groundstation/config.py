@@ -15,7 +15,13 @@ from typing import Literal
 import numpy as np
 
 from . import schema
+from sim.config import SimConfig
+
 from .arena import Arena
+from .control.config import ControlConfig, DroneGains
+from .coverage.scenario import EventClass
+from .dispatch.dispatcher import DispatchConfig
+from .planning.grid import PlannerConfig
 from .errors import ConfigError
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
@@ -57,7 +63,7 @@ class DroneSection:
     mocap_body: str = ""  # rigid-body name in the mocap system (the report's "Trackable ID")
     start: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, where it rests on the floor
     speed: float = 1.0  # m/s, nominal cruise speed (coverage f_i)
-    gains: dict[str, float] = field(default_factory=dict)  # per-drone controller gain overrides
+    gains: DroneGains = field(default_factory=DroneGains)  # per-drone controller gain overrides
 
     def validate(self) -> None:
         if not _NAME.match(self.name):
@@ -121,6 +127,38 @@ class RecordingSection:
 
 
 @dataclass(frozen=True)
+class MissionSection:
+    """`[mission]`: the group system and the demo's event stream."""
+
+    enabled: bool = True
+    events: list[EventClass] = field(default_factory=lambda: [EventClass(m=1, rate=1.0, density="uniform")])
+    event_rate: float = 0.2  # events per second of the Poisson stream
+    event_count: int = 0  # events the stream generates (0: only events from the bus / CLI)
+    first_event: float = 5.0  # s after the group system starts
+    service_time: float = 3.0  # s each event keeps its UAVs
+    service: Literal["fixed", "exponential"] = "fixed"
+    coverage_method: Literal["fast", "algorithm3"] = "fast"
+    coverage_restarts: int = 4
+    coverage_cache: str = ""  # folder; "" = ~/.cache/groundstation/coverage
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    dispatch: DispatchConfig = field(default_factory=DispatchConfig)
+
+    def validate(self) -> None:
+        if not self.events:
+            raise ValueError("events: at least one [[mission.events]] class is needed")
+        if not 0 < self.event_rate <= 100:
+            raise ValueError(f"event_rate: must be within (0, 100] events/s, got {self.event_rate}")
+        if self.event_count < 0:
+            raise ValueError("event_count: must be >= 0")
+        if self.service_time < 0:
+            raise ValueError("service_time: must be >= 0 s")
+        if self.first_event < 0:
+            raise ValueError("first_event: must be >= 0 s")
+        if self.coverage_restarts < 1:
+            raise ValueError("coverage_restarts: must be >= 1")
+
+
+@dataclass(frozen=True)
 class StationConfig:
     """A whole station config file."""
 
@@ -130,10 +168,10 @@ class StationConfig:
     mocap: MocapSection = field(default_factory=MocapSection)
     bus: BusSection = field(default_factory=BusSection)
     recording: RecordingSection = field(default_factory=RecordingSection)
-    sim: dict = field(default_factory=dict)
-    control: dict = field(default_factory=dict)
+    sim: SimConfig = field(default_factory=SimConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
     radio: dict = field(default_factory=dict)
-    mission: dict = field(default_factory=dict)
+    mission: MissionSection = field(default_factory=MissionSection)
 
     _aliases = {"drone": "drones"}
 
@@ -162,6 +200,16 @@ class StationConfig:
                 raise ValueError(f"drone[{j}].start: closer than 0.2 m to drone[{i}] ({gaps[i, j]:.2f} m)")
         if self.mocap.kind == "sim" and any(d.driver != "sim" for d in self.drones):
             raise ValueError("mocap.kind: real Crazyflies need a real mocap system (optitrack, vicon, ...), not 'sim'")
+        for k, fault in enumerate(self.sim.faults):
+            if fault.drone not in names:
+                raise ValueError(f"sim.faults[{k}].drone: unknown drone {fault.drone!r} (known: {', '.join(names)})")
+        from .coverage.scenario import Fleet as CoverageFleet, Scenario
+
+        try:
+            Scenario(arena=self.arena, events=list(self.mission.events),
+                     fleet=CoverageFleet(n=len(self.drones))).validate()
+        except ValueError as exc:
+            raise ValueError(f"mission.{exc}") from None
         bodies = [d.mocap_body or d.name for d in self.drones]
         for k, b in enumerate(bodies):
             if bodies.index(b) != k:

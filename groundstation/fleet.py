@@ -24,7 +24,7 @@ from .clock import Clock
 from .config import StationConfig
 from .control.config import ControlConfig
 from .control.controller import FleetController
-from .control.estimator import FleetEstimator
+from .control.estimator import FleetEstimator, yaw_from_quaternion
 from .errors import UserError
 from .statemachine import AIRBORNE, State, TransitionError, next_state
 
@@ -69,7 +69,7 @@ class Fleet:
         n = len(self.names)
         self.dt = 1.0 / cfg.station.rate
         self.control = control or ControlConfig()
-        self.controller = FleetController(n, self.control, None)
+        self.controller = FleetController(n, self.control, [d.gains for d in cfg.drones], obstacles=cfg.arena.obstacles)
         self.estimator = FleetEstimator(self.names, self.control, self.dt)
         self.states = [State.DISCONNECTED] * n
         self.targets = np.array([d.start for d in cfg.drones], dtype=float)
@@ -87,6 +87,12 @@ class Fleet:
         self.alerts: list[msg.Alert] = []
         from .keys import Keys
         self.keys = Keys(cfg.bus.prefix)
+        self._keys_cache = [(self.keys.pose(nm), self.keys.state(nm), self.keys.setpoint(nm)) for nm in self.names]
+        self._uris = [d.uri for d in cfg.drones]
+        self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        self.telemetry = [d.telemetry() for d in self.drivers]
+        # bytes fast path when the sink offers one (the station's Outbox does)
+        self.publish_bytes = getattr(publish, "put_bytes", None) or (lambda key, payload: publish(key, payload))
 
     # ---- connection -----------------------------------------------------------------------
     def connect_all(self, timeout: float = 10.0) -> None:
@@ -240,18 +246,17 @@ class Fleet:
         n = len(self.names)
         poses = self.pose_source.latest()
         meas = np.full((n, 3), np.nan)
-        yaws = np.full(n, np.nan)
-        quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        fresh = np.zeros(n, dtype=bool)
         for i, body in enumerate(self.bodies):
             pose = poses.get(body)
             if pose is not None and pose.t > self.last_pose_t[i]:
                 self.last_pose_t[i] = pose.t
                 meas[i] = pose.position
-                q = np.asarray(pose.quaternion, dtype=float)
-                quats[i] = q
-                x, y, z, w = q
-                yaws[i] = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                self.quats[i] = pose.quaternion
+                fresh[i] = True
+        yaws = np.where(fresh, yaw_from_quaternion(self.quats), np.nan)
         self.estimate = est = self.estimator.update(t, meas, yaws)
+        self.telemetry = [d.telemetry() for d in self.drivers]
         self._apply_pending()
         self._advance_states(est)
         for listener in self.listeners:
@@ -259,14 +264,14 @@ class Fleet:
         active = np.array([s in AIRBORNE for s in self.states])
         self.command = cmd = self.controller.step(self.dt, est, active)
         self._send(cmd, active, est)
-        self._publish_tick(t, est, cmd, active, quats)
+        self._publish_tick(t, est, cmd, active)
         self.tick_count += 1
         self.stats.durations.append(time.perf_counter() - wall0)
 
     def _advance_states(self, est: Any) -> None:
         done = self.controller.path_done()
         for i, s in enumerate(self.states):
-            tel = self.drivers[i].telemetry()
+            tel = self.telemetry[i]
             if s not in (State.DISCONNECTED, State.LOST) and not tel.connected:
                 self.states[i] = next_state(s, "link_lost")
                 self.controller.set_idle(i)
@@ -312,29 +317,36 @@ class Fleet:
                 d.stop()  # repeat a few times: a lost packet must not leave motors running
                 self._stop_sent[i] += 1
 
-    def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray, quats: np.ndarray) -> None:
-        pos = np.round(est.position, 4).tolist()
-        vel = np.round(est.velocity, 4).tolist()
+    def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray) -> None:
+        """Pose, state and setpoint of every drone: arrays cleaned once per tick, then formatted."""
+        t = round(float(t), 6)
+        table = msg.clean(np.column_stack([          # one vectorised clean-up for the whole fleet
+            est.position, est.velocity, est.yaw, self.quats, est.pose_age, self.targets, cmd.cross_track_error,
+            cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust, cmd.velocity_setpoint]), 5)
+        pos = [r[0:3] for r in table]
+        vel = [r[3:6] for r in table]
+        yaw = [r[6] for r in table]
+        quat = [r[7:11] for r in table]
+        age = [r[11] for r in table]
+        target = [r[12:15] for r in table]
+        cte = [r[15] for r in table]
         onboard = self.control.mode == "onboard"
+        roll, pitch, yrate, thrust = ([r[k] for r in table] for k in (16, 17, 18, 19))
+        vsp = [r[20:23] for r in table]
+        keys, pub = self._keys_cache, self.publish_bytes
         for i, name in enumerate(self.names):
-            tel = self.drivers[i].telemetry()
-            self.publish(self.keys.pose(name), msg.DronePose(
-                t=t, name=name, position=pos[i], velocity=vel[i], yaw=round(float(est.yaw[i]), 4),
-                quaternion=np.round(quats[i], 5).tolist(), pose_age=round(float(est.pose_age[i]), 4)))
-            self.publish(self.keys.state(name), msg.DroneState(
-                t=t, name=name, state=self.states[i].value, onboard_state=tel.onboard_state,
-                battery_v=round(tel.battery_v, 3), link_quality=round(tel.link_quality, 3), connected=tel.connected,
-                target=np.round(self.targets[i], 3).tolist(), cross_track_error=round(float(cmd.cross_track_error[i]), 4),
-                uri=self.cfg.drones[i].uri, mocap_body=self.bodies[i], task=self.tasks[i]))
+            kpose, kstate, ksp = keys[i]
+            if est.valid[i]:  # no pose published before the first mocap fix
+                pub(kpose, msg.encode_pose(t, name, pos[i], vel[i], yaw[i], quat[i], age[i]))
+            s = self.states[i]
+            pub(kstate, msg.encode_state(t, name, s.value, self.telemetry[i], target[i], cte[i],
+                                         self._uris[i], self.bodies[i], self.tasks[i]))
             if not active[i]:
-                sp = msg.Setpoint(t=t, name=name, kind="stop" if self.states[i] == State.EMERGENCY else "none")
+                pub(ksp, msg.encode_setpoint(t, name, "stop" if s == State.EMERGENCY else "none"))
             elif onboard:
-                sp = msg.Setpoint(t=t, name=name, kind="velocity", velocity=np.round(cmd.velocity_setpoint[i], 4).tolist())
+                pub(ksp, msg.encode_setpoint(t, name, "velocity", velocity=vsp[i]))
             else:
-                sp = msg.Setpoint(t=t, name=name, kind="attitude", roll=round(float(cmd.roll[i]), 5),
-                                  pitch=round(float(cmd.pitch[i]), 5), yaw_rate=round(float(cmd.yaw_rate[i]), 5),
-                                  thrust=round(float(cmd.thrust[i]), 5))
-            self.publish(self.keys.setpoint(name), sp)
+                pub(ksp, msg.encode_setpoint(t, name, "attitude", roll[i], pitch[i], yrate[i], thrust[i]))
 
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:

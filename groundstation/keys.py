@@ -50,7 +50,7 @@ class Keys:
     def event_new(self) -> str:
         return f"{self.prefix}/events/new"
 
-    def event(self, event_id: int) -> str:
+    def event(self, event_id: str) -> str:
         return f"{self.prefix}/events/{event_id}"
 
     @property
@@ -82,6 +82,6 @@ class Keys:
         rest = parts[len(pre):]
         if len(rest) == 3 and rest[0] == "drone":
             return {"pose": m.DronePose, "state": m.DroneState, "setpoint": m.Setpoint, "path": m.Path}.get(rest[2])
-        if len(rest) == 2 and rest[0] == "events" and rest[1].isdigit():
+        if len(rest) == 2 and rest[0] == "events" and rest[1] != "new":
             return m.EventStatus
         return {("group", "coverage"): m.Coverage, ("clock",): m.Clock, ("alerts",): m.Alert}.get(tuple(rest))

@@ -12,6 +12,8 @@ import dataclasses
 import json
 import math
 import types
+
+import numpy as np
 from dataclasses import dataclass, field
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
@@ -116,7 +118,7 @@ class EventStatus:
     """`<prefix>/events/<id>`: published at every change of an event."""
 
     t: float
-    id: int
+    id: str
     position: list[float]
     m: int
     service: float
@@ -257,3 +259,41 @@ def finite(values: Any) -> bool:
         return all(math.isfinite(float(v)) for v in values)
     except (TypeError, ValueError):
         return False
+
+
+# ---- fast encoders for the per-tick messages (same JSON as `encode` of the dataclass) -------
+# Callers pass plain Python floats and lists of floats that are already finite and rounded
+# (`clean` does that for a whole fleet's array at once); the encoders only format.
+def clean(a, decimals: int = 4, big: float = 1e6):
+    """Array -> nested Python lists of finite floats rounded to `decimals` (NaN -> 0, inf -> +-big)."""
+    x = np.clip(np.asarray(a, dtype=float), -big, big)
+    x[np.isnan(x)] = 0.0
+    return np.round(x, decimals).tolist()
+
+
+def encode_pose(t, name, position, velocity, yaw, quaternion, pose_age) -> bytes:
+    """DronePose as JSON bytes without building the dataclass (the fleet loop's hot path)."""
+    return (f'{{"type":"gs.DronePose","v":1,"t":{t!r},"name":{json.dumps(name)},"position":{position!r},'
+            f'"velocity":{velocity!r},"yaw":{yaw!r},"quaternion":{quaternion!r},"pose_age":{pose_age!r}}}').encode()
+
+
+def encode_state(t, name, state, tel, target, cross_track_error, uri, mocap_body, task) -> bytes:
+    """DroneState as JSON bytes; `tel` is a drivers.base.Telemetry."""
+    return (f'{{"type":"gs.DroneState","v":1,"t":{t!r},"name":{json.dumps(name)},"state":"{state}",'
+            f'"onboard_state":{json.dumps(tel.onboard_state)},"battery_v":{_num(tel.battery_v, 3)!r},'
+            f'"link_quality":{_num(tel.link_quality, 3)!r},"connected":{"true" if tel.connected else "false"},'
+            f'"target":{target!r},"cross_track_error":{cross_track_error!r},"uri":{json.dumps(uri)},'
+            f'"mocap_body":{json.dumps(mocap_body)},"task":{json.dumps(task)}}}').encode()
+
+
+def encode_setpoint(t, name, kind, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=0.0,
+                    velocity=(0.0, 0.0, 0.0), position=(0.0, 0.0, 0.0)) -> bytes:
+    """Setpoint as JSON bytes."""
+    return (f'{{"type":"gs.Setpoint","v":1,"t":{t!r},"name":{json.dumps(name)},"kind":"{kind}",'
+            f'"roll":{roll!r},"pitch":{pitch!r},"yaw_rate":{yaw_rate!r},"thrust":{thrust!r},'
+            f'"velocity":{list(velocity)!r},"position":{list(position)!r}}}').encode()
+
+
+def _num(x: float, decimals: int) -> float:
+    x = float(x)
+    return round(x, decimals) if math.isfinite(x) else 0.0

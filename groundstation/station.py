@@ -67,12 +67,14 @@ class Station:
         self.outbox = Outbox(self.bus, self.clock.now)
         self.recording: Path | None = None
         self._flusher: PeriodicFlusher | None = None
-        from .control.config import ControlConfig
-        from . import schema
-        control = schema.load(ControlConfig, cfg.control, where, "control")
         self.fleet = Fleet(cfg, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
-                           control=control, wall_deadlines=not self.backend.simulated)
-        self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {}
+                           control=cfg.control, wall_deadlines=not self.backend.simulated)
+        from .planning import PlanningGrid, plan
+
+        self.grid = PlanningGrid(cfg.arena, cfg.mission.planner)
+        self.fleet.planner = lambda start, goal: plan(self.grid, start, goal, snap=self.grid.res * 2).waypoints
+        self.group = None  # the GroupSystem, once `enable_group_system` ran
+        self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {"group": self._group_command}
         if record if record is not None else cfg.recording.enabled:
             self.start_recording(recording_dir or cfg.recording.folder)
         self._closed = False
@@ -102,11 +104,51 @@ class Station:
     # ---- start / serve --------------------------------------------------------------------
     def start(self, connect_timeout: float = 10.0) -> None:
         self.fleet.connect_all(connect_timeout)
+        if self.backend.world is not None:
+            self.fleet.listeners.append(self._publish_sim_events)
         if self.bus is not None:
             keys = self.fleet.keys
             self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
             self.bus.serve(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
+            self.bus.serve(keys.event_new, msg.EventRequest, self._on_event_new)
             self.bus.alive_token()
+
+    # ---- group system ---------------------------------------------------------------------
+    def enable_group_system(self, enabled: bool = True, progress: bool = True):
+        """Attach the group system (coverage table built on first use) as a fleet listener."""
+        if self.group is None:
+            from .group_system import GroupSystem
+
+            self.group = GroupSystem(self.fleet, self.cfg.mission, self.outbox, seed=self.cfg.station.seed,
+                                     progress=progress)
+            self.fleet.listeners.append(self.group)
+        self.group.set_enabled(enabled)
+        return self.group
+
+    def _group_command(self, cmd: msg.Command) -> msg.Reply:
+        on = cmd.args.get("enabled", True)
+        if not isinstance(on, bool):
+            raise UserError(f"group: 'enabled' must be true or false, got {on!r}")
+        self.enable_group_system(on)
+        return msg.Reply(True, f"group system {'enabled' if on else 'paused'}")
+
+    def add_event(self, req: msg.EventRequest) -> msg.Reply:
+        if self.group is None:
+            raise UserError("the group system is not running (enable it: fleet command 'group')")
+        eid = self.group.add_event(list(req.position), req.m, req.service)
+        return msg.Reply(True, f"event {eid} queued", {"id": eid})
+
+    def _on_event_new(self, req: msg.EventRequest, key: str) -> msg.Reply:
+        reply = self.fleet.submit(lambda: self.add_event(req))
+        self._record_command(key, req, reply)
+        return reply
+
+    def _publish_sim_events(self, fleet: Fleet) -> None:
+        """What the simulated firmware and mocap report (crash, watchdog, dropout, faults) -> alerts."""
+        for ev in self.backend.world.drain_events():
+            severity = "critical" if ev.kind in ("crash", "watchdog_cut", "motor_failure") else "warning"
+            self.outbox(fleet.keys.alerts, msg.Alert(t=float(ev.t), drone=ev.drone, kind=f"sim.{ev.kind}",
+                                                     text=ev.text, severity=severity))
 
     def _record_command(self, key: str, request: Any, reply: msg.Reply) -> None:
         self.outbox.put_bytes(key, msg.encode(request))
@@ -175,7 +217,7 @@ class Station:
     def _set_gains(self, i: int, gains: dict[str, float]) -> msg.Reply:
         from .control.config import DroneGains
         from . import schema
-        current = schema.to_dict(self.fleet.controller.gains[i]) if hasattr(self.fleet.controller, "gains") else {}
+        current = {k: v for k, v in schema.to_dict(self.fleet.controller.gains(i)).items() if v is not None}
         current.update(gains)
         new = schema.load(DroneGains, current, "gains")
         self.fleet.controller.set_gains(i, new)

@@ -37,16 +37,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _component_checks(cfg, where: str) -> list[str]:
     """Each component validates its own table; the radio budget is checked for real fleets."""
-    from .. import schema
-    from ..control.config import ControlConfig
-
-    lines = []
-    control = schema.load(ControlConfig, cfg.control, where, "control")
-    lines.append(f"control   mode {control.mode}")
+    lines = [f"control   mode {cfg.control.mode}"]
     if cfg.all_sim:
-        from sim.config import SimConfig
-
-        sim = schema.load(SimConfig, cfg.sim, where, "sim")
+        sim = cfg.sim
         lines.append(f"sim       physics {sim.physics_rate:g} Hz, mocap {sim.mocap_rate:g} Hz, {len(sim.faults)} fault(s)")
     else:
         from drivers.radio import check_radio_budget

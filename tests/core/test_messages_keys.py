@@ -20,7 +20,7 @@ def sample(cls):
         m.Command: m.Command(action="goto", position=[1, 1, 1]),
         m.Reply: m.Reply(ok=True, message="fine", data={"id": 3}),
         m.EventRequest: m.EventRequest(position=[1.0, 2.0], m=2, service=3.0),
-        m.EventStatus: m.EventStatus(t=1.0, id=1, position=[1, 2], m=1, service=2, arrival=0.5, status="queued"),
+        m.EventStatus: m.EventStatus(t=1.0, id="e1", position=[1, 2], m=1, service=2, arrival=0.5, status="queued"),
         m.Coverage: m.Coverage(t=1.0, uavs=["cf1"], positions=[[1, 1]], cost=1.5),
         m.Clock: m.Clock(t=3.0),
         m.Alert: m.Alert(t=1.0, drone="cf1", kind="link_lost", text="gone"),
@@ -62,11 +62,28 @@ def test_key_space():
     k = Keys("lab/a")
     assert k.pose("cf1") == "lab/a/drone/cf1/pose"
     assert k.drone_cmd("cf1") == "lab/a/drone/cf1/cmd"
-    assert k.event(12) == "lab/a/events/12" and k.event_new == "lab/a/events/new"
+    assert k.event("e12") == "lab/a/events/e12" and k.event_new == "lab/a/events/new"
     assert k.coverage == "lab/a/group/coverage" and k.clock == "lab/a/clock"
     assert k.message_type("lab/a/drone/cf1/state") is m.DroneState
     assert k.message_type("lab/a/drone/cf1/setpoint") is m.Setpoint
-    assert k.message_type("lab/a/events/7") is m.EventStatus
+    assert k.message_type("lab/a/events/e7") is m.EventStatus
     assert k.message_type("lab/a/events/new") is None
     assert k.message_type("other/drone/cf1/pose") is None
     assert k.message_type("lab/a/alerts") is m.Alert
+
+
+def test_fast_encoders_match_the_schema():
+    from drivers.base import Telemetry
+    import numpy as np
+    c = m.clean(np.array([[1, 2, 3], [np.nan, np.inf, -np.inf]]))
+    assert c == [[1.0, 2.0, 3.0], [0.0, 1e6, -1e6]]
+    p = m.decode(m.DronePose, m.encode_pose(1.5, "cf1", c[0], [0.1, 0.0, 0.0], 0.0, [0.0, 0.0, 0.0, 1.0], 1e6))
+    assert p.position == [1.0, 2.0, 3.0] and p.yaw == 0.0 and p.pose_age == 1e6
+    s = m.decode(m.DroneState, m.encode_state(2.0, 'c"f', "hovering", Telemetry(2.0, float("nan"), 0.9, "flying"),
+                                              [1.0, 1.0, 0.5], 0.01, "udp://x", "body", "event e1"))
+    assert s.name == 'c"f' and s.state == "hovering" and s.connected and s.task == "event e1" and s.battery_v == 0.0
+    sp = m.decode(m.Setpoint, m.encode_setpoint(3.0, "cf1", "attitude", 0.1, -0.2, 0.0, 0.3))
+    assert sp.kind == "attitude" and sp.pitch == -0.2 and sp.thrust == 0.3
+    for payload, cls in [(m.encode_pose(0.0, "a", [0.0] * 3, [0.0] * 3, 0.0, [0.0, 0.0, 0.0, 1.0], 0.0), m.DronePose),
+                         (m.encode_setpoint(0, "a", "none"), m.Setpoint)]:
+        assert set(json.loads(payload)) <= set(m.json_schema(cls)["properties"])
