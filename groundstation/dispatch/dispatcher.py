@@ -262,10 +262,11 @@ class Dispatcher:
     def _try(self, eid: str, pos: np.ndarray, avail: np.ndarray, t: float) -> str:
         ev = self._events[eid]
         centre = _to3(self.grid, ev.position)[0]
-        field = DistanceField(self.grid, centre, towards=pos[avail], snap=self.snap,
+        cells = self.grid.locate_many(pos, max(self.snap, self.grid.inflation + self.grid.res))
+        field = DistanceField(self.grid, centre, towards_cells=cells[avail], snap=self.snap,
                               what=f"event {eid}")
         goal = field.goal_point
-        lengths = field.lengths(pos)
+        lengths = field.lengths(pos, cells)
         reach = np.isfinite(lengths) & avail
         if reach.sum() < ev.m:
             self.fail(eid, f"only {int(reach.sum())} UAVs can reach it, it needs {ev.m}", t)
@@ -286,7 +287,7 @@ class Dispatcher:
         def path_of(i: int) -> np.ndarray:
             u = cand[i]
             if u not in paths:
-                paths[u] = field.path_from(pos[u], speeds_fn=self.speeds_fn)
+                paths[u] = field.path_from(pos[u], speeds_fn=self.speeds_fn, cell=cells[u])
             return paths[u].waypoints
 
         others = [w for u, w in self._moving.items() if u not in cand]

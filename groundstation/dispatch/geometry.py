@@ -112,19 +112,16 @@ def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,
         z = z + max(0.0, lo - z.min()) - max(0.0, z.max() - hi)
         return np.column_stack([np.tile(c[:2], (count, 1)), z])
     radius = sep.distance / (2 * np.sin(np.pi / count))
-    k = np.arange(count)
-    best, best_key = None, None
-    for a in range(sep.angles):
-        th = 2 * np.pi * (a / sep.angles) / count + 2 * np.pi * k / count
-        pts = np.column_stack([c[0] + radius * np.cos(th), c[1] + radius * np.sin(th), np.full(count, c[2])])
-        ok = grid.point_clear(pts) & grid.cell_free(pts)
-        cost = 0.0
-        if towards is not None and len(towards):
-            t = np.atleast_2d(np.asarray(towards, float))[:, :2]
-            d = np.linalg.norm(t[:, None, :] - pts[None, :, :2], axis=2)
-            r, col = linear_sum_assignment(d)
-            cost = float(d[r, col].sum())
-        key = (-int(ok.sum()), round(cost, 9), a)
-        if best_key is None or key < best_key:
-            best, best_key = pts, key
-    return best
+    th = 2 * np.pi * (np.arange(sep.angles)[:, None] / sep.angles / count + np.arange(count)[None, :] / count)
+    cand = np.stack([c[0] + radius * np.cos(th), c[1] + radius * np.sin(th), np.full(th.shape, c[2])], axis=-1)
+    flat = cand.reshape(-1, 3)
+    clear = (grid.point_clear(flat) & grid.cell_free(flat)).reshape(th.shape).sum(axis=1)
+    cost = np.zeros(sep.angles)
+    if towards is not None and len(towards):
+        t = np.atleast_2d(np.asarray(towards, float))[:, :2]
+        d = np.linalg.norm(t[None, :, None, :] - cand[:, None, :, :2], axis=-1)   # (angles, uavs, count)
+        for a in range(sep.angles):
+            r, col = linear_sum_assignment(d[a])
+            cost[a] = d[a][r, col].sum()
+    best = min(range(sep.angles), key=lambda a: (-int(clear[a]), round(float(cost[a]), 9), a))
+    return cand[best]

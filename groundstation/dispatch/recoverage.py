@@ -78,13 +78,15 @@ def separate(targets: np.ndarray, grid: PlanningGrid, sep: SeparationConfig,
 
 
 def length_matrix(grid: PlanningGrid, positions: np.ndarray, targets3: np.ndarray, snap: float
-                  ) -> tuple[np.ndarray, list[DistanceField]]:
+                  ) -> tuple[np.ndarray, list[DistanceField], np.ndarray]:
     """C[i, j]: path length from UAV i to target j (one distance field per distinct target).
 
     2-D arenas: horizontal geodesic length L and height change dz combine as
     sqrt(L^2 + dz^2), the length of a path whose height ramps linearly along it.
+    Also returns the fields and the UAVs' flat cells (-1: not usable).
     """
     pos = np.atleast_2d(np.asarray(positions, float))
+    cells = grid.locate_many(pos, max(snap, grid.inflation + grid.res))
     fields: list[DistanceField] = []
     cache: dict[tuple, DistanceField] = {}
     C = np.empty((len(pos), len(targets3)))
@@ -92,14 +94,14 @@ def length_matrix(grid: PlanningGrid, positions: np.ndarray, targets3: np.ndarra
         key = tuple(np.round(grid.horizontal(t), 9))
         f = cache.get(key)
         if f is None:
-            f = DistanceField(grid, t, towards=pos, snap=snap, what="coverage position")
+            f = DistanceField(grid, t, towards_cells=cells, snap=snap, what="coverage position")
             cache[key] = f
         fields.append(f)
-        L = f.lengths(pos)
+        L = f.lengths(pos, cells)
         if grid.dim == 2 and pos.shape[1] == 3:
             L = np.sqrt(L ** 2 + (pos[:, 2] - t[2]) ** 2)
         C[:, j] = L
-    return C, fields
+    return C, fields, cells
 
 
 def assign(C: np.ndarray, allowed: np.ndarray | None = None, straight: np.ndarray | None = None
@@ -139,7 +141,7 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
     targets, moved = separate(raw, grid, sep, towards=pos)
     allowed = np.isclose(spd[:, None], spd[None, :], rtol=1e-9, atol=1e-12)
     straight = np.linalg.norm(pos[:, None, :] - targets[None, :, :], axis=2)
-    C, fields = length_matrix(grid, pos, targets, snap)
+    C, fields, cells = length_matrix(grid, pos, targets, snap)
     col = assign(C, allowed, straight)
     rows = np.arange(len(uavs))
     lengths = C[rows, col]
@@ -149,10 +151,10 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
         raise PlanningError(f"re-coverage: UAV {int(uavs[i])} cannot reach any coverage position it may take")
     added = 0.0
     if moved:
-        C0, _ = length_matrix(grid, pos, _to3(grid, raw), snap)
+        C0, _, _ = length_matrix(grid, pos, _to3(grid, raw), snap)
         col0 = assign(C0, allowed)
         added = float(lengths.sum() - C0[rows, col0].sum())
-    paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn, end_height=float(targets[col[i], 2]))
-             for i in rows]
+    paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn, end_height=float(targets[col[i], 2]),
+                                      cell=cells[i]) for i in rows]
     ends = np.array([p.goal for p in paths])
     return Recoverage(uavs, ends, paths, lengths, float(lengths.sum()), added, moved)

@@ -8,7 +8,7 @@
 """
 from .field import DistanceField
 from .grid import PlannerConfig, PlanningError, PlanningGrid
-from .path import PlannedPath, path_clear, plan, polyline_length, shortest_cells
+from .path import PlannedPath, curvature_profile, path_clear, plan, polyline_length, shortest_cells
 
-__all__ = ["DistanceField", "PlannerConfig", "PlanningError", "PlanningGrid", "PlannedPath",
+__all__ = ["DistanceField", "PlannerConfig", "PlanningError", "PlanningGrid", "PlannedPath", "curvature_profile",
            "path_clear", "plan", "polyline_length", "shortest_cells"]

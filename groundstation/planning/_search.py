@@ -178,10 +178,13 @@ def dijkstra(moves, offs, costs, source, targets):
     """Distances from flat `source` to every free cell (inf if unreachable) and parents.
 
     Stops early once every cell in `targets` is settled (pass an empty array for a full
-    field); the returned `settled` mask says which distances are final. Indexed heap
-    with decrease-key, as in `astar`.
+    field); the returned `settled` mask says which distances are final. Binary heap with
+    lazy deletion, allocated once: a cell's distance drops at most once per settled
+    neighbour, so there are at most 1 + cells * neighbours pushes (untouched memory of
+    np.empty costs nothing).
     """
     n = moves.shape[0]
+    nnb = offs.shape[0]
     dist = np.full(n, INF)
     parent = np.full(n, -1, np.int64)
     settled = np.zeros(n, np.bool_)
@@ -192,39 +195,35 @@ def dijkstra(moves, offs, costs, source, targets):
             want[t] = True
             remaining += 1
     early = targets.shape[0] > 0
-    pos = np.full(n, -1, np.int64)
-    hk = np.empty(n, np.float64)
-    hv = np.empty(n, np.int64)
+    cap = n * nnb + 1
+    hk = np.empty(cap, np.float64)
+    hv = np.empty(cap, np.int64)
     dist[source] = 0.0
     hk[0] = 0.0
     hv[0] = source
-    pos[source] = 0
     size = 1
-    nnb = offs.shape[0]
     while size > 0:
         cell = hv[0]
-        pos[cell] = -1
         size -= 1
-        if size > 0:
-            a1 = hk[size]
-            av = hv[size]
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= size:
-                    break
-                if c + 1 < size and hk[c + 1] < hk[c]:
-                    c += 1
-                if hk[c] < a1:
-                    hk[i] = hk[c]
-                    hv[i] = hv[c]
-                    pos[hv[i]] = i
-                    i = c
-                else:
-                    break
-            hk[i] = a1
-            hv[i] = av
-            pos[av] = i
+        a1 = hk[size]
+        av = hv[size]
+        i = 0
+        while True:
+            c = 2 * i + 1
+            if c >= size:
+                break
+            if c + 1 < size and hk[c + 1] < hk[c]:
+                c += 1
+            if hk[c] < a1:
+                hk[i] = hk[c]
+                hv[i] = hv[c]
+                i = c
+            else:
+                break
+        hk[i] = a1
+        hv[i] = av
+        if settled[cell]:
+            continue
         settled[cell] = True
         if want[cell]:
             remaining -= 1
@@ -242,22 +241,18 @@ def dijkstra(moves, offs, costs, source, targets):
             if nd < dist[nb]:
                 dist[nb] = nd
                 parent[nb] = cell
-                i = pos[nb]
-                if i < 0:
-                    i = size
-                    size += 1
+                i = size
                 while i > 0:
                     p = (i - 1) >> 1
                     if nd < hk[p]:
                         hk[i] = hk[p]
                         hv[i] = hv[p]
-                        pos[hv[i]] = i
                         i = p
                     else:
                         break
                 hk[i] = nd
                 hv[i] = nb
-                pos[nb] = i
+                size += 1
     return dist, parent, settled
 
 
@@ -345,3 +340,39 @@ def los_smooth(points, lo, hi):
         m += 1
         i = j
     return out[:m]
+
+
+@njit(cache=True)
+def polyline_of_cells(cells, strides, res, start, goal, lo, hi, smooth):
+    """Metres polyline start -> cell centres -> goal, duplicates dropped, turning points
+    only, then (if `smooth`) line-of-sight shortcuts against boxes [lo, hi]."""
+    dim = strides.shape[0]
+    k = cells.shape[0]
+    pts = np.empty((k + 2, dim), np.float64)
+    pts[0] = start
+    for i in range(k):
+        rem = cells[i]
+        for d in range(dim):
+            c = rem // strides[d]
+            rem -= c * strides[d]
+            pts[i + 1, d] = (c - 1 + 0.5) * res
+    pts[k + 1] = goal
+    keep = np.ones(k + 2, np.bool_)
+    for i in range(1, k + 2):
+        dd = 0.0
+        for d in range(dim):
+            dd += (pts[i, d] - pts[i - 1, d]) ** 2
+        keep[i] = dd > 1e-18
+    keep[k + 1] = True          # the exact goal always ends the path
+    if k >= 1:
+        dd = 0.0
+        for d in range(dim):
+            dd += (pts[k + 1, d] - pts[k, d]) ** 2
+        if dd <= 1e-18:
+            keep[k] = False
+    pts = pts[keep]
+    if pts.shape[0] > 2:
+        pts = pts[turning_points(pts)]
+    if smooth and pts.shape[0] > 2:
+        pts = pts[los_smooth(pts, lo, hi)]
+    return pts

@@ -17,17 +17,18 @@ from .path import PlannedPath, SpeedsFn, cells_to_path
 class DistanceField:
     """Shortest grid path lengths (metres) from every cell to `source`."""
 
-    def __init__(self, grid: PlanningGrid, source, *, towards=None, snap: float = 0.0,
-                 what: str = "source"):
+    def __init__(self, grid: PlanningGrid, source, *, towards=None, towards_cells=None,
+                 snap: float = 0.0, what: str = "source"):
         self.grid = grid
         self.source = np.asarray(source, float)
         self.snap = snap
         self.source_cell = grid.locate(self.source, what, snap)
-        self._target_cells = np.empty(0, np.int64)
-        if towards is not None and len(towards):
-            self._target_cells = np.array([self._cell(p) for p in np.atleast_2d(towards)], np.int64)
-            self._target_cells = self._target_cells[self._target_cells >= 0]
-        self._run(self._target_cells)
+        targets = np.empty(0, np.int64)
+        if towards_cells is not None:
+            targets = np.asarray(towards_cells, np.int64)
+        elif towards is not None and len(towards):
+            targets = self.cells_of(towards)
+        self._run(targets[targets >= 0])
 
     def _run(self, targets: np.ndarray) -> None:
         g = self.grid
@@ -57,16 +58,17 @@ class DistanceField:
         return np.concatenate([centre, self.source[self.grid.dim:]])
 
     def cells_of(self, points) -> np.ndarray:
-        return np.array([self._cell(p) for p in np.atleast_2d(points)], np.int64)
+        """Flat cells of query points (snapped like `_cell`), -1 where unusable."""
+        return self.grid.locate_many(np.atleast_2d(points), max(self.snap, self.grid.inflation + self.grid.res))
 
-    def lengths(self, points) -> np.ndarray:
+    def lengths(self, points, cells=None) -> np.ndarray:
         """Path length (m) from each point (n, dim|3) to the source; inf if unreachable.
 
         Grid distance of the point's cell plus the point's offset from that cell centre,
         so UAVs inside one cell are still ordered by how far they really are.
         """
         pts = np.atleast_2d(np.asarray(points, float))
-        cells = self.cells_of(pts)
+        cells = self.cells_of(pts) if cells is None else np.asarray(cells, np.int64)
         self._ensure(cells)
         out = np.full(len(pts), np.inf)
         ok = cells >= 0
@@ -77,12 +79,13 @@ class DistanceField:
         return out
 
     def path_from(self, point, *, smooth: bool | None = None, speeds_fn: SpeedsFn | None = None,
-                  end_height: float | None = None) -> PlannedPath:
+                  end_height: float | None = None, cell: int | None = None) -> PlannedPath:
         """The shortest path from `point` to the source, read off the parent pointers.
 
         2-D arenas: `end_height` sets the height the path ends at (default: the source's).
+        `cell`: the point's flat cell if already known (from `cells_of`).
         """
-        cell = self._cell(point)
+        cell = self._cell(point) if cell is None else int(cell)
         if cell < 0:
             self.grid.locate(point, "start", max(self.snap, self.grid.inflation + self.grid.res))
         self._ensure(np.array([cell]))

@@ -68,6 +68,8 @@ class PlanningGrid:
         lo = np.array([b.min for b in arena.obstacles], float).reshape(-1, self.dim) - self.inflation
         hi = np.array([b.max for b in arena.obstacles], float).reshape(-1, self.dim) + self.inflation
         self.box_lo, self.box_hi = lo, hi
+        self.raw_lo = np.array([b.min for b in arena.obstacles], float).reshape(-1, self.dim)
+        self.raw_hi = np.array([b.max for b in arena.obstacles], float).reshape(-1, self.dim)
         self.wall_lo = np.full(self.dim, cfg.wall_clearance)
         self.wall_hi = size - cfg.wall_clearance
         c = arena.centres
@@ -131,14 +133,42 @@ class PlanningGrid:
         q = self.horizontal(points)
         return self.free[tuple(np.moveaxis(self.arena.cell_of(q), -1, 0))]
 
+    def in_raw_obstacle(self, points) -> np.ndarray:
+        """Inside or on the boundary of an (uninflated) obstacle, vectorised over boxes."""
+        q = self.horizontal(points)
+        if not len(self.raw_lo):
+            return np.zeros(q.shape[:-1], bool)
+        e = q[..., None, :]
+        return np.any(np.all((e >= self.raw_lo) & (e <= self.raw_hi), axis=-1), axis=-1)
+
     def point_clear(self, points) -> np.ndarray:
-        """Inside the arena's flyable box and outside every inflated obstacle."""
+        """Inside the arena's flyable box and outside (the open interior of) every inflated obstacle."""
         q = self.horizontal(points)
         inside = np.all((q >= self.wall_lo - 1e-9) & (q <= self.wall_hi + 1e-9), axis=-1)
-        hit = np.zeros(q.shape[:-1], bool)
-        for lo, hi in zip(self.box_lo, self.box_hi):
-            hit |= np.all((q > lo) & (q < hi), axis=-1)
+        if not len(self.box_lo):
+            return inside
+        e = q[..., None, :]
+        hit = np.any(np.all((e > self.box_lo) & (e < self.box_hi), axis=-1), axis=-1)
         return inside & ~hit
+
+    def locate_many(self, points, snap: float = 0.0) -> np.ndarray:
+        """Flat cells (n,) for points (n, dim|3) as `locate` would give, -1 where it would fail."""
+        q = np.atleast_2d(self.horizontal(points))
+        size = np.asarray(self.arena.size, float)
+        out = np.full(len(q), -1, np.int64)
+        ok = np.all(np.isfinite(q), axis=1)
+        ok[ok] = np.all((q[ok] >= 0) & (q[ok] <= size), axis=1)
+        if not ok.any():
+            return out
+        cells = self.arena.cell_of(q[ok])
+        direct = self.free[tuple(cells.T)] & self.point_clear(q[ok])
+        idx = np.flatnonzero(ok)
+        out[idx[direct]] = self.flat_of_index(cells[direct])
+        if snap > 0:
+            for i in idx[~direct]:
+                best = self.nearest_free(q[i], snap)
+                out[i] = -1 if best is None else best
+        return out
 
     def locate(self, point, what: str, snap: float = 0.0) -> int:
         """Flat cell to plan from/to for `point`; PlanningError naming `what` if unusable.
@@ -153,7 +183,8 @@ class PlanningGrid:
             raise PlanningError(f"{what} {_fmt(point)} is not a finite point")
         if np.any(p < 0) or np.any(p > size):
             raise PlanningError(f"{what} {_fmt(point)} is outside the arena {_fmt(np.zeros(self.dim))}..{_fmt(size)}")
-        if self.arena.in_obstacle(p[None])[0] and snap <= 0:
+        inside_obstacle = bool(self.in_raw_obstacle(p[None])[0])
+        if inside_obstacle and snap <= 0:
             raise PlanningError(f"{what} {_fmt(point)} is inside an obstacle")
         cell = self.arena.cell_of(p)
         if self.free[tuple(cell)] and self.point_clear(p[None])[0]:
@@ -162,7 +193,7 @@ class PlanningGrid:
             best = self.nearest_free(p, snap)
             if best is not None:
                 return best
-        if self.arena.in_obstacle(p[None])[0]:
+        if inside_obstacle:
             raise PlanningError(f"{what} {_fmt(point)} is inside an obstacle and no free cell is within {snap:.2f} m")
         raise PlanningError(f"{what} {_fmt(point)} is closer than {self.inflation:.2f} m to an obstacle "
                             f"or {self.config.wall_clearance:.2f} m to a wall (inflated obstacle)")

@@ -27,11 +27,21 @@ class PlannedPath:
     waypoints: np.ndarray
     length: float           # length of the waypoint polyline (3-D), metres
     grid_length: float      # optimal grid path length between the two cells, metres
-    speeds: np.ndarray | None = None   # desired speed at each waypoint, m/s
+    speeds: np.ndarray | None = None   # what `speeds_fn` gave, e.g. one speed per segment, m/s
 
     @property
     def goal(self) -> np.ndarray:
         return self.waypoints[-1]
+
+
+def curvature_profile(profile=None) -> SpeedsFn:
+    """The curvature velocity profile of eq. 16 (groundstation.control.profile) as a
+    `speeds_fn`: one desired speed per segment, slower where the path bends."""
+    from ..control.config import ProfileConfig
+    from ..control.profile import segment_speeds
+
+    cfg = profile or ProfileConfig()
+    return lambda waypoints: segment_speeds(waypoints, cfg)
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -60,17 +70,11 @@ def cells_to_path(grid: PlanningGrid, start, goal, cells: np.ndarray, grid_lengt
     """Metres waypoints for a flat-cell chain from `start` to `goal` (the exact points)."""
     s = np.asarray(start, float)
     g = np.asarray(goal, float)
-    hs, hg = grid.horizontal(s), grid.horizontal(g)
-    centres = grid.centres_of_flat(cells)
-    pts = np.vstack([hs[None], centres, hg[None]])
-    # drop centres equal to the end points, then keep turning points only
-    keep = np.ones(len(pts), bool)
-    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
-    pts = pts[keep]
-    if len(pts) > 2:
-        pts = pts[_search.turning_points(pts)]
-    if (grid.config.smooth if smooth is None else smooth) and len(pts) > 2:
-        pts = pts[_search.los_smooth(np.ascontiguousarray(pts), grid.box_lo, grid.box_hi)]
+    hs = np.ascontiguousarray(grid.horizontal(s), dtype=float)
+    hg = np.ascontiguousarray(grid.horizontal(g), dtype=float)
+    do_smooth = bool(grid.config.smooth if smooth is None else smooth)
+    pts = _search.polyline_of_cells(np.asarray(cells, np.int64), grid.strides, grid.res, hs, hg,
+                                    grid.box_lo, grid.box_hi, do_smooth)
     if grid.dim == 2:
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         frac = arc / arc[-1] if arc[-1] > 0 else np.zeros_like(arc)
@@ -123,5 +127,5 @@ def path_clear(grid: PlanningGrid, waypoints: np.ndarray) -> bool:
     return all(_search.segment_clear(h[i], h[i + 1], grid.box_lo, grid.box_hi) for i in range(len(h) - 1))
 
 
-__all__ = ["PlannedPath", "PlanningError", "plan", "shortest_cells", "cells_to_path", "path_clear",
+__all__ = ["PlannedPath", "PlanningError", "plan", "curvature_profile", "shortest_cells", "cells_to_path", "path_clear",
            "polyline_length", "SpeedsFn"]

@@ -207,3 +207,16 @@ def test_field_early_stop_gives_final_lengths_and_paths():
         assert abs(a.grid_length - b.grid_length) < 1e-6
         assert path_clear(grid, b.waypoints)
         np.testing.assert_allclose(b.waypoints[-1, :2], [4.5, 5.0])
+
+
+def test_curvature_profile_slows_down_at_corners():
+    from groundstation.control.config import ProfileConfig
+    from groundstation.planning import curvature_profile
+
+    grid = PlanningGrid(Arena([6.0, 6.0], 0.1, [Box([2.0, 0.0], [2.4, 4.5])]))
+    prof = ProfileConfig()
+    straight = plan(grid, [0.5, 5.0], [5.5, 5.2], speeds_fn=curvature_profile(prof))
+    assert straight.speeds.shape == (1,) and straight.speeds[0] == pytest.approx(prof.v_max)
+    bent = plan(grid, [1.0, 1.0], [3.5, 1.0], speeds_fn=curvature_profile(prof))
+    assert bent.speeds.shape == (len(bent.waypoints) - 1,)
+    assert np.all(bent.speeds >= prof.v_min - 1e-9) and bent.speeds.min() < prof.v_max
