@@ -18,7 +18,9 @@ Lifecycle: queued -> assigned (UAVs en route) -> in_service (all m arrived; wait
 = service start - arrival) -> done after the service time (UAVs free again). Failed with
 a reason if an assigned UAV is lost, the event is cancelled, or fewer than m UAVs can
 reach it at all. When the set of free UAVs changes and a `coverage` callable is given,
-the free UAVs are re-assigned to the optimal configuration (recoverage.py).
+the free UAVs are re-assigned to the optimal configuration (recoverage.py); with `home`
+points instead (baselines: parked at the start, a fixed grid), each UAV that becomes free
+flies back to its own home point.
 """
 from __future__ import annotations
 
@@ -88,13 +90,19 @@ class Dispatcher:
     """Event queue and assignment state for a fleet of `len(speeds)` UAVs on `grid`."""
 
     def __init__(self, grid: PlanningGrid, speeds, config: DispatchConfig | None = None,
-                 coverage: CoverageFn | None = None, speeds_fn: SpeedsFn | None = None):
+                 coverage: CoverageFn | None = None, speeds_fn: SpeedsFn | None = None,
+                 home=None):
         self.grid = grid
         self.speeds = np.asarray(speeds, float).reshape(-1)
         self.n = len(self.speeds)
         self.config = config or DispatchConfig()
         self.config.validate()
         self.coverage = coverage
+        if coverage is not None and home is not None:
+            raise ValueError("give either coverage or home, not both")
+        self.home = None if home is None else _to3(grid, home)
+        if self.home is not None and len(self.home) != self.n:
+            raise ValueError(f"home: need {self.n} points")
         self.speeds_fn = speeds_fn
         self.snap = grid.inflation + grid.res if self.config.snap is None else self.config.snap
         self._events: dict[str, Event] = {}
@@ -104,6 +112,7 @@ class Dispatcher:
         self._slot: dict[int, np.ndarray] = {}
         self._next_slot: dict[int, np.ndarray] = {}
         self._arrived: dict[str, set[int]] = {}
+        self._in_service: dict[str, None] = {}    # ordered set of events in service
         self._moving: dict[int, np.ndarray] = {}   # active path waypoints, for crossing checks
         self._free_key: tuple[int, ...] | None = None
         self._out: list[Action] = []
@@ -160,6 +169,7 @@ class Dispatcher:
             return
         if event_id in self._queue:
             self._queue.remove(event_id)
+        self._in_service.pop(event_id, None)
         self._release(ev, t)
         self._set(ev.with_status(EventStatus.FAILED, end_time=t, reason=reason))
 
@@ -173,6 +183,7 @@ class Dispatcher:
         ev = self._events[eid]
         if len(self._arrived[eid]) == ev.m:
             self._set(ev.with_status(EventStatus.IN_SERVICE, service_start=t))
+            self._in_service[eid] = None
 
     def tick(self, t: float, positions, available) -> list[Action]:
         """Advance the event handling to time `t`; returns the actions to carry out.
@@ -227,9 +238,11 @@ class Dispatcher:
                 del self._moving[u]
 
     def _finish(self, pos: np.ndarray, t: float) -> None:
-        for ev in list(self._events.values()):
-            if ev.status != EventStatus.IN_SERVICE or t < ev.service_start + ev.service_time - 1e-9:
+        for eid in list(self._in_service):
+            ev = self._events[eid]
+            if t < ev.service_start + ev.service_time - 1e-9:
                 continue
+            del self._in_service[eid]
             self._release(ev, t)
             self._set(ev.with_status(EventStatus.DONE, end_time=ev.service_start + ev.service_time))
             for u in ev.uavs:
@@ -351,9 +364,22 @@ class Dispatcher:
     # ---- re-coverage ---------------------------------------------------------------------
     def _recover(self, pos: np.ndarray, avail: np.ndarray, t: float) -> None:
         free = tuple(self.free_uavs(avail))
-        if self.coverage is None or free == self._free_key:
+        if free == self._free_key:
             return
+        newly = set(free) - set(self._free_key or ())
         self._free_key = free
+        if self.home is not None:     # static placement: each newly free UAV flies to its own home
+            for u in sorted(newly):
+                if np.linalg.norm(pos[u] - self.home[u]) <= self.config.arrive_tolerance:
+                    continue
+                try:
+                    self._emit_path(u, plan(self.grid, pos[u], self.home[u], snap=self.snap,
+                                            speeds_fn=self.speeds_fn), None)
+                except PlanningError as exc:
+                    self._out.append(Notice(f"UAV {u} cannot fly home: {exc}"))
+            return
+        if self.coverage is None:
+            return
         if not free:
             return
         try:

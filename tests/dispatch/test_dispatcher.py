@@ -193,3 +193,28 @@ def test_recoverage_runs_when_the_free_set_changes():
     after = {u for t, u in cov if 6.0 <= t < 7.0}
     assert after == {0, 2}
     np.testing.assert_allclose(np.sort(sim.pos[[0, 2], 0]), [2.0, 8.0], atol=0.2)  # moved back at the end
+
+
+def test_losing_a_reserved_busy_uav_fails_the_event_it_was_reserved_for():
+    grid = PlanningGrid(Arena([12.0, 4.0], 0.1))
+    d = Dispatcher(grid, np.ones(2), DispatchConfig(use_busy=True))
+    sim = Kinematic([[1.0, 2.0, 1.0], [11.0, 2.0, 1.0]], np.ones(2))
+    run(d, sim, 1.5, events=[Event("first", (1.5, 2.0), m=1, service_time=5.0, arrival_time=0.0),
+                             Event("next", (2.5, 2.0), m=1, service_time=1.0, arrival_time=1.0)])
+    assert d.event("first").status is EventStatus.IN_SERVICE
+    assert d.event("next").status is EventStatus.ASSIGNED and d.event("next").uavs == (0,)
+    d.tick(1.6, sim.pos, np.array([False, True]))
+    assert d.event("first").status is EventStatus.FAILED and d.event("next").status is EventStatus.FAILED
+    assert "UAV 0 lost" in d.event("next").reason
+
+
+def test_home_mode_sends_each_freed_uav_back_to_its_own_point():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    home = np.array([[1.0, 1.0], [9.0, 1.0]])
+    d = Dispatcher(grid, np.ones(2), home=home)
+    sim = Kinematic([[1.0, 1.0, 1.0], [9.0, 1.0, 1.0]], np.ones(2))
+    log = run(d, sim, 20.0, events=[Event("e", (2.0, 6.0), m=1, service_time=1.0, arrival_time=0.5)])
+    assert d.event("e").status is EventStatus.DONE and d.event("e").uavs == (0,)
+    homes = [a.uav for _, a in log if isinstance(a, GoTo) and a.purpose == "coverage"]
+    assert homes == [0]
+    np.testing.assert_allclose(sim.pos[:, :2], home, atol=1e-6)
