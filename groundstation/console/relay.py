@@ -26,6 +26,7 @@ class ClientQueue:
     def __init__(self, ring_size: int) -> None:
         self.sent: dict[str, int] = {}
         self.ring: deque[tuple[str, bytes]] = deque(maxlen=ring_size)
+        self.snapshot: list[tuple[str, bytes]] = []
         self.dropped = 0
 
     def push(self, key: str, payload: bytes) -> None:
@@ -83,10 +84,7 @@ class Relay:
 
     def add_client(self) -> ClientQueue:
         c = ClientQueue(self.ring_size)
-        for key, payload in list(self.sticky.items()):
-            c.ring.append((key, payload))
-        for key, payload in list(self.alerts):
-            c.ring.append((key, payload))
+        c.snapshot = list(self.sticky.items()) + list(self.alerts)  # the first state is never cut by the ring
         with self._clients_lock:
             self.clients.add(c)
             self._clients_view = tuple(self.clients)
@@ -104,6 +102,9 @@ class Relay:
             if c.sent.get(key, 0) < seq:
                 c.sent[key] = seq
                 out.append((key, payload))
+        if c.snapshot:
+            out.extend(c.snapshot)
+            c.snapshot = []
         ring = c.ring
         while ring and len(out) < max_items:
             out.append(ring.popleft())
