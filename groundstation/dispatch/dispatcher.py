@@ -256,6 +256,7 @@ class Dispatcher:
                     except PlanningError as exc:
                         self.fail(nxt, f"UAV {u} cannot fly to it: {exc}", t)
                         continue
+                    self._slot[u] = path.goal
                     self._emit_path(u, path, nxt)
 
     def _emit_path(self, u: int, path: PlannedPath, eid: str | None) -> None:
@@ -315,8 +316,9 @@ class Dispatcher:
         for u, slot in zip(chosen, slots):
             if u in free:
                 self._busy[u] = eid
-                self._slot[u] = slot
-                self._emit_path(u, self._to_slot(paths[u], pos[u], slot), eid)
+                path = self._to_slot(paths[u], pos[u], slot)
+                self._slot[u] = path.goal        # where it will really end (snapped if need be)
+                self._emit_path(u, path, eid)
             else:
                 self._reserved[u] = eid
                 self._next_slot[u] = slot

@@ -124,4 +124,33 @@ def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,
             r, col = linear_sum_assignment(d[a])
             cost[a] = d[a][r, col].sum()
     best = min(range(sep.angles), key=lambda a: (-int(clear[a]), round(float(cost[a]), 9), a))
-    return cand[best]
+    if clear[best] == count:
+        return cand[best]
+    packed = _pack_near(c, count, grid, sep.distance)
+    return packed if packed is not None else cand[best]
+
+
+def _pack_near(c: np.ndarray, count: int, grid: PlanningGrid, distance: float) -> np.ndarray | None:
+    """Greedy fallback when no rotated circle fits (corners, narrow gaps): the free cell
+    centres nearest to `c`, each at least `distance` from those already taken."""
+    h = grid.horizontal(c)
+    for reach in (2.0, 4.0, 8.0):
+        r = reach * distance * count
+        lo = np.maximum(grid.arena.cell_of(h - r), 0)
+        hi = np.minimum(grid.arena.cell_of(h + r) + 1, np.array(grid.shape))
+        axes = [np.arange(lo[a], hi[a]) for a in range(grid.dim)]
+        idx = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+        idx = idx[grid.free[tuple(idx.T)]]
+        pts = (idx + 0.5) * grid.res
+        pts = pts[grid.point_clear(pts)]
+        pts = pts[np.argsort(np.linalg.norm(pts - h, axis=1), kind="stable")]
+        taken: list[np.ndarray] = []
+        for p in pts:
+            if all(np.linalg.norm(p - q) >= distance for q in taken):
+                taken.append(p)
+                if len(taken) == count:
+                    out = np.array(taken)
+                    if grid.dim == 2:
+                        out = np.column_stack([out, np.full(count, c[2])])
+                    return out
+    return None

@@ -218,3 +218,40 @@ def test_home_mode_sends_each_freed_uav_back_to_its_own_point():
     homes = [a.uav for _, a in log if isinstance(a, GoTo) and a.purpose == "coverage"]
     assert homes == [0]
     np.testing.assert_allclose(sim.pos[:, :2], home, atol=1e-6)
+
+
+def test_poisson_stream_is_served_completely_in_fcfs_order():
+    from groundstation.coverage.scenario import EventClass
+    from groundstation.dispatch import poisson_events
+
+    arena = Arena([6.0, 4.0], 0.05, [Box([2.9, 0.0], [3.1, 2.8])])
+    grid = PlanningGrid(arena)
+    classes = [EventClass(m=1, rate=2.0, density="uniform"),
+               EventClass(m=2, rate=1.0, density="gaussian", mean=[4.5, 1.0], sigma=[0.5, 0.5])]
+    events = poisson_events(arena, classes, 0.3, seed=11, count=25, service_time=2.0)
+    table = {1: [[3.0, 3.4]], 2: [[1.5, 2.0], [4.5, 1.2]], 3: [[1.5, 2.0], [4.1, 1.1], [4.9, 1.1]],
+             4: [[1.5, 2.0], [4.5, 1.7], [4.1, 1.1], [4.9, 1.1]]}
+    d = Dispatcher(grid, np.ones(4), coverage=lambda s: np.array(table[len(s)]))
+    sim = Kinematic([[0.3, 0.3, 1.0], [0.6, 0.3, 1.0], [0.9, 0.3, 1.0], [1.2, 0.3, 1.0]], np.ones(4))
+    log = run(d, sim, events[-1].arrival_time + 40.0, dt=0.1, events=events)
+    done = [d.event(e.id) for e in events]
+    assert all(e.status is EventStatus.DONE for e in done)
+    assigned = [e.assigned_time for e in done]
+    assert assigned == sorted(assigned)                       # first come, first served
+    assert all(e.waiting_time >= 0 and len(e.uavs) == e.m for e in done)
+    # every GoTo path stays clear of the inflated wall
+    assert all(path_clear(grid, a.path.waypoints) for _, a in log if isinstance(a, GoTo))
+
+
+def test_event_in_a_corner_still_gets_separated_reachable_slots():
+    grid = PlanningGrid(Arena([6.0, 4.0], 0.05))
+    d = Dispatcher(grid, np.ones(3))
+    sim = Kinematic([[1.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 3.0, 1.0]], np.ones(3))
+    run(d, sim, 15.0, events=[Event("corner", (5.93, 0.08), m=3, service_time=1.0)])
+    ev = d.event("corner")
+    assert ev.status is EventStatus.DONE
+    ends = sim.pos[:, :2]
+    assert grid.point_clear(ends).all()
+    dd = np.linalg.norm(ends[:, None] - ends[None], axis=2)[np.triu_indices(3, 1)]
+    assert dd.min() >= SeparationConfig().distance - 1e-9
+    assert np.linalg.norm(ends - [5.93, 0.08], axis=1).max() < 1.0
