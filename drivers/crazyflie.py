@@ -301,6 +301,8 @@ class CrazyflieDriver:
             cf, self._cf, self._sender.cf, self._connected = self._cf, None, None, False
         if cf is not None:
             cf.close_link()
+        if self.pose_sink is not None:
+            self.pose_sink.release(self.name)
 
     # ---- commands (never block) -------------------------------------------------------
     def _stream(self, fn: str, *args) -> None:
@@ -378,19 +380,57 @@ class CrazyflieDriver:
         return bool(np.all(np.isfinite(var)) and np.all(var < threshold))
 
 
-def make_crazyflie_fleet(cfg, where: str = "config", sim_ids: dict[str, int] | None = None
-                         ) -> dict[str, CrazyflieDriver]:
-    """Drivers (not yet connected) for every `driver = "crazyflie"` drone of a station config,
-    after checking the radio budget; packed poses go through one broadcaster per radio channel."""
+class PoseForwarder(threading.Thread):
+    """Stream mocap poses to the Crazyflies' estimators (extpose, or packed via the drivers'
+    pose sinks) at `rate` Hz, each new pose once; stops when every driver has disconnected."""
+
+    def __init__(self, poses, drivers: dict[str, "CrazyflieDriver"], bodies: dict[str, str], rate: float) -> None:
+        super().__init__(name="extpose-forwarder", daemon=True)
+        self.poses, self.drivers, self.bodies, self.dt = poses, drivers, bodies, 1.0 / rate
+        self._last: dict[str, float] = {}
+        self.forwarded = 0
+
+    def run(self) -> None:
+        nxt = time.monotonic()
+        while not all(d._closing.is_set() for d in self.drivers.values()):
+            nxt += self.dt
+            time.sleep(max(0.0, nxt - time.monotonic()))
+            try:
+                latest = self.poses.latest()
+            except Exception as exc:  # mocap gone: the drones' own estimators notice the silence
+                log.warning("extpose forwarder: mocap read failed: %s", exc)
+                continue
+            for name, d in self.drivers.items():
+                pose = latest.get(self.bodies.get(name, name))
+                if pose is not None and pose.t > self._last.get(name, -math.inf) and d.telemetry().connected:
+                    self._last[name] = pose.t
+                    d.send_external_pose(pose)
+                    self.forwarded += 1
+
+
+def _radio_config(cfg, where: str) -> RadioConfig:
     from groundstation import schema
 
+    return cfg.radio if isinstance(cfg.radio, RadioConfig) else schema.load(RadioConfig, cfg.radio, where, "radio")
+
+
+def make_crazyflie_fleet(cfg, where: str = "config", poses=None, sim_ids: dict[str, int] | None = None
+                         ) -> dict[str, CrazyflieDriver]:
+    """Drivers (not yet connected) for every `driver = "crazyflie"` drone of a station config,
+    after checking the radio budget. Packed poses go through one broadcaster per radio
+    channel; with `poses` (the station's PoseSource) a `PoseForwarder` streams them to the
+    estimators at `radio.pose_hz` from the moment the links are up."""
     from .radio import broadcasters_for, check_radio_budget
 
-    radio = schema.load(RadioConfig, cfg.radio, where, "radio")
+    radio = _radio_config(cfg, where)
     check_radio_budget(cfg, where)
     drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
     sinks = broadcasters_for(drones, radio, sim_ids)
-    return {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
+    drivers = {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
+    if poses is not None:
+        bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
+        PoseForwarder(poses, drivers, bodies, radio.pose_hz).start()
+    return drivers
 
 
 def preflight_problems(telemetry: dict[str, Telemetry], poses: dict[str, Pose], bodies: dict[str, str],

@@ -152,13 +152,22 @@ class MocapPoseSource:
         self._thread.join(timeout=0.5)  # waitForNextFrame may block until the next frame
 
 
-def make_pose_source(cfg) -> MocapPoseSource:
-    """The station config's `[mocap]` as a PoseSource for its drones (`mocap_body or name`)."""
+def make_pose_source(cfg):
+    """The station config's `[mocap]` as a PoseSource for its drones (`mocap_body or name`).
+
+    `kind = "sim"` with every drone a Crazyflie on a udp:// link (config/sitl.toml) starts
+    those simulated Crazyflies in this process (`sim.crtp.sitl`) and returns their mocap;
+    closing it stops them."""
     from groundstation.errors import UserError
 
     m = cfg.mocap
     if m.kind == "sim":
-        raise UserError("mocap.kind = 'sim' needs the simulator: use `groundstation sitl` or sim drivers")
+        from sim.crtp.sitl import sitl_for_config
+
+        try:
+            return sitl_for_config(cfg)[1]
+        except (ValueError, OSError) as exc:
+            raise UserError(f"mocap.kind = 'sim': {exc}") from None
     bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
     try:
         return MocapPoseSource(m.kind, m.host, bodies, dict(m.options))

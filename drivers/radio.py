@@ -251,6 +251,7 @@ class PoseBroadcaster:
         self.packets_sent = 0
         self._new: dict[str, Pose] = {}
         self._cond = threading.Condition()
+        self._released: set[str] = set()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -306,7 +307,17 @@ class PoseBroadcaster:
         self._thread.start()
         return self
 
+    def release(self, name: str) -> None:
+        """Drone `name` is done (disconnected); the broadcaster closes after the last one."""
+        with self._cond:
+            self._released.add(name)
+            last = self._released >= set(self.ids)
+        if last:
+            self.close()
+
     def close(self) -> None:
+        if self._stop.is_set():
+            return
         self._stop.set()
         with self._cond:
             self._cond.notify()
@@ -364,7 +375,7 @@ def check_radio_budget(cfg, where: str = "config") -> list[str]:
     ConfigError with the numbers when a radio is overloaded or packed ids collide."""
     from groundstation import schema
 
-    radio = schema.load(RadioConfig, cfg.radio, where, "radio")
+    radio = cfg.radio if isinstance(cfg.radio, RadioConfig) else schema.load(RadioConfig, cfg.radio, where, "radio")
     drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
     if radio.pack_poses:
         for key, ids in packed_ids(drones).items():

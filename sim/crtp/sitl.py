@@ -64,3 +64,56 @@ class Sitl:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class SitlMocap:
+    """The sim's mocap (`sim.mocap.SimMocap`) for a running `Sitl`, as a `PoseSource` whose
+    time stamps are on the station's wall clock (`time.monotonic`), read under the server
+    lock; `close()` also stops the simulated Crazyflies."""
+
+    def __init__(self, sitl: Sitl, bodies: dict[str, str] | None = None, config=None) -> None:
+        from sim.mocap import SimMocap
+
+        self.sitl = sitl
+        self._body = bodies or {n: n for n in sitl.world.names}  # drone name -> rigid-body name
+        self._mocap = SimMocap(sitl.world, list(sitl.world.names), config)
+
+    def latest(self) -> dict:
+        import time
+
+        from drivers.base import Pose
+
+        server = self.sitl.server
+        with server.lock:
+            poses = self._mocap.latest()
+            offset = time.monotonic() - server.sim_time()
+        return {self._body.get(n, n): Pose(p.t + offset, p.position, p.quaternion) for n, p in poses.items()}
+
+    def close(self) -> None:
+        self._mocap.close()
+        self.sitl.stop()
+
+
+def sitl_for_config(cfg) -> tuple[Sitl, SitlMocap]:
+    """Start the simulated Crazyflies a station config's udp:// drones point at (same ports,
+    `[sim]` physics, `[radio] sim_broadcast` as the broadcast port) and their mocap."""
+    import re
+
+    hosts, ports = set(), []
+    for d in cfg.drones:
+        m = re.match(r"^udp://([^:/]+):(\d+)$", d.uri)
+        if d.driver != "crazyflie" or not m:
+            raise ValueError(f"drone {d.name}: a simulated mocap needs every drone on a udp:// CRTP sim, got {d.uri!r}")
+        hosts.add(m.group(1))
+        ports.append(int(m.group(2)))
+    if len(hosts) != 1:
+        raise ValueError(f"all simulated Crazyflies must share one host, got {sorted(hosts)}")
+    radio = cfg.radio if not isinstance(cfg.radio, dict) else None
+    bcast = (radio.sim_broadcast if radio is not None else cfg.radio.get("sim_broadcast", "")) or ""
+    m = re.match(r"^udp://[^:/]+:(\d+)$", bcast)
+    sim_cfg = cfg.sim if not isinstance(cfg.sim, dict) else None
+    names = [d.name for d in cfg.drones]
+    starts = np.array([d.start for d in cfg.drones], dtype=float)
+    sitl = Sitl(names, starts, sim_cfg, ports=ports, host=hosts.pop(),
+                broadcast_port=int(m.group(1)) if m else None).start()
+    return sitl, SitlMocap(sitl, {d.name: d.mocap_body or d.name for d in cfg.drones}, sim_cfg)
