@@ -1,0 +1,136 @@
+"""Low-battery failsafe: take no new work, fly back to a landing spot, land.
+
+The measured voltage is low-passed (load spikes sag it for a moment). Below `low_v` an
+airborne drone is marked unavailable (the group system reassigns its work), flies at its
+current height to its landing spot (the nearest configured spot no other drone is using, or
+its start position) and lands there. Below `critical_v` it lands where it is, unless an
+obstacle lies underneath. It becomes available again once idle above `recover_v` (a new battery).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import UserError
+from ..statemachine import AIRBORNE, State, TransitionError
+from .config import BatteryConfig
+from .hooks import Failsafe, SafetyHooks
+
+NONE, RETURN, LAND, DONE = 0, 1, 2, 3
+ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
+
+
+class LowBatteryFailsafe(Failsafe):
+    kind = "battery"
+
+    def __init__(self, fleet, hooks: SafetyHooks, cfg: BatteryConfig) -> None:
+        super().__init__(fleet, hooks)
+        self.cfg = cfg
+        self.phase = np.zeros(self.n, dtype=int)
+        self.filtered = np.full(self.n, np.nan)
+        self.spot = np.zeros((self.n, 3))
+        self.starts = np.array([d.start for d in fleet.cfg.drones], dtype=float)
+        self.spots = np.array(cfg.landing_spots, dtype=float).reshape(-1, 2)
+        self.resumes = np.zeros(self.n, dtype=int)
+
+    def step(self, fleet) -> None:
+        v = np.array([d.telemetry().battery_v for d in fleet.drivers], dtype=float)
+        a = min(1.0, fleet.dt / self.cfg.filter_tau)
+        f = self.filtered
+        fresh = ~np.isfinite(f)
+        f[fresh] = v[fresh]
+        ok = np.isfinite(v) & (v > 0)
+        f[ok & ~fresh] += a * (v[ok & ~fresh] - f[ok & ~fresh])
+        airborne = np.array([s in AIRBORNE for s in fleet.states])
+        for i in np.flatnonzero(airborne & (f < self.cfg.low_v) & (self.phase == NONE)):
+            self._fire(fleet, i)
+        for i in np.flatnonzero(self.phase != NONE):
+            self._advance(fleet, i)
+
+    def _fire(self, fleet, i: int) -> None:
+        if not self.hooks.claim(i, self.kind):
+            return
+        self.hooks.mark_unavailable(i, self.kind)
+        self.resumes[i] = 0
+        critical = self.filtered[i] < self.cfg.critical_v
+        p = fleet._position(i)
+        self.spot[i] = self._choose_spot(i, p)
+        s = fleet.states[i]
+        volts = f"{self.filtered[i]:.2f} V"
+        can_fly = s in (State.HOVERING, State.FLYING)
+        if (critical and self._clear_below(fleet, p)) or not can_fly or not self._go(fleet, i, p):
+            self._land_here(fleet, i)
+            self.fire(i, "battery_critical" if critical else "battery_low", f"battery {volts}: landing where it is")
+            return
+        self.phase[i] = RETURN
+        self.fire(i, "battery_low", f"battery {volts}: returning to {np.round(self.spot[i, :2], 2).tolist()} to land", "warning")
+
+    def _choose_spot(self, i: int, p: np.ndarray) -> np.ndarray:
+        xy = self.starts[i, :2]
+        if len(self.spots):
+            taken = [tuple(self.spot[j, :2]) for j in np.flatnonzero(self.phase != NONE) if j != i]
+            free = [s for s in self.spots if tuple(s) not in taken]
+            if free:
+                free_a = np.array(free)
+                xy = free_a[np.argmin(np.linalg.norm(free_a - p[:2], axis=1))]
+        return np.array([xy[0], xy[1], p[2]])
+
+    def _go(self, fleet, i: int, p: np.ndarray) -> bool:
+        """Fly to the spot at the current height; False if the fleet refuses the path."""
+        goal = self.spot[i].copy()
+        goal[2] = max(p[2], 0.3)
+        try:
+            fleet.goto(i, goal, task="failsafe:battery")
+        except (UserError, TransitionError, ValueError):
+            return False
+        self.spot[i] = goal
+        return True
+
+    @staticmethod
+    def _clear_below(fleet, p: np.ndarray) -> bool:
+        """No obstacle between the drone and the floor (2-D obstacles are full-height pillars)."""
+        arena = fleet.cfg.arena
+        if arena.dim == 2:
+            return not bool(arena.in_obstacle(p[:2]))
+        column = np.column_stack((np.full(20, p[0]), np.full(20, p[1]), np.linspace(0.0, p[2], 20)))
+        return not bool(arena.in_obstacle(column).any())
+
+    def _land_here(self, fleet, i: int) -> None:
+        if fleet.states[i] in (State.TAKING_OFF, State.HOVERING, State.FLYING):
+            fleet.land(i)
+        self.phase[i] = LAND
+
+    def _advance(self, fleet, i: int) -> None:
+        s = fleet.states[i]
+        ph = self.phase[i]
+        if ph == DONE:
+            if s == State.IDLE and self.filtered[i] >= self.cfg.recover_v:
+                self.phase[i] = NONE
+                self.hooks.mark_available(i, self.kind)
+            return
+        if s not in AIRBORNE:
+            self.phase[i] = DONE  # landed, stopped or lost
+            self.hooks.release(i, self.kind)
+            return
+        if not self.hooks.owns(i, self.kind):
+            if not self.hooks.claim(i, self.kind):
+                return  # a higher failsafe (geofence, mocap loss) has it for now
+            self.resumes[i] += 1
+            self.fire(i, "battery_resume", "battery failsafe resumes after a higher-priority failsafe", "info")
+            p = fleet._position(i)
+            if ph == RETURN and (self.resumes[i] > 2 and self._clear_below(fleet, p) or not self._go(fleet, i, p)):
+                self._land_here(fleet, i)  # the way back keeps being refused: land here
+            return
+        if ph == RETURN:
+            p = fleet._position(i)
+            if self.filtered[i] < self.cfg.critical_v and self._clear_below(fleet, p):
+                self._land_here(fleet, i)
+                self.fire(i, "battery_critical", f"battery {self.filtered[i]:.2f} V on the way back: landing where it is")
+            elif s == State.HOVERING and np.linalg.norm(p[:2] - self.spot[i, :2]) < ARRIVED:
+                fleet.land(i)
+                self.phase[i] = LAND
+                self.fire(i, "battery_land", "at the landing spot: landing", "info")
+            elif not np.allclose(fleet.targets[i], self.spot[i], atol=1e-6):
+                if not self._go(fleet, i, p):  # re-commanded by someone else, or held: resume
+                    self._land_here(fleet, i)
+        elif ph == LAND and s != State.LANDING:
+            self._land_here(fleet, i)

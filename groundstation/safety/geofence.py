@@ -1,0 +1,183 @@
+"""Geofence failsafe: arena walls and ceiling shrunk by a margin, obstacles grown by it.
+
+Two checks, both vectorised over drones: (1) every new path (seen on the fleet's outbox as a
+`Path` message) is sampled every `sample_step` m and refused the moment it leaves the fence;
+(2) each tick the stopping point of every flying drone (p + v*latency + v|v|/(2*brake_decel))
+must stay inside. Either way the offending command is stopped at once (the drone holds where
+it is), held for `hold_time`, then, if the drone is outside the fence, flown to the nearest
+point inside it. The floor is not fenced (take-off and landing cross it).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import messages as msg
+from ..errors import UserError
+from ..statemachine import AIRBORNE, State, TransitionError
+from .config import GeofenceConfig
+from .hooks import Failsafe, SafetyHooks
+
+NONE, HOLD, RETURN = 0, 1, 2
+ARRIVED = 0.10  # m
+EXEMPT = ("land", "takeoff")  # path purposes that cross the floor or are checked by the fleet
+
+
+def outside_fence(points: np.ndarray, size: np.ndarray, ceiling: float, margin: float, arena) -> np.ndarray:
+    """(m,) True where a point (m, 3) is outside the fence (walls/ceiling - margin, obstacles + margin)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    inside = np.all((p[:, :2] >= margin) & (p[:, :2] <= size[:2] - margin), axis=1) & (p[:, 2] <= ceiling - margin)
+    if arena.obstacles:
+        inside &= ~arena.in_obstacle(p[:, : arena.dim], margin)
+    return ~inside | ~np.all(np.isfinite(p), axis=1)
+
+
+def stopping_points(pos: np.ndarray, vel: np.ndarray, brake: float, latency: float) -> np.ndarray:
+    """Where drones moving at `vel` come to rest after `latency` s and braking at `brake` m/s^2."""
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    return pos + vel * latency + vel * speed / (2.0 * brake)
+
+
+def sample_path(waypoints: np.ndarray, step: float) -> np.ndarray:
+    """Points every `step` m along a polyline (k, 3), both ends included."""
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+    if len(w) < 2:
+        return w
+    seg = np.diff(w, axis=0)
+    counts = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int))
+    s = np.concatenate([np.arange(c) / c for c in counts])
+    k = np.repeat(np.arange(len(seg)), counts)
+    return np.vstack((w[k] + seg[k] * s[:, None], w[-1:]))
+
+
+def nearest_inside(p: np.ndarray, size: np.ndarray, ceiling: float, margin: float, arena, extra: float = 0.05) -> np.ndarray:
+    """The closest point to p (3,) that is inside the fence by `extra` m (grid search as fallback)."""
+    m = margin + extra
+    q = np.asarray(p, dtype=float).copy()
+    q[:2] = np.clip(q[:2], m, size[:2] - m)
+    q[2] = min(max(q[2], 0.3), ceiling - m)
+    for box in arena.obstacles:  # push out of a grown box along the axis of least penetration
+        lo, hi = np.asarray(box.min) - m, np.asarray(box.max) + m
+        d = arena.dim
+        if np.all((q[:d] >= lo) & (q[:d] <= hi)):
+            pen = np.concatenate((q[:d] - lo, hi - q[:d]))
+            a = int(np.argmin(pen))
+            q[a % d] = lo[a % d] if a < d else hi[a % d]
+    if not outside_fence(q, size, ceiling, margin, arena)[0]:
+        return q
+    cells = arena.centres
+    pts = np.column_stack((cells[:, :2], np.full(len(cells), q[2]))) if arena.dim == 2 else cells.copy()
+    ok = ~outside_fence(pts, size, ceiling, m, arena)
+    if not ok.any():
+        raise UserError("geofence: no free point inside the fence (margin too large for this arena)")
+    cand = pts[ok]
+    return cand[np.argmin(np.linalg.norm(cand - p, axis=1))]
+
+
+class GeofenceFailsafe(Failsafe):
+    kind = "geofence"
+
+    def __init__(self, fleet, hooks: SafetyHooks, cfg: GeofenceConfig) -> None:
+        super().__init__(fleet, hooks)
+        self.cfg = cfg
+        a = fleet.cfg.arena
+        self.size = np.array(list(a.size[:2]) + [fleet.cfg.ceiling], dtype=float)
+        self.ceiling = float(fleet.cfg.ceiling)
+        self.phase = np.zeros(self.n, dtype=int)
+        self.t0 = np.zeros(self.n)
+        self.goal = np.zeros((self.n, 3))
+        self.new_paths: list[tuple[str, np.ndarray, str]] = []
+        taps = getattr(fleet.publish, "taps", None)  # the station's outbox: see every new path
+        self.sees_paths = taps is not None
+        if taps is not None:
+            taps.append(self._tap)
+
+    def _tap(self, key: str, payload: bytes) -> None:
+        if key.endswith("/path"):
+            try:
+                p = msg.decode(msg.Path, payload, key)
+            except UserError:
+                return
+            if p.purpose not in EXEMPT and len(p.waypoints) >= 2:
+                self.new_paths.append((p.name, np.asarray(p.waypoints, dtype=float), p.purpose))
+
+    def outside(self, points: np.ndarray) -> np.ndarray:
+        return outside_fence(points, self.size, self.ceiling, self.cfg.margin, self.fleet.cfg.arena)
+
+    def step(self, fleet) -> None:
+        est, t = fleet.estimate, fleet.clock.now()
+        if est is None:
+            return
+        paths, self.new_paths = self.new_paths, []
+        for name, wps, purpose in paths:
+            i = fleet.index.get(name)
+            if i is None or self.phase[i] == RETURN or fleet.states[i] not in (State.FLYING, State.HOVERING):
+                continue
+            pts = sample_path(wps, self.cfg.sample_step)
+            bad = np.flatnonzero(self.outside(pts))
+            if len(bad):
+                where = np.round(pts[bad[0]], 2).tolist()
+                self._stop(fleet, i, t, f"{purpose or 'path'} to {np.round(wps[-1], 2).tolist()} leaves the fence at {where}: command stopped")
+        flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
+        stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
+        breach = flying & (self.phase == NONE) & self.outside(stop)
+        for i in np.flatnonzero(breach):
+            self._stop(fleet, i, t, f"heading out of the fence (stopping point {np.round(stop[i], 2).tolist()}): holding")
+        for i in np.flatnonzero(self.phase != NONE):
+            self._advance(fleet, i, t)
+
+    def _stop(self, fleet, i: int, t: float, text: str) -> None:
+        if not self.hooks.claim(i, self.kind):
+            return
+        fleet.hover(i)
+        self.phase[i] = HOLD
+        self.t0[i] = t
+        self.hooks.mark_unavailable(i, self.kind)
+        self.fire(i, "geofence", text, "warning")
+
+    def _done(self, i: int, text: str | None) -> None:
+        self.phase[i] = NONE
+        self.hooks.release(i, self.kind)
+        self.hooks.mark_available(i, self.kind)
+        if text:
+            self.fire(i, "geofence_clear", text, "info")
+
+    def _advance(self, fleet, i: int, t: float) -> None:
+        s = fleet.states[i]
+        if s not in AIRBORNE or not self.hooks.owns(i, self.kind):
+            self.phase[i] = NONE
+            self.hooks.release(i, self.kind)
+            if s not in AIRBORNE:
+                self.hooks.mark_available(i, self.kind)
+            return
+        if s == State.LANDING:  # someone landed it: fine, the fence does not hold landings
+            self._done(i, None)
+            return
+        p = fleet._position(i)
+        if self.phase[i] == HOLD:
+            if s == State.FLYING:  # re-commanded while held: refuse, keep holding
+                fleet.hover(i)
+            if t - self.t0[i] < self.cfg.hold_time:
+                return
+            if not self.outside(p)[0]:
+                self._done(i, "inside the fence: released")
+                return
+            try:
+                self.goal[i] = nearest_inside(p, self.size, self.ceiling, self.cfg.margin, fleet.cfg.arena)
+                self._return(fleet, i, p)
+            except (UserError, TransitionError, ValueError) as exc:
+                fleet.land(i)
+                self.fire(i, "geofence_land", f"cannot return inside ({exc}): landing")
+                self._done(i, None)
+                return
+            self.phase[i] = RETURN
+            self.fire(i, "geofence_return", f"outside the fence at {np.round(p, 2).tolist()}: returning to {np.round(self.goal[i], 2).tolist()}", "warning")
+        elif self.phase[i] == RETURN:
+            if s == State.HOVERING and np.linalg.norm(p - self.goal[i]) < ARRIVED:
+                self._done(i, "back inside the fence: released")
+            elif not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
+                self._return(fleet, i, p)
+
+    def _return(self, fleet, i: int, p: np.ndarray) -> None:
+        """Straight back to the nearest inside point: the reverse of the way out (a planner
+        would refuse to start outside the arena)."""
+        fleet.fly_path(i, np.stack((p, self.goal[i])), task="failsafe:geofence")

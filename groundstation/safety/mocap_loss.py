@@ -1,0 +1,185 @@
+"""Mocap loss failsafe: coast, then hover on a dead-reckoned estimate, then land.
+
+Short gaps are the estimator's job (its constant-velocity Kalman filter predicts through
+them). Once a drone's last accepted pose is older than `gap_limit` while airborne, this
+failsafe takes it over: the station estimate of that drone is replaced each tick by dead
+reckoning on what the station commanded (thrust and attitude through the small-angle model
+of eq. 6 with the hover thrust learnt while mocap was good, so mass errors cancel; linear
+rotor drag; in `onboard` mode the velocity setpoint), the drone holds position on that
+estimate for `hover_time`, then lands on it. Mocap coming back ends the dead reckoning (a
+hovering drone then lands under mocap). After `max_blind_time` blind and still airborne
+the motors are cut: the estimate can no longer be trusted.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..control.attitude import body_to_world
+from ..control.config import G
+from ..statemachine import AIRBORNE, State
+from .config import MocapLossConfig
+from .hooks import Failsafe, SafetyHooks
+
+NONE, HOVER, LAND = 0, 1, 2
+FRESH = 0.05  # s: the hover thrust is learnt only on fresh poses (not while the filter coasts)
+
+
+def dead_reckon(pos: np.ndarray, vel: np.ndarray, roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray,
+                thrust: np.ndarray, hover_thrust: np.ndarray, drag: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One explicit step of the small-angle translational model (eq. 6), arrays over drones.
+
+    Acceleration = (T / m_eff) * [tan(pitch), -tan(roll)] (body, eq. 14 to world) horizontally,
+    T cos(roll) cos(pitch) / m_eff - g vertically, minus drag * v; m_eff = hover_thrust / g.
+    The floor (z = 0) stops downward motion.
+    """
+    m_eff = np.maximum(hover_thrust, 1e-6) / G
+    lift = thrust * np.cos(roll) * np.cos(pitch) / m_eff
+    a_body = np.stack((lift * np.tan(pitch), -lift * np.tan(roll)), axis=1)
+    acc = np.empty_like(vel)
+    acc[:, :2] = body_to_world(a_body, yaw)
+    acc[:, 2] = lift - G
+    acc -= drag * vel
+    v = vel + acc * dt
+    p = pos + v * dt
+    floor = p[:, 2] <= 0.0
+    p[floor, 2] = 0.0
+    v[floor, 2] = np.maximum(v[floor, 2], 0.0)
+    return p, v
+
+
+class MocapLossFailsafe(Failsafe):
+    kind = "mocap_loss"
+
+    def __init__(self, fleet, hooks: SafetyHooks, cfg: MocapLossConfig) -> None:
+        super().__init__(fleet, hooks)
+        self.cfg = cfg
+        n = self.n
+        self.phase = np.zeros(n, dtype=int)
+        self.t_fire = np.zeros(n)
+        self.blind = np.zeros(n, dtype=bool)  # dead reckoning in charge of the estimate
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.hover_thrust = np.full(n, fleet.control.total_mass * G)
+        self._lift = np.full(n, np.nan)  # low-passed vertical thrust (N) in steady flight
+        self._count = np.zeros(n)
+        self.waiting: set[int] = set()  # failsafe over, unavailable until idle with mocap
+
+    def step(self, fleet) -> None:
+        est, t, c = fleet.estimate, fleet.clock.now(), self.cfg
+        if est is None:
+            return
+        states = fleet.states
+        airborne = np.array([s in AIRBORNE for s in states])
+        cmd = fleet.command
+        seeing = est.pose_age <= c.gap_limit
+        if cmd is not None and cmd.mode != "onboard":
+            fresh = est.pose_age <= FRESH
+            self._learn(fleet, est, cmd, airborne & est.valid & fresh & ~self.blind & (cmd.thrust > 0))
+        for i in [i for i in self.waiting if seeing[i] and states[i] == State.IDLE]:
+            self.waiting.discard(i)
+            self.hooks.mark_available(i, self.kind)
+        fire = airborne & ~seeing & (self.phase == NONE) & np.isfinite(est.pose_age)
+        for i in np.flatnonzero(fire):
+            self._fire(fleet, i, t)
+        active = np.flatnonzero(self.phase != NONE)
+        if not len(active):
+            return
+        self._reckon(fleet, est, cmd, seeing)
+        for i in active:
+            self._advance(fleet, i, t, bool(seeing[i]))
+
+    def _learn(self, fleet, est, cmd, learn: np.ndarray) -> None:
+        """Hover thrust (N) = low-passed vertical lift in level, steady flight (hovering or
+        cruising with |v_z| < 0.15 m/s): what this drone really needs to stay up, whatever its
+        mass and motors; climbs and take-off transients are left out (vectorised)."""
+        steady = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states])
+        learn = learn & steady & (np.abs(est.velocity[:, 2]) < 0.15)
+        if not learn.any():
+            return
+        lift = cmd.thrust * np.cos(cmd.roll) * np.cos(cmd.pitch)
+        self._count[learn] += 1
+        # running mean at first (no start-up bias), then a low-pass with time constant tau
+        a = np.maximum(fleet.dt / self.cfg.hover_thrust_tau, 1.0 / np.maximum(self._count, 1))
+        new = learn & ~np.isfinite(self._lift)
+        self._lift[new] = lift[new]
+        upd = learn & ~new
+        self._lift[upd] += a[upd] * (lift[upd] - self._lift[upd])
+        self.hover_thrust[learn] = self._lift[learn]
+
+    # ---- per drone in the failsafe (rare: a Python loop over those only) --------------------
+    def _fire(self, fleet, i: int, t: float) -> None:
+        if not self.hooks.claim(i, self.kind):
+            return
+        est = fleet.estimate
+        self.t_fire[i] = t
+        self.blind[i] = True
+        self.pos[i] = est.position[i]
+        self.vel[i] = est.velocity[i]
+        self.hooks.mark_unavailable(i, self.kind)
+        age = float(est.pose_age[i])
+        s = fleet.states[i]
+        if s in (State.HOVERING, State.FLYING):
+            fleet.hover(i)
+            self.phase[i] = HOVER
+            self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: holding on the estimate, landing in {self.cfg.hover_time:g} s")
+        else:  # taking off or already landing: land now
+            if s == State.TAKING_OFF:
+                fleet.land(i)
+            self.phase[i] = LAND
+            self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s while {s.value}: landing on the estimate")
+
+    def _reckon(self, fleet, est, cmd, seeing: np.ndarray) -> None:
+        """Replace the estimate of blind drones by dead reckoning (vectorised over them)."""
+        b = np.flatnonzero(self.blind & ~seeing)
+        if not len(b) or cmd is None:
+            return
+        dt = fleet.dt
+        if cmd.mode == "onboard":
+            v = cmd.velocity_setpoint[b].copy()
+            p = self.pos[b] + v * dt
+            p[:, 2] = np.maximum(p[:, 2], 0.0)
+        else:
+            bias = np.where(self.phase[b] == LAND, 1.0 + self.cfg.land_lift_bias, 1.0)
+            p, v = dead_reckon(self.pos[b], self.vel[b], cmd.roll[b], cmd.pitch[b], est.yaw[b], cmd.thrust[b] * bias,
+                               self.hover_thrust[b], self.cfg.drag, dt)
+        self.pos[b], self.vel[b] = p, v
+        est.position[b] = p
+        est.velocity[b] = v
+        est.valid[b] = True
+        x = fleet.estimator.x  # keep the filter's prediction on the dead-reckoned state
+        x[b, :, 0] = p
+        x[b, :, 1] = v
+
+    def _advance(self, fleet, i: int, t: float, seeing: bool) -> None:
+        s = fleet.states[i]
+        if s not in AIRBORNE or not self.hooks.owns(i, self.kind):
+            self._finish(i)
+            return
+        if seeing and self.blind[i]:
+            self.blind[i] = False
+            if self.phase[i] == HOVER:
+                fleet.land(i)
+                self.phase[i] = LAND
+            self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s: landing under mocap", "warning")
+            return
+        if self.blind[i] and t - self.t_fire[i] >= self.cfg.max_blind_time:
+            fleet.estop(i)
+            self.fire(i, "mocap_blind_cut", f"still airborne after {self.cfg.max_blind_time:g} s without mocap: motors cut")
+            self._finish(i)
+            return
+        if self.phase[i] == HOVER:
+            if t - self.t_fire[i] >= self.cfg.hover_time:
+                fleet.land(i)
+                self.phase[i] = LAND
+                self.fire(i, "mocap_land", "landing on the dead-reckoned estimate")
+            elif s == State.FLYING:  # someone commanded it: the failsafe keeps it
+                fleet.hover(i)
+        elif self.phase[i] == LAND and s != State.LANDING:
+            fleet.land(i)
+
+    def _finish(self, i: int) -> None:
+        """Failsafe over (landed, cut or taken over); available again once idle and seeing."""
+        self.phase[i] = NONE
+        self.blind[i] = False
+        self.hooks.release(i, self.kind)
+        self.waiting.add(int(i))
