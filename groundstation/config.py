@@ -203,6 +203,10 @@ class StationConfig:
         for k, fault in enumerate(self.sim.faults):
             if fault.drone not in names:
                 raise ValueError(f"sim.faults[{k}].drone: unknown drone {fault.drone!r} (known: {', '.join(names)})")
+        sep = self.mission.dispatch.separation.distance
+        if self.control.avoidance and sep <= self.control.avoidance_radius:
+            raise ValueError(f"mission.dispatch.separation.distance: {sep:g} m must exceed control.avoidance_radius "
+                             f"({self.control.avoidance_radius:g} m), or UAVs sharing an event push each other away")
         from .coverage.scenario import Fleet as CoverageFleet, Scenario
 
         try:
