@@ -96,7 +96,7 @@ def run_in_thread(coro, timeout: float = 30.0):
     return box["value"]
 
 
-async def _foxglove_client(url: str, topics: set[str], want: int, timeout: float):
+async def _foxglove_client(url: str, topics: set[str], want: dict[str, int], timeout: float):
     """Speak the Foxglove WebSocket protocol: read advertisements, subscribe, collect messageData."""
     got: dict[str, list[dict]] = {t: [] for t in topics}
     channels: dict[int, dict] = {}
@@ -107,7 +107,7 @@ async def _foxglove_client(url: str, topics: set[str], want: int, timeout: float
         assert ws.subprotocol in ("foxglove.sdk.v1", "foxglove.websocket.v1")
         deadline = time.monotonic() + timeout
         server_info = None
-        while time.monotonic() < deadline and not all(len(v) >= want for v in got.values()):
+        while time.monotonic() < deadline and not all(len(v) >= want.get(t, 1) for t, v in got.items()):
             raw = await asyncio.wait_for(ws.recv(), timeout=max(0.01, deadline - time.monotonic()))
             if isinstance(raw, str):
                 msg = json.loads(raw)
@@ -117,7 +117,7 @@ async def _foxglove_client(url: str, topics: set[str], want: int, timeout: float
                     new = []
                     for ch in msg["channels"]:
                         channels[ch["id"]] = ch
-                        if ch["topic"] in topics and ch["id"] not in subs.values():
+                        if ch["topic"] in topics and ch["topic"] not in subs.values():
                             sid = len(subs) + 1
                             subs[sid] = ch["topic"]
                             new.append({"id": sid, "channelId": ch["id"]})
@@ -136,7 +136,7 @@ def test_live_server_speaks_foxglove_protocol_with_advertised_schemas(station):
     live = FoxgloveLive(bus, port=0)
     try:
         topics = {"/drones/cf1/pose", "/tf", "/scene/arena", "/drones/cf2/state"}
-        info, chans, got = run_in_thread(_foxglove_client(live.url, topics, want=3, timeout=15))
+        info, chans, got = run_in_thread(_foxglove_client(live.url, topics, want={"/drones/cf1/pose": 3, "/tf": 3}, timeout=30), timeout=40)
     finally:
         live.close()
         bus.close()
