@@ -376,3 +376,62 @@ def polyline_of_cells(cells, strides, res, start, goal, lo, hi, smooth):
     if smooth and pts.shape[0] > 2:
         pts = pts[los_smooth(pts, lo, hi)]
     return pts
+
+
+@njit(cache=True)
+def classify(q, size, res, shape, free, strides, wall_lo, wall_hi, box_lo, box_hi, raw_lo, raw_hi):
+    """Per point: code 0 usable (flat cell given), 1 not finite, 2 outside the arena,
+    3 inside a raw obstacle, 4 blocked (in an inflated obstacle, too near a wall, or its
+    cell is not free); and the flat padded cell (-1 unless code 0 or 4)."""
+    n, dim = q.shape
+    code = np.zeros(n, np.int64)
+    flat = np.full(n, -1, np.int64)
+    for i in range(n):
+        bad = False
+        for d in range(dim):
+            if not np.isfinite(q[i, d]):
+                bad = True
+        if bad:
+            code[i] = 1
+            continue
+        for d in range(dim):
+            if q[i, d] < 0.0 or q[i, d] > size[d]:
+                bad = True
+        if bad:
+            code[i] = 2
+            continue
+        for k in range(raw_lo.shape[0]):
+            hit = True
+            for d in range(dim):
+                if q[i, d] < raw_lo[k, d] or q[i, d] > raw_hi[k, d]:
+                    hit = False
+                    break
+            if hit:
+                bad = True
+                break
+        f = 0
+        for d in range(dim):
+            c = int(np.floor(q[i, d] / res))
+            c = min(max(c, 0), shape[d] - 1)
+            f += (c + 1) * strides[d]
+        flat[i] = f
+        if bad:
+            code[i] = 3
+            continue
+        blocked = not free[f]
+        for d in range(dim):
+            if q[i, d] < wall_lo[d] - 1e-9 or q[i, d] > wall_hi[d] + 1e-9:
+                blocked = True
+        if not blocked:
+            for k in range(box_lo.shape[0]):
+                hit = True
+                for d in range(dim):
+                    if not (q[i, d] > box_lo[k, d] and q[i, d] < box_hi[k, d]):
+                        hit = False
+                        break
+                if hit:
+                    blocked = True
+                    break
+        if blocked:
+            code[i] = 4
+    return code, flat

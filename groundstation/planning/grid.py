@@ -70,6 +70,8 @@ class PlanningGrid:
         self.box_lo, self.box_hi = lo, hi
         self.raw_lo = np.array([b.min for b in arena.obstacles], float).reshape(-1, self.dim)
         self.raw_hi = np.array([b.max for b in arena.obstacles], float).reshape(-1, self.dim)
+        self._size = size
+        self._shape = np.array(self.shape, np.int64)
         self.wall_lo = np.full(self.dim, cfg.wall_clearance)
         self.wall_hi = size - cfg.wall_clearance
         c = arena.centres
@@ -151,21 +153,18 @@ class PlanningGrid:
         hit = np.any(np.all((e > self.box_lo) & (e < self.box_hi), axis=-1), axis=-1)
         return inside & ~hit
 
+    def _classify(self, q: np.ndarray):
+        return _search.classify(np.ascontiguousarray(q, dtype=float), self._size, self.res, self._shape,
+                                self.flat_free, self.strides, self.wall_lo, self.wall_hi,
+                                self.box_lo, self.box_hi, self.raw_lo, self.raw_hi)
+
     def locate_many(self, points, snap: float = 0.0) -> np.ndarray:
         """Flat cells (n,) for points (n, dim|3) as `locate` would give, -1 where it would fail."""
         q = np.atleast_2d(self.horizontal(points))
-        size = np.asarray(self.arena.size, float)
-        out = np.full(len(q), -1, np.int64)
-        ok = np.all(np.isfinite(q), axis=1)
-        ok[ok] = np.all((q[ok] >= 0) & (q[ok] <= size), axis=1)
-        if not ok.any():
-            return out
-        cells = self.arena.cell_of(q[ok])
-        direct = self.free[tuple(cells.T)] & self.point_clear(q[ok])
-        idx = np.flatnonzero(ok)
-        out[idx[direct]] = self.flat_of_index(cells[direct])
+        code, flat = self._classify(q)
+        out = np.where(code == 0, flat, -1)
         if snap > 0:
-            for i in idx[~direct]:
+            for i in np.flatnonzero((code == 3) | (code == 4)):
                 best = self.nearest_free(q[i], snap)
                 out[i] = -1 if best is None else best
         return out
@@ -173,28 +172,27 @@ class PlanningGrid:
     def locate(self, point, what: str, snap: float = 0.0) -> int:
         """Flat cell to plan from/to for `point`; PlanningError naming `what` if unusable.
 
-        Outside the arena is always an error. A point inside an inflated obstacle (or its
-        free-cell check failing) is an error unless a free cell centre lies within `snap`
+        Outside the arena is always an error. A point inside an obstacle, inflated or not
+        (or in a blocked cell), is an error unless a free cell centre lies within `snap`
         metres, which is then used (the drone serves the point from as close as is safe).
         """
         p = self.horizontal(point)
+        code, flat = self._classify(p.reshape(1, -1))
+        c = int(code[0])
+        if c == 0:
+            return int(flat[0])
         size = np.asarray(self.arena.size, float)
-        if not np.all(np.isfinite(p)):
+        if c == 1:
             raise PlanningError(f"{what} {_fmt(point)} is not a finite point")
-        if np.any(p < 0) or np.any(p > size):
+        if c == 2:
             raise PlanningError(f"{what} {_fmt(point)} is outside the arena {_fmt(np.zeros(self.dim))}..{_fmt(size)}")
-        inside_obstacle = bool(self.in_raw_obstacle(p[None])[0])
-        if inside_obstacle and snap <= 0:
-            raise PlanningError(f"{what} {_fmt(point)} is inside an obstacle")
-        cell = self.arena.cell_of(p)
-        if self.free[tuple(cell)] and self.point_clear(p[None])[0]:
-            return int(self.flat_of_index(cell))
         if snap > 0:
             best = self.nearest_free(p, snap)
             if best is not None:
                 return best
-        if inside_obstacle:
-            raise PlanningError(f"{what} {_fmt(point)} is inside an obstacle and no free cell is within {snap:.2f} m")
+        if c == 3:
+            extra = f" and no free cell is within {snap:.2f} m" if snap > 0 else ""
+            raise PlanningError(f"{what} {_fmt(point)} is inside an obstacle{extra}")
         raise PlanningError(f"{what} {_fmt(point)} is closer than {self.inflation:.2f} m to an obstacle "
                             f"or {self.config.wall_clearance:.2f} m to a wall (inflated obstacle)")
 
