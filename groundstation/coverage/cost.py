@@ -15,7 +15,7 @@ import numpy as np
 
 from ..arena import Arena
 from .density import free_points, level_weights
-from .geodesic import Geometry
+from .geodesic import Geometry, _bent, _blocked, _can_refine
 from .scenario import Scenario
 
 
@@ -92,21 +92,64 @@ class Evaluation:
 
 
 @nb.njit(cache=True)
-def _accumulate(d, u, speeds, levels, W, M):
-    """One serial pass: per cell the M closest UAVs in time (insertion), J, grad, mass."""
-    N, n = d.shape
-    dim = u.shape[2]
+def _fused(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi):
+    """One serial pass over the cells: the M closest UAVs in travel time, J, grad, mass.
+
+    Euclidean distance bounds the geodesic from below, so per cell the UAVs are visited
+    in order of Euclidean time and the (costlier) geodesic stops once the next bound
+    exceeds the current M-th exact time: typically M + 1 geodesics instead of n.
+    """
+    N, n, dim = points.shape[0], uav.shape[0], points.shape[1]
+    p = nodes.shape[0]
+    refine = _can_refine(elo, ehi)
+    seq = np.empty(p, dtype=np.int64)
+    pts = np.empty((p, dim))
+    bend = np.empty(dim)
+    inv2 = 1.0 / (speeds * speeds)
     ranks = np.empty((N, M), dtype=np.int64)
     grad = np.zeros((n, dim))
     mass = np.zeros(n)
-    inv2 = 1.0 / (speeds * speeds)
+    bound = np.empty(n)
+    border = np.empty(n, dtype=np.int64)
     order = np.empty(M, dtype=np.int64)
     tm = np.empty(M)
+    dm = np.empty(M)
+    um = np.empty((M, dim))
     cost = 0.0
     for j in range(N):
+        for i in range(n):                        # Euclidean time bounds, insertion-sorted
+            s = 0.0
+            for ax in range(dim):
+                s += (points[j, ax] - uav[i, ax]) ** 2
+            t = s * inv2[i]
+            pos = i
+            while pos > 0 and bound[pos - 1] > t:
+                bound[pos] = bound[pos - 1]
+                border[pos] = border[pos - 1]
+                pos -= 1
+            bound[pos] = t
+            border[pos] = i
         cnt = 0
-        for i in range(n):
-            t = d[j, i] * d[j, i] * inv2[i]
+        for r in range(n):
+            if cnt == M and bound[r] >= tm[M - 1]:
+                break
+            i = border[r]
+            if _blocked(points, j, uav, i, lo, hi):
+                if refine:
+                    dd = _bent(points, j, uav, i, vis, dp, last, nodes, pred, elo, ehi, refine, seq, pts, bend)
+                else:                            # inline: helper calls are slow in hot loops
+                    dd, arg = np.inf, -1
+                    for c in range(p):
+                        v = vis[j, c] + dp[i, c]
+                        if v < dd:
+                            dd, arg = v, c
+                    for ax in range(dim):
+                        bend[ax] = uav[i, ax] if arg < 0 else nodes[last[i, arg], ax]
+            else:
+                dd = np.sqrt(bound[r] / inv2[i])
+                for ax in range(dim):
+                    bend[ax] = points[j, ax]
+            t = dd * dd * inv2[i]
             if cnt < M:
                 pos = cnt
                 cnt += 1
@@ -114,39 +157,55 @@ def _accumulate(d, u, speeds, levels, W, M):
                 pos = M - 1
             else:
                 continue
-            while pos > 0 and tm[pos - 1] > t:      # strict: ties keep the lower index first
+            # ties: the lower UAV index first, as in tessellation.ranks_from_times
+            while pos > 0 and (tm[pos - 1] > t or (tm[pos - 1] == t and order[pos - 1] > i)):
                 tm[pos] = tm[pos - 1]
+                dm[pos] = dm[pos - 1]
                 order[pos] = order[pos - 1]
+                for ax in range(dim):
+                    um[pos, ax] = um[pos - 1, ax]
                 pos -= 1
             tm[pos] = t
+            dm[pos] = dd
             order[pos] = i
+            lg = 0.0
+            for ax in range(dim):
+                um[pos, ax] = uav[i, ax] - bend[ax]
+                lg += um[pos, ax] ** 2
+            lg = np.sqrt(lg)
+            for ax in range(dim):
+                um[pos, ax] = um[pos, ax] / lg if lg > 0.0 else 0.0
         for r in range(M):
             ranks[j, r] = order[r]
-        for l in range(levels.shape[0]):
-            w = W[l, j]
+        for lv in range(levels.shape[0]):
+            w = W[lv, j]
             if w <= 0.0:
                 continue
-            r = min(levels[l], n) - 1
+            r = min(levels[lv], n) - 1
             k = order[r]
             cost += w * tm[r]
             if tm[r] < np.inf:
-                c = w * 2.0 * d[j, k] * inv2[k]
-                for a in range(dim):
-                    grad[k, a] += c * u[j, k, a]
+                c = w * 2.0 * dm[r] * inv2[k]
+                for ax in range(dim):
+                    grad[k, ax] += c * um[r, ax]
                 mass[k] += w * inv2[k]
     return cost, grad, mass, ranks
 
 
-def evaluate(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray) -> Evaluation:
-    """J (eq. 1/17), gradient (eq. 18d/20), ranks (Z_i^m) and centroid targets, in one pass."""
+def evaluate(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray,
+             M: int | None = None) -> Evaluation:
+    """J (eq. 1/17), gradient (eq. 18d/20), ranks (Z_i^m, m <= M, default the largest
+    level) and centroid targets, in one pass over the cells."""
     P = np.asarray(positions, dtype=float).reshape(-1, problem.dim)
     s = np.asarray(speeds, dtype=float).reshape(-1)
     if len(s) != len(P):
         raise ValueError(f"speeds: {len(s)} entries for {len(P)} positions")
-    M = min(problem.max_level, len(P))
-    d, u = problem.geometry.distances(problem.points, problem.vis, P)
-    c, grad, mass, rk = _accumulate(d, u, s, np.asarray(problem.levels, dtype=np.int64),
-                                    problem.weights, M)
+    if not np.all(np.isfinite(P)):
+        raise ValueError("positions: must be finite")
+    M = min(max(problem.max_level, M or 1), len(P))
+    P = np.ascontiguousarray(P)
+    c, grad, mass, rk = _fused(problem.points, problem.vis, P, s, np.asarray(problem.levels, dtype=np.int64),
+                               problem.weights, M, *problem.geometry.kernel_args(P))
     safe = np.where(mass > 0, mass, 1.0)
     target = np.where(mass[:, None] > 0, P - grad / (2.0 * safe[:, None]), P)
     return Evaluation(float(c), grad, rk, target, mass)
@@ -162,6 +221,8 @@ def gradient(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray
     return evaluate(problem, positions, speeds).grad
 
 
-def ranks(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray) -> np.ndarray:
-    """(N, M) index of each free cell's 1st..M-th closest UAV in travel time (Z_i^m)."""
-    return evaluate(problem, positions, speeds).ranks
+def ranks(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray,
+          M: int | None = None) -> np.ndarray:
+    """(N, M) index of each free cell's 1st..M-th closest UAV in travel time (Z_i^m);
+    M defaults to the largest level (at least `M` if given, at most n)."""
+    return evaluate(problem, positions, speeds, M).ranks

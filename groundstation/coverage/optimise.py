@@ -90,7 +90,7 @@ def coarse_factor(problem: CoverageProblem) -> int:
 
 
 def optimise_fast(problem: CoverageProblem, speeds, start=None, restarts: int = 32,
-                  seed: int | None = 0, tol: float = 1e-7) -> CoverageResult:
+                  seed: int | None = 0, tol: float = 1e-6) -> CoverageResult:
     """Multi-start fast optimiser (module doc). `start` (n, dim), if given, is one start."""
     t0 = time.perf_counter()
     speeds = np.asarray(speeds, dtype=float)
@@ -101,7 +101,7 @@ def optimise_fast(problem: CoverageProblem, speeds, start=None, restarts: int = 
     coarse = problem.coarsened(coarse_factor(problem))
     runs, evals = [], 0
     for s in starts:
-        P, ev, path, k = lloyd(coarse, speeds, s, tol=1e-5, max_iter=150)
+        P, ev, path, k = lloyd(coarse, speeds, s, tol=1e-4, max_iter=150)
         runs.append((ev.cost, P, path))
         evals += k
     runs.sort(key=lambda r: r[0])
