@@ -11,6 +11,9 @@ speeds w_1..w_4 (4, rad/s). Equations:
     q'        = q (x) (Omega, 0) / 2     (replaces the ZYX Euler rates of eq. 10-13)
     w_i'      = (w_target_i - w_i) / tau_m                           (first-order motors)
 
+Integration (`rk4_step`): fixed-step classic RK4 of the 13 rigid-body states, with the
+motor equation (linear, constant target over a step) solved exactly at the stage times.
+
 The quaternion form is equivalent to eq. 10-13 (R of eq. 10 is `quat_to_rotation`) without
 the gimbal singularity of W^-1 at pitch = +-90 deg. eq. 8 is written for a "+" frame; the
 Crazyflie flies "x": motor i sits at (+-d, +-d) with d = arm per axis, M1 front right
@@ -19,8 +22,8 @@ F(w) composes Förster's two fits (w = s p + o, F = a p^2 + b p + c), i.e. eq. 8
 b w^2 with b = F(w) / w^2 (~1.9e-8 N s^2 at hover); below w = o it falls as w^2.
 C = K * sum(w_i) (Förster's rotor-speed-proportional drag), diagonal in the world frame.
 
-`rk4_step` advances one drone in place (numba); `derivatives_np` is the same model in
-plain vectorised numpy for all drones at once (test oracle and benchmark baseline).
+`rk4_step` advances one drone in place (numba); `derivatives_np` / `rk4_step_np` are the
+same model in plain vectorised numpy for all drones at once (test oracle, benchmark baseline).
 """
 from __future__ import annotations
 
@@ -54,29 +57,21 @@ def rotor_target(pwm, prm):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def deriv(src, r, out, o, wt, health, wind, i, prm):
-    """out[o] = d src[r] / dt for drone i (eq. 6-9). wt: rotor speed targets (4); health[i]:
-    thrust factors (4); wind[i] (3). Rows of 2-D arrays, no views: keeps the loop allocation-free."""
+def deriv_body(src, r, out, o, f1, f2, f3, f4, wsum, hr, wind, i, prm):
+    """out[o, 0:13] = d src[r, 0:13] / dt for drone i (eq. 6-9) given the rotor forces f1..f4 (N),
+    the rotor-speed sum (drag) and the rotor angular momentum hr (gyroscopic term).
+    Rows of 2-D arrays rather than views: keeps the loop free of allocations."""
     qx, qy, qz, qw = src[r, 6], src[r, 7], src[r, 8], src[r, 9]
     ox, oy, oz = src[r, 10], src[r, 11], src[r, 12]
-    w1, w2, w3, w4 = src[r, 13], src[r, 14], src[r, 15], src[r, 16]
     vx, vy, vz = src[r, 3], src[r, 4], src[r, 5]
-    f1 = health[i, 0] * rotor_force(w1, prm)
-    f2 = health[i, 1] * rotor_force(w2, prm)
-    f3 = health[i, 2] * rotor_force(w3, prm)
-    f4 = health[i, 3] * rotor_force(w4, prm)
     thrust = f1 + f2 + f3 + f4
     im = prm[P_INV_M]
     # R e_z, third column of eq. 10's R
     bx = 2.0 * (qx * qz + qy * qw)
     by = 2.0 * (qy * qz - qx * qw)
     bz = 1.0 - 2.0 * (qx * qx + qy * qy)
-    cxy = 0.0
-    cz = 0.0
-    if prm[P_DRAG_ON] != 0.0:
-        wsum = max(w1, 0.0) + max(w2, 0.0) + max(w3, 0.0) + max(w4, 0.0)
-        cxy = prm[P_KDXY] * wsum
-        cz = prm[P_KDZ] * wsum
+    cxy = prm[P_KDXY] * wsum * prm[P_DRAG_ON]
+    cz = prm[P_KDZ] * wsum * prm[P_DRAG_ON]
     out[o, 0] = vx
     out[o, 1] = vy
     out[o, 2] = vz
@@ -87,7 +82,6 @@ def deriv(src, r, out, o, wt, health, wind, i, prm):
     tx = d * (-f1 - f2 + f3 + f4)
     ty = d * (-f1 + f2 + f3 - f4)
     tz = prm[P_KAPPA] * (f1 - f2 + f3 - f4)
-    hr = prm[P_IR] * (-w1 + w2 - w3 + w4)
     ixx, iyy, izz = prm[P_IXX], prm[P_IYY], prm[P_IZZ]
     # I Omega' = -Omega x I Omega - Omega x (0, 0, hr) + tau
     out[o, 10] = (-(oy * izz * oz - oz * iyy * oy) - oy * hr + tx) * prm[P_INV_IXX]
@@ -97,29 +91,59 @@ def deriv(src, r, out, o, wt, health, wind, i, prm):
     out[o, 7] = 0.5 * (qw * oy + qz * ox - qx * oz)
     out[o, 8] = 0.5 * (qw * oz + qx * oy - qy * ox)
     out[o, 9] = -0.5 * (qx * ox + qy * oy + qz * oz)
-    itau = prm[P_INV_TAU]
-    out[o, 13] = (wt[0] - w1) * itau
-    out[o, 14] = (wt[1] - w2) * itau
-    out[o, 15] = (wt[2] - w3) * itau
-    out[o, 16] = (wt[3] - w4) * itau
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rotor_terms(w1, w2, w3, w4, health, i, prm):
+    f1 = health[i, 0] * rotor_force(w1, prm)
+    f2 = health[i, 1] * rotor_force(w2, prm)
+    f3 = health[i, 2] * rotor_force(w3, prm)
+    f4 = health[i, 3] * rotor_force(w4, prm)
+    wsum = max(w1, 0.0) + max(w2, 0.0) + max(w3, 0.0) + max(w4, 0.0)
+    hr = prm[P_IR] * (-w1 + w2 - w3 + w4)
+    return f1, f2, f3, f4, wsum, hr
 
 
 @njit(cache=True, error_model="numpy")
 def rk4_step(x, i, dt, wt, health, wind, prm, work):
-    """Classic fixed-step RK4 of `deriv` for drone i (row of x), in place; work: (5, 17) scratch."""
-    deriv(x, i, work, 0, wt, health, wind, i, prm)
-    for j in range(NX):
+    """One step of drone i (row of x) in place: classic RK4 for the rigid body (13 states),
+    the linear first-order motors solved exactly, w(t) = w_t + (w0 - w_t) exp(-t / tau),
+    and evaluated at the RK4 stage times t, t + h/2 (k2 and k3 share it) and t + h.
+    work: (5, 17) scratch."""
+    e1 = np.exp(-0.5 * dt * prm[P_INV_TAU])
+    e2 = e1 * e1
+    w0 = x[i, 13]
+    w1 = x[i, 14]
+    w2 = x[i, 15]
+    w3 = x[i, 16]
+    m0 = wt[0] + (w0 - wt[0]) * e1
+    m1 = wt[1] + (w1 - wt[1]) * e1
+    m2 = wt[2] + (w2 - wt[2]) * e1
+    m3 = wt[3] + (w3 - wt[3]) * e1
+    n0 = wt[0] + (w0 - wt[0]) * e2
+    n1 = wt[1] + (w1 - wt[1]) * e2
+    n2 = wt[2] + (w2 - wt[2]) * e2
+    n3 = wt[3] + (w3 - wt[3]) * e2
+    fa1, fa2, fa3, fa4, sa, ha = _rotor_terms(w0, w1, w2, w3, health, i, prm)
+    fm1, fm2, fm3, fm4, sm, hm = _rotor_terms(m0, m1, m2, m3, health, i, prm)
+    fe1, fe2, fe3, fe4, se, he = _rotor_terms(n0, n1, n2, n3, health, i, prm)
+    deriv_body(x, i, work, 0, fa1, fa2, fa3, fa4, sa, ha, wind, i, prm)
+    for j in range(13):
         work[4, j] = x[i, j] + 0.5 * dt * work[0, j]
-    deriv(work, 4, work, 1, wt, health, wind, i, prm)
-    for j in range(NX):
+    deriv_body(work, 4, work, 1, fm1, fm2, fm3, fm4, sm, hm, wind, i, prm)
+    for j in range(13):
         work[4, j] = x[i, j] + 0.5 * dt * work[1, j]
-    deriv(work, 4, work, 2, wt, health, wind, i, prm)
-    for j in range(NX):
+    deriv_body(work, 4, work, 2, fm1, fm2, fm3, fm4, sm, hm, wind, i, prm)
+    for j in range(13):
         work[4, j] = x[i, j] + dt * work[2, j]
-    deriv(work, 4, work, 3, wt, health, wind, i, prm)
+    deriv_body(work, 4, work, 3, fe1, fe2, fe3, fe4, se, he, wind, i, prm)
     h6 = dt / 6.0
-    for j in range(NX):
+    for j in range(13):
         x[i, j] += h6 * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + work[3, j])
+    x[i, 13] = n0
+    x[i, 14] = n1
+    x[i, 15] = n2
+    x[i, 16] = n3
     inq = 1.0 / np.sqrt(x[i, 6] ** 2 + x[i, 7] ** 2 + x[i, 8] ** 2 + x[i, 9] ** 2)
     for j in range(6, 10):
         x[i, j] *= inq
@@ -199,11 +223,22 @@ def derivatives_np(x: np.ndarray, wt: np.ndarray, health: np.ndarray, wind: np.n
 
 
 def rk4_step_np(x: np.ndarray, dt: float, wt, health, wind, prm) -> np.ndarray:
-    """One RK4 step of all drones in numpy (the baseline the benchmark compares against)."""
-    k1 = derivatives_np(x, wt, health, wind, prm)
-    k2 = derivatives_np(x + 0.5 * dt * k1, wt, health, wind, prm)
-    k3 = derivatives_np(x + 0.5 * dt * k2, wt, health, wind, prm)
-    k4 = derivatives_np(x + dt * k3, wt, health, wind, prm)
-    out = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    """One step of all drones in numpy, the same scheme as `rk4_step` (RK4 on the rigid body,
+    exact first-order motors); the baseline the benchmark compares against."""
+    w0 = x[:, 13:17]
+    e1 = np.exp(-0.5 * dt * prm[P_INV_TAU])
+    wm = wt + (w0 - wt) * e1
+    we = wt + (w0 - wt) * (e1 * e1)
+
+    def body(s, w):
+        y = np.concatenate([s, w], 1)
+        return derivatives_np(y, wt, health, wind, prm)[:, :13]
+
+    s = x[:, :13]
+    k1 = body(s, w0)
+    k2 = body(s + 0.5 * dt * k1, wm)
+    k3 = body(s + 0.5 * dt * k2, wm)
+    k4 = body(s + dt * k3, we)
+    out = np.concatenate([s + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), we], 1)
     out[:, 6:10] /= np.linalg.norm(out[:, 6:10], axis=1, keepdims=True)
     return out

@@ -119,23 +119,23 @@ def compensate(pwm, vbat):
 
 
 @njit(cache=True, error_model="numpy")
-def battery_update(fw, i, s, prm, health, drop, dt):
+def battery_update(fw, i, x, prm, health, drop, dt):
     """Drain the battery with the current the motors draw (Bitcraze thrust/current table)."""
     thrust = 0.0
     for j in range(4):
-        thrust += health[j] * rotor_force(s[13 + j], prm)
+        thrust += health[i, j] * rotor_force(x[i, 13 + j], prm)
     current = prm[P_I_IDLE] + prm[P_I_PER_G] * thrust / prm[P_G] * 1000.0
     fw[i, F_SOC] = max(fw[i, F_SOC] - current * dt / prm[P_CAP_AS], 0.0)
     fw[i, F_CURRENT] = current
-    fw[i, F_VBAT] = max(ocv(fw[i, F_SOC]) - current * prm[P_RINT] - drop, 0.0)
+    fw[i, F_VBAT] = max(ocv(fw[i, F_SOC]) - current * prm[P_RINT] - drop[i], 0.0)
 
 
 @njit(cache=True, error_model="numpy")
-def estimator_update(fw, fwi, i, s, dt):
+def estimator_update(fw, fwi, i, x, dt):
     """Onboard position/velocity estimate: IMU dead-reckoning plus extpose correction."""
     for a in range(3):
-        dv = s[3 + a] - fw[i, F_VPREV + a]
-        fw[i, F_VPREV + a] = s[3 + a]
+        dv = x[i, 3 + a] - fw[i, F_VPREV + a]
+        fw[i, F_VPREV + a] = x[i, 3 + a]
         v_old = fw[i, F_EV + a]
         fw[i, F_EV + a] = v_old + dv + fw[i, F_BIAS + a] * dt
         fw[i, F_EP + a] += 0.5 * (v_old + fw[i, F_EV + a]) * dt
@@ -181,10 +181,10 @@ def position_controller(fw, fwi, i, sp, yaw_deg, dt):
 
 
 @njit(cache=True, error_model="numpy")
-def attitude_rate_control(fw, i, s, roll_d, pitch_d, yaw_mode_abs, yaw_val, thrust, vbat, dt):
+def attitude_rate_control(fw, i, x, roll_d, pitch_d, yaw_mode_abs, yaw_val, thrust, vbat, dt):
     """controller_pid.c attitude (6/3/0) and rate (250/500/2.5) loops, then
     power_distribution_quadrotor.c and motors.c compensation; motor PWMs into F_M..F_M+3."""
-    qx, qy, qz, qw = s[6], s[7], s[8], s[9]
+    qx, qy, qz, qw = x[i, 6], x[i, 7], x[i, 8], x[i, 9]
     roll = math.degrees(math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)))
     pitch = math.degrees(math.asin(_clamp(2.0 * (qw * qy - qz * qx), -1.0, 1.0)))
     yaw = math.degrees(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
@@ -195,7 +195,7 @@ def attitude_rate_control(fw, i, s, roll_d, pitch_d, yaw_mode_abs, yaw_val, thru
     rr_d = _pid(fw, i, F_ROLL_I, -1, roll_d - roll, 6.0, 3.0, 0.0, 20.0, 0.0, dt)
     pr_d = _pid(fw, i, F_PITCH_I, -1, pitch_d - pitch, 6.0, 3.0, 0.0, 20.0, 0.0, dt)
     yr_d = _pid(fw, i, F_YAW_I, F_YAW_PREV, _wrap180(fw[i, F_YAW_D] - yaw), 6.0, 1.0, 0.35, 360.0, 0.0, dt)
-    p, q, r = math.degrees(s[10]), math.degrees(s[11]), math.degrees(s[12])
+    p, q, r = math.degrees(x[i, 10]), math.degrees(x[i, 11]), math.degrees(x[i, 12])
     ur = _clamp(_pid(fw, i, F_RR_I, F_RR_PREV, rr_d - p, 250.0, 500.0, 2.5, 33.3, 0.0, dt), -32767.0, 32767.0)
     up = _clamp(_pid(fw, i, F_PR_I, F_PR_PREV, pr_d - q, 250.0, 500.0, 2.5, 33.3, 0.0, dt), -32767.0, 32767.0)
     uy = _clamp(_pid(fw, i, F_YR_I, F_YR_PREV, yr_d - r, 120.0, 16.7, 0.0, 166.7, 0.0, dt), -32767.0, 32767.0)

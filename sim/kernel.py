@@ -46,17 +46,18 @@ def _crash(fw, fwi, i):
 
 
 @njit(cache=True, error_model="numpy")
-def _yaw_deg(s):
-    qx, qy, qz, qw = s[6], s[7], s[8], s[9]
+def _yaw_deg(x, i):
+    qx, qy, qz, qw = x[i, 6], x[i, 7], x[i, 8], x[i, 9]
     return math.degrees(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
 
 
 @njit(cache=True, error_model="numpy")
-def _fw_tick(i, k, dt, s, fw, fwi, sp, prm, health, drop, pos_tick, ev, counters):
+def _fw_tick(i, k, dt, x, fw, fwi, sp, prm, health, drop, pos_tick, ev, counters):
     """One 500 Hz firmware cycle of drone i (commander watchdog, estimator, controllers)."""
     dtf = 1.0 / FW_RATE
-    battery_update(fw, i, s, prm, health, drop, dtf)
-    estimator_update(fw, fwi, i, s, dtf)
+    if pos_tick:  # power management and the estimator's prediction run at 100 Hz (kalman PREDICT_RATE)
+        battery_update(fw, i, x, prm, health, drop, dtf * POS_DIV)
+        estimator_update(fw, fwi, i, x, dtf * POS_DIV)
     if fwi[i, I_CRASHED] != 0:
         for m in range(4):
             fw[i, F_M + m] = 0.0
@@ -84,7 +85,7 @@ def _fw_tick(i, k, dt, s, fw, fwi, sp, prm, health, drop, pos_tick, ev, counters
                     fwi[i, I_LEVEL_SENT] = 1
                     _emit(ev, counters, k, i, E_WD_LEVEL, 0)
         fwi[i, I_MODE] = mode
-    yaw = _yaw_deg(s)
+    yaw = _yaw_deg(x, i)
     thrust = 0.0
     roll_d = 0.0
     pitch_d = 0.0
@@ -117,27 +118,27 @@ def _fw_tick(i, k, dt, s, fw, fwi, sp, prm, health, drop, pos_tick, ev, counters
             fwi[i, I_STATE] = S_READY
         return
     fwi[i, I_STATE] = S_LEVEL if level else S_FLYING
-    attitude_rate_control(fw, i, s, roll_d, pitch_d, yaw_abs, yaw_val, thrust, fw[i, F_VBAT], dtf)
+    attitude_rate_control(fw, i, x, roll_d, pitch_d, yaw_abs, yaw_val, thrust, fw[i, F_VBAT], dtf)
 
 
 @njit(cache=True, error_model="numpy")
-def _ground(i, k, s, fw, fwi, prm, ev, counters):
+def _ground(i, k, x, fw, fwi, prm, ev, counters):
     """Floor at z = 0: a drone below it rests (level, still); landing too fast is a crash."""
-    if s[2] >= 0.0:
+    if x[i, 2] >= 0.0:
         return
-    if fwi[i, I_CRASHED] == 0 and s[5] < -prm[P_CRASH_V]:
+    if fwi[i, I_CRASHED] == 0 and x[i, 5] < -prm[P_CRASH_V]:
         _crash(fw, fwi, i)
-        _emit(ev, counters, k, i, E_CRASH_FLOOR, int(-s[5] * 1000.0))
-    yaw = math.radians(_yaw_deg(s))
-    s[2] = 0.0
+        _emit(ev, counters, k, i, E_CRASH_FLOOR, int(-x[i, 5] * 1000.0))
+    yaw = math.radians(_yaw_deg(x, i))
+    x[i, 2] = 0.0
     for j in range(3, 6):
-        s[j] = 0.0
+        x[i, j] = 0.0
     for j in range(10, 13):
-        s[j] = 0.0
-    s[6] = 0.0
-    s[7] = 0.0
-    s[8] = math.sin(0.5 * yaw)
-    s[9] = math.cos(0.5 * yaw)
+        x[i, j] = 0.0
+    x[i, 6] = 0.0
+    x[i, 7] = 0.0
+    x[i, 8] = math.sin(0.5 * yaw)
+    x[i, 9] = math.cos(0.5 * yaw)
 
 
 @njit(cache=True, error_model="numpy")
@@ -146,12 +147,14 @@ def _collisions(k, x, fw, fwi, prm, ev, counters):
     d2max = prm[P_COLL_D] * prm[P_COLL_D]
     for a in range(n):
         for b in range(a + 1, n):
-            if fwi[a, I_CRASHED] != 0 and fwi[b, I_CRASHED] != 0:
-                continue
             dx = x[a, 0] - x[b, 0]
+            if dx * dx >= d2max:
+                continue
             dy = x[a, 1] - x[b, 1]
             dz = x[a, 2] - x[b, 2]
             if dx * dx + dy * dy + dz * dz < d2max:
+                if fwi[a, I_CRASHED] != 0 and fwi[b, I_CRASHED] != 0:
+                    continue
                 if fwi[a, I_CRASHED] == 0:
                     _crash(fw, fwi, a)
                     _emit(ev, counters, k, a, E_CRASH_DRONE, b)
@@ -161,42 +164,75 @@ def _collisions(k, x, fw, fwi, prm, ev, counters):
 
 
 @njit(cache=True, error_model="numpy")
+def _firmware_all(k, dt, rate, x, fw, fwi, sp, prm, health, drop, ev, counters):
+    pos_tick = ((k * FW_RATE) // rate) % POS_DIV == 0
+    for i in range(x.shape[0]):
+        _fw_tick(i, k, dt, x, fw, fwi, sp, prm, health, drop, pos_tick, ev, counters)
+    if pos_tick:  # 100 Hz: at < 10 m/s closing speed no pair can pass through 0.1 m unseen
+        _collisions(k, x, fw, fwi, prm, ev, counters)
+
+
+@njit(cache=True, error_model="numpy")
+def _physics_all(k, dt, x, fw, fwi, prm, health, wind, work, wt, ev, counters):
+    for i in range(x.shape[0]):
+        for m in range(4):
+            wt[m] = rotor_target(fw[i, F_M + m], prm)
+        rk4_step(x, i, dt, wt, health, wind, prm, work)
+        if x[i, 2] < 0.0:
+            _ground(i, k, x, fw, fwi, prm, ev, counters)
+
+
+@njit(cache=True, error_model="numpy")
+def _record(kk, x, fw, fwi, ring, ring_step, counters, noise):
+    """Store the true poses of step kk in the ring; self-feed the never-extposed estimators."""
+    n = x.shape[0]
+    idx = counters[C_RING] % ring.shape[0]
+    ring_step[idx] = kk
+    for i in range(n):
+        for j in range(3):
+            ring[idx, i, j] = x[i, j]
+        for j in range(4):
+            ring[idx, i, 3 + j] = x[i, 6 + j]
+    counters[C_RING] += 1
+    nu = counters[C_NOISE]
+    if nu < noise.shape[0]:
+        for i in range(n):
+            if fwi[i, I_EXT_FED] == 0:
+                for a in range(3):
+                    fw[i, F_EXT + a] = x[i, a] + noise[nu, i, a]
+                fwi[i, I_EXT_NEW] = 1
+        counters[C_NOISE] = nu + 1
+
+
+@njit(cache=True, error_model="numpy")
+def _frame_step(f, rate, mocap_rate):
+    """First step kk with floor(kk * mocap_rate / rate) >= f."""
+    kk = int(math.ceil(f * rate / mocap_rate))
+    while math.floor(kk * mocap_rate / rate) < f:
+        kk += 1
+    while kk > 0 and math.floor((kk - 1) * mocap_rate / rate) >= f:
+        kk -= 1
+    return kk
+
+
+@njit(cache=True, error_model="numpy")
 def run(x, fw, fwi, sp, prm, health, drop, wind, k0, nsteps, rate, mocap_rate,
         ring, ring_step, counters, noise, ev):
-    """Advance all drones by nsteps physics steps starting at global step k0."""
-    n = x.shape[0]
+    """Advance all drones by nsteps physics steps starting at global step k0. A mocap frame
+    is recorded after step kk whenever floor(kk * mocap_rate / rate) increments."""
     dt = 1.0 / rate
     work = np.empty((5, NX))
     wt = np.empty(4)
-    nring = ring.shape[0]
+    f = math.floor(k0 * mocap_rate / rate)
+    next_frame = _frame_step(f + 1, rate, mocap_rate)
     for k in range(k0, k0 + nsteps):
         if (k * FW_RATE) % rate < FW_RATE:
-            pos_tick = ((k * FW_RATE) // rate) % POS_DIV == 0
-            for i in range(n):
-                _fw_tick(i, k, dt, x[i], fw, fwi, sp, prm, health[i], drop[i], pos_tick, ev, counters)
-            _collisions(k, x, fw, fwi, prm, ev, counters)
-        for i in range(n):
-            for m in range(4):
-                wt[m] = rotor_target(fw[i, F_M + m], prm)
-            rk4_step(x, i, dt, wt, health, wind, prm, work)
-            if x[i, 2] < 0.0:
-                _ground(i, k, x[i], fw, fwi, prm, ev, counters)
-        kk = k + 1
-        if math.floor(kk * mocap_rate / rate) != math.floor(k * mocap_rate / rate):
-            idx = counters[C_RING] % nring
-            ring_step[idx] = kk
-            for i in range(n):
-                for j in range(7):
-                    ring[idx, i, j] = x[i, j if j < 3 else j + 3]
-            counters[C_RING] += 1
-            nu = counters[C_NOISE]
-            if nu < noise.shape[0]:
-                for i in range(n):
-                    if fwi[i, I_EXT_FED] == 0:
-                        for a in range(3):
-                            fw[i, F_EXT + a] = x[i, a] + noise[nu, i, a]
-                        fwi[i, I_EXT_NEW] = 1
-                counters[C_NOISE] = nu + 1
+            _firmware_all(k, dt, rate, x, fw, fwi, sp, prm, health, drop, ev, counters)
+        _physics_all(k, dt, x, fw, fwi, prm, health, wind, work, wt, ev, counters)
+        if k + 1 >= next_frame:
+            _record(k + 1, x, fw, fwi, ring, ring_step, counters, noise)
+            f += 1
+            next_frame = _frame_step(f + 1, rate, mocap_rate)
 
 
 def frames_between(k0: int, k1: int, rate: int, mocap_rate: float) -> int:
