@@ -146,3 +146,32 @@ def _prefix_of(path: Path) -> str:
         if "drone" in parts:
             return "/".join(parts[: parts.index("drone")]) or "gs"
     return "gs"
+
+
+def layout_json(drones: list[str]) -> str:
+    """A Foxglove layout for these drones: 3D view of the arena from above, plots of cross-track error
+    and battery (the Plot panel reads the /drones/<name>/state passthrough), events and alerts as raw messages."""
+    import foxglove.layouts as fl
+
+    scene_topics = ["/scene/arena", "/scene/regions", "/scene/paths", "/scene/events", "/scene/coverage"]
+    topics: dict = {t: fl.BaseRendererSceneUpdateTopicSettings(visible=True) for t in scene_topics}
+    topics.update({f"/drones/{d}/pose": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow") for d in drones})
+    three_d = fl.ThreeDeePanel(title="arena", config=fl.ThreeDeeConfig(
+        follow_tf="world", fixed_frame="world", follow_mode="follow-none", topics=topics,
+        camera_state=fl.ThreeDeeCameraState(distance=7.0, perspective=True, phi=50.0, target_offset=(2.0, 2.0, 0.0),
+                                            theta_offset=-90.0)))
+
+    def plot(field_name: str, label: str) -> Any:
+        return fl.PlotPanel(title=label, config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value=f"/drones/{d}/state.{field_name}") for d in drones],
+            show_legend=True, y_axis_label=label, time_window_mode="sliding", following_view_width=60.0))
+
+    layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=3, content=three_d),
+        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(content=plot("cross_track_error", "cross-track error (m)")),
+            fl.SplitItem(content=plot("battery_v", "battery (V)")),
+            fl.SplitItem(content=fl.RawMessagesPanel(title="alerts", config=fl.RawMessagesConfig(topic_path="/alerts"))),
+        ])),
+    ]))
+    return json.dumps(json.loads(layout.to_json()), indent=2) + "\n"

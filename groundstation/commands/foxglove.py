@@ -20,11 +20,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ros2-namespace", default="/", help="ROS namespace of the pose topics (default /: /cf1/pose)")
     p.add_argument("--export", metavar="RECORDING", help="write RECORDING plus its Foxglove channels to --out and exit")
     p.add_argument("--out", help="output MCAP of --export (default RECORDING-foxglove.mcap)")
+    p.add_argument("--write-layout", metavar="PATH", help="write a Foxglove layout for the drones of --config to PATH and exit")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: until Ctrl-C)")
     add_bus_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.write_layout:
+        from ..config import load_config
+        from ..foxglove_live import layout_json
+
+        cfg_path = args.config or "config/demo.toml"
+        names = [d.name for d in load_config(cfg_path).drones]
+        Path(args.write_layout).write_text(layout_json(names))
+        print(f"wrote {args.write_layout}: layout for {', '.join(names)} (Foxglove: Layout -> Import from file)")
+        return 0
     if args.export:
         from ..foxglove_live import export_mcap
 

@@ -109,3 +109,20 @@ def test_foxglove_command_export(tmp_path, capsys):
     out = tmp_path / "run-foxglove.mcap"
     assert out.stat().st_size > 1000 and "Foxglove messages" in capsys.readouterr().out
     assert main(["foxglove", "--no-foxglove"]) == 2
+
+
+def test_shipped_foxglove_layout_matches_the_demo_fleet(tmp_path):
+    from pathlib import Path
+
+    from groundstation.config import load_config
+    from groundstation.foxglove_live import layout_json
+
+    root = Path(__file__).resolve().parents[2]
+    shipped = (root / "config" / "foxglove-layout.json").read_text()
+    names = [d.name for d in load_config(root / "config" / "demo.toml").drones]
+    assert json.loads(shipped) == json.loads(layout_json(names))  # regenerate: groundstation foxglove --write-layout
+    text = shipped
+    for name in names:
+        assert f"/drones/{name}/state.cross_track_error" in text and f"/drones/{name}/pose" in text
+    for topic in ("/scene/arena", "/scene/regions", "/scene/paths", "/scene/events", "/alerts"):
+        assert topic in text
