@@ -25,13 +25,13 @@ flies back to its own home point.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
-from ..planning import _search
+from ..planning import _geom
 from ..planning.path import SpeedsFn
 from .events import FINAL, Event, EventError, EventStatus, validate_event
 from .geometry import SeparationConfig, _to3, spread
@@ -91,13 +91,14 @@ class Dispatcher:
 
     def __init__(self, grid: PlanningGrid, speeds, config: DispatchConfig | None = None,
                  coverage: CoverageFn | None = None, speeds_fn: SpeedsFn | None = None,
-                 home=None):
+                 home=None, coverage_cost: Callable[[np.ndarray, np.ndarray], float] | None = None):
         self.grid = grid
         self.speeds = np.asarray(speeds, float).reshape(-1)
         self.n = len(self.speeds)
         self.config = config or DispatchConfig()
         self.config.validate()
         self.coverage = coverage
+        self.coverage_cost = coverage_cost    # (points (k, dim), speeds (k,)) -> J, to price separations
         if coverage is not None and home is not None:
             raise ValueError("give either coverage or home, not both")
         self.home = None if home is None else _to3(grid, home)
@@ -117,7 +118,8 @@ class Dispatcher:
         self._free_key: tuple[int, ...] | None = None
         self._out: list[Action] = []
         self._count = 0
-        self.recoverage_log: list[tuple[float, float]] = []   # (total length, added by separation)
+        # (t, total path length, change by separating coincident points, change of coverage cost or None)
+        self.recoverage_log: list[tuple[float, float, float, float | None]] = []
 
     # ---- queries -------------------------------------------------------------------------
     @property
@@ -348,9 +350,9 @@ class Dispatcher:
         g = self.grid
         h_slot = g.horizontal(slot)
         clear = g.point_clear(h_slot[None])[0] and g.cell_free(h_slot[None])[0]
-        if clear and len(w) >= 2 and _search.segment_clear(g.horizontal(w[-2]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
+        if clear and len(w) >= 2 and _geom.segment_clear(g.horizontal(w[-2]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
             new = np.vstack([w[:-1], slot[None]])
-        elif clear and _search.segment_clear(g.horizontal(w[-1]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
+        elif clear and _geom.segment_clear(g.horizontal(w[-1]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
             new = np.vstack([w, slot[None]])
         else:
             try:
@@ -385,14 +387,17 @@ class Dispatcher:
         if not free:
             return
         try:
-            rc = recover(self.grid, np.array(free), pos[list(free)], self.speeds[list(free)], self.coverage,
-                         self.config.separation, self.snap, self.speeds_fn)
+            spd = self.speeds[list(free)]
+            cost_fn = None if self.coverage_cost is None else (lambda p: self.coverage_cost(p, spd))
+            rc = recover(self.grid, np.array(free), pos[list(free)], spd, self.coverage,
+                         self.config.separation, self.snap, self.speeds_fn, cost_fn)
         except PlanningError as exc:
             self._out.append(Notice(f"re-coverage not possible: {exc}"))
             return
-        self.recoverage_log.append((rc.total_length, rc.added_length))
+        self.recoverage_log.append((t, rc.total_length, rc.added_length, rc.added_cost))
         if rc.separated:
+            extra = "" if rc.added_cost is None else f", coverage cost {rc.added_cost:+.4g}"
             self._out.append(Notice(f"re-coverage: {rc.separated} coincident positions separated, "
-                                    f"+{rc.added_length:.2f} m total path length"))
+                                    f"total path length {rc.added_length:+.2f} m{extra}"))
         for u, path in zip(rc.uavs, rc.paths):
             self._emit_path(int(u), path, None)

@@ -34,8 +34,9 @@ class Recoverage:
     paths: list[PlannedPath]    # path of each of those UAVs
     lengths: np.ndarray         # (k,) path lengths used in the assignment, m
     total_length: float         # their sum, m
-    added_length: float         # extra total length caused by separating coincident points, m
+    added_length: float         # change of the total path length caused by separating coincident points, m
     separated: int              # how many targets were moved apart
+    added_cost: float | None = None   # change of the coverage cost (cost_fn), if a cost_fn was given
 
 
 def clusters(points: np.ndarray, tol: float) -> list[np.ndarray]:
@@ -124,10 +125,16 @@ def assign(C: np.ndarray, allowed: np.ndarray | None = None, straight: np.ndarra
 
 def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
             sep: SeparationConfig | None = None, snap: float | None = None,
-            speeds_fn: SpeedsFn | None = None) -> Recoverage:
+            speeds_fn: SpeedsFn | None = None,
+            cost_fn: Callable[[np.ndarray], float] | None = None) -> Recoverage:
     """Plan the move of free UAVs `uavs` (at `positions`, with `speeds`) to the optimal
     configuration `coverage(speeds)`; see the module docstring. PlanningError if a UAV
-    cannot reach any coverage position it may take."""
+    cannot reach any coverage position it may take.
+
+    `added_length` can be negative (split points may lie nearer the UAVs); pass
+    `cost_fn(points (k, dim)) -> J` (e.g. the coverage cost for these UAVs' speeds, in
+    the coverage table's row order) to also get the coverage-cost price of separating.
+    """
     sep = sep or SeparationConfig()
     snap = grid.inflation + grid.res if snap is None else snap
     uavs = np.asarray(uavs, np.int64)
@@ -150,6 +157,9 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
         i = int(np.flatnonzero(bad)[0])
         raise PlanningError(f"re-coverage: UAV {int(uavs[i])} cannot reach any coverage position it may take")
     added = 0.0
+    added_cost = 0.0 if cost_fn is not None else None
+    if moved and cost_fn is not None:
+        added_cost = float(cost_fn(targets[:, :grid.dim]) - cost_fn(raw))
     if moved:
         C0, _, _ = length_matrix(grid, pos, _to3(grid, raw), snap)
         col0 = assign(C0, allowed)
@@ -157,4 +167,4 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
     paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn, end_height=float(targets[col[i], 2]),
                                       cell=cells[i]) for i in rows]
     ends = np.array([p.goal for p in paths])
-    return Recoverage(uavs, ends, paths, lengths, float(lengths.sum()), added, moved)
+    return Recoverage(uavs, ends, paths, lengths, float(lengths.sum()), added, moved, added_cost)

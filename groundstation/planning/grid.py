@@ -20,7 +20,7 @@ import numpy as np
 
 from ..arena import Arena
 from ..errors import UserError
-from . import _search
+from . import _geom, _search
 
 
 class PlanningError(UserError):
@@ -154,7 +154,7 @@ class PlanningGrid:
         return inside & ~hit
 
     def _classify(self, q: np.ndarray):
-        return _search.classify(np.ascontiguousarray(q, dtype=float), self._size, self.res, self._shape,
+        return _geom.classify(np.ascontiguousarray(q, dtype=float), self._size, self.res, self._shape,
                                 self.flat_free, self.strides, self.wall_lo, self.wall_hi,
                                 self.box_lo, self.box_hi, self.raw_lo, self.raw_hi)
 

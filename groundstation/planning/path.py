@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import _search
+from . import _geom, _search
 from .grid import PlanningError, PlanningGrid
 
 SpeedsFn = Callable[[np.ndarray], np.ndarray]
@@ -73,7 +73,7 @@ def cells_to_path(grid: PlanningGrid, start, goal, cells: np.ndarray, grid_lengt
     hs = np.ascontiguousarray(grid.horizontal(s), dtype=float)
     hg = np.ascontiguousarray(grid.horizontal(g), dtype=float)
     do_smooth = bool(grid.config.smooth if smooth is None else smooth)
-    pts = _search.polyline_of_cells(np.asarray(cells, np.int64), grid.strides, grid.res, hs, hg,
+    pts = _geom.polyline_of_cells(np.asarray(cells, np.int64), grid.strides, grid.res, hs, hg,
                                     grid.box_lo, grid.box_hi, do_smooth)
     if grid.dim == 2:
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
@@ -124,7 +124,7 @@ def path_clear(grid: PlanningGrid, waypoints: np.ndarray) -> bool:
     h = np.ascontiguousarray(grid.horizontal(waypoints))
     if not grid.point_clear(h).all():
         return False
-    return all(_search.segment_clear(h[i], h[i + 1], grid.box_lo, grid.box_hi) for i in range(len(h) - 1))
+    return all(_geom.segment_clear(h[i], h[i + 1], grid.box_lo, grid.box_hi) for i in range(len(h) - 1))
 
 
 __all__ = ["PlannedPath", "PlanningError", "plan", "curvature_profile", "shortest_cells", "cells_to_path", "path_clear",

@@ -92,3 +92,16 @@ def test_coincident_positions_can_be_stacked_in_height():
     assert abs(rc.targets[0, 2] - rc.targets[1, 2]) == pytest.approx(0.5)
     L = 4.0 + 0.05 * np.sqrt(2)      # grid length + the UAVs' offset from their cell centres
     assert rc.added_length == pytest.approx(2 * (np.hypot(L, 0.25) - L), abs=1e-6)
+
+
+def test_cost_fn_prices_the_separation():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = np.array([[1.0, 1.0], [9.0, 9.0]])
+    centre = np.array([[5.0, 5.0], [5.0, 5.0]])
+
+    def spread_cost(p):          # a stand-in coverage cost: squared distance from the centre
+        return float(np.sum((np.asarray(p)[:, :2] - 5.0) ** 2))
+    rc = recover(grid, np.arange(2), pos, np.ones(2), lambda s: centre, SeparationConfig(distance=0.4),
+                 cost_fn=spread_cost)
+    assert rc.added_cost == pytest.approx(2 * 0.2 ** 2, abs=1e-9)
+    assert recover(grid, np.arange(2), pos, np.ones(2), lambda s: centre).added_cost is None
