@@ -116,12 +116,15 @@ class LinkConfig:
     enabled: bool = True
     min_quality: float = 0.5  # 0..1
     debounce: float = 1.0  # s
+    airborne_height: float = 0.15  # m: a reconnected drone above this (mocap) is landed under control
 
     def validate(self) -> None:
         if not 0 <= self.min_quality <= 1:
             raise ValueError(f"min_quality: must be within 0..1, got {self.min_quality}")
         if not 0 <= self.debounce <= 60:
             raise ValueError("debounce: must be within 0..60 s")
+        if not 0.05 <= self.airborne_height <= 1:
+            raise ValueError("airborne_height: must be within 0.05..1 m")
 
 
 @dataclass(frozen=True)

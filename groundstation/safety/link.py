@@ -2,7 +2,9 @@
 nothing until the link is back, then leaves it idle (old commands dropped). This reports
 the loss with what the firmware will do on its own (level after 0.5 s, motors off after 2 s
 without setpoints), reassigns the drone's work, reports the outage length on reconnection,
-and warns when the link quality stays below `min_quality` for `debounce` s.
+and warns when the link quality stays below `min_quality` for `debounce` s. A drone still
+airborne when its link returns (the firmware levels it for up to 2 s) gets a fresh command:
+it is landed under control where it is; its old command is never resumed.
 """
 from __future__ import annotations
 
@@ -40,7 +42,18 @@ class LinkFailsafe(Failsafe):
             elif s != State.LOST and self.lost[i]:
                 self.lost[i] = False
                 self.hooks.mark_available(i, "link_lost")
-                self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, needs a new take-off", "info")
+                est = fleet.estimate
+                z = float(est.position[i, 2]) if est is not None and est.valid[i] else 0.0
+                if s == State.IDLE and z > self.cfg.airborne_height:
+                    # still up (the firmware levelled it): a new command, never the old one -
+                    # take control where it is and land it
+                    fleet.takeoff(i, max(z, 0.1))
+                    fleet.land(i)
+                    self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s with the drone still "
+                              f"airborne at {z:.2f} m: landing it under control (old commands dropped)", "warning")
+                else:
+                    self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
+                              "old commands dropped; it needs a new take-off", "info")
         self.was = list(states)
         q = np.array([d.telemetry().link_quality for d in fleet.drivers], dtype=float)
         low = (q < self.cfg.min_quality) & ~self.lost

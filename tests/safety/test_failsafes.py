@@ -231,3 +231,19 @@ def test_link_loss_reported_reassigned_and_no_stale_commands(rig):
     assert np.linalg.norm(r.world.positions[0, :2] - [0.8, 2.5]) > 0.3 or r.world.positions[0, 2] < 0.05
     _others_hold(r, 0)
     assert not [a for a in r.sim_events("crash") if a.drone != "cf1"]
+
+
+def test_short_link_loss_in_flight_is_landed_under_control(rig):
+    r = rig()
+    r.hover_all()
+    r.world.inject(FaultSpec("link_loss", "cf2", at=r.t, duration=1.0))
+    r.run_for(0.2)
+    assert r.fleet.states[1] == State.LOST
+    r.run_until(lambda fl: fl.states[1] != State.LOST, 3)
+    assert r.fleet.states[1] == State.LANDING  # a fresh landing, not the old hold
+    r.run_until(lambda fl: fl.states[1] == State.IDLE, 8)
+    r.run_for(0.3)
+    assert r.fleet.states[1] == State.IDLE and r.world.positions[1, 2] < 0.03
+    assert not r.sim_events("crash")
+    _others_hold(r, 1)
+    _safe(r)
