@@ -277,6 +277,13 @@ class Dispatcher:
 
     def _try(self, eid: str, pos: np.ndarray, avail: np.ndarray, t: float) -> str:
         ev = self._events[eid]
+        free = self.free_uavs(avail)
+        n_cand = len(free)
+        if self.config.use_busy:
+            n_cand += sum(1 for u, b in self._busy.items()
+                          if avail[u] and u not in self._reserved and self._events[b].status == EventStatus.IN_SERVICE)
+        if n_cand < ev.m:       # cheap test first: a waiting event costs no search per tick
+            return "wait"
         centre = _to3(self.grid, ev.position)[0]
         cells = self.grid.locate_many(pos, max(self.snap, self.grid.inflation + self.grid.res))
         field = DistanceField(self.grid, centre, towards_cells=cells[avail], snap=self.snap,
@@ -287,7 +294,6 @@ class Dispatcher:
         if reach.sum() < ev.m:
             self.fail(eid, f"only {int(reach.sum())} UAVs can reach it, it needs {ev.m}", t)
             return "failed"
-        free = self.free_uavs(avail)
         cand = list(free)
         etas = [lengths[u] / self.speeds[u] for u in free]
         if self.config.use_busy:
