@@ -55,6 +55,10 @@ class SimClock:
     def now(self) -> float:
         return self._t
 
+    def resync(self) -> None:
+        """Realtime: anchor the pacing at this moment (call when (re)starting a loop)."""
+        self._wall0, self._sim0 = time.monotonic(), self._t
+
     def sleep_until(self, t: float) -> None:
         if t <= self._t:
             return
@@ -67,4 +71,6 @@ class SimClock:
                 time.sleep(dt)
             else:
                 self.missed += 1
+                if dt < -0.1:  # far behind (a pause, a slow start): re-anchor, never race to catch up
+                    self._wall0, self._sim0 = time.monotonic(), t
         self._t = t

@@ -21,6 +21,7 @@ from .arena import Arena
 from .control.config import ControlConfig, DroneGains
 from .coverage.scenario import EventClass
 from .dispatch.dispatcher import DispatchConfig
+from .dispatch.geometry import SeparationConfig
 from .planning.grid import PlannerConfig
 from .errors import ConfigError
 
@@ -141,7 +142,8 @@ class MissionSection:
     coverage_restarts: int = 4
     coverage_cache: str = ""  # folder; "" = ~/.cache/groundstation/coverage
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    dispatch: DispatchConfig = field(default_factory=DispatchConfig)
+    # UAVs sharing a point stand 0.6 m apart: beyond the default avoidance radius (0.5 m)
+    dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(separation=SeparationConfig(distance=0.6)))
 
     def validate(self) -> None:
         if not self.events:

@@ -88,7 +88,7 @@ class Fleet:
         from .keys import Keys
         self.keys = Keys(cfg.bus.prefix)
         self._keys_cache = [(self.keys.pose(nm), self.keys.state(nm), self.keys.setpoint(nm)) for nm in self.names]
-        self._uris = [d.uri for d in cfg.drones]
+        self._encoder = msg.TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
         self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
         self.telemetry = [d.telemetry() for d in self.drivers]
         # bytes fast path when the sink offers one (the station's Outbox does)
@@ -333,24 +333,26 @@ class Fleet:
         onboard = self.control.mode == "onboard"
         roll, pitch, yrate, thrust = ([r[k] for r in table] for k in (16, 17, 18, 19))
         vsp = [r[20:23] for r in table]
-        keys, pub = self._keys_cache, self.publish_bytes
-        for i, name in enumerate(self.names):
+        keys, pub, enc = self._keys_cache, self.publish_bytes, self._encoder
+        valid = est.valid.tolist()
+        for i in range(len(self.names)):
             kpose, kstate, ksp = keys[i]
-            if est.valid[i]:  # no pose published before the first mocap fix
-                pub(kpose, msg.encode_pose(t, name, pos[i], vel[i], yaw[i], quat[i], age[i]))
+            if valid[i]:  # no pose published before the first mocap fix
+                pub(kpose, enc.pose(i, t, pos[i], vel[i], yaw[i], quat[i], age[i]))
             s = self.states[i]
-            pub(kstate, msg.encode_state(t, name, s.value, self.telemetry[i], target[i], cte[i],
-                                         self._uris[i], self.bodies[i], self.tasks[i]))
+            pub(kstate, enc.state(i, t, s.value, self.telemetry[i], target[i], cte[i], self.tasks[i]))
             if not active[i]:
-                pub(ksp, msg.encode_setpoint(t, name, "stop" if s == State.EMERGENCY else "none"))
+                pub(ksp, enc.setpoint(i, t, "stop" if s == State.EMERGENCY else "none"))
             elif onboard:
-                pub(ksp, msg.encode_setpoint(t, name, "velocity", velocity=vsp[i]))
+                pub(ksp, enc.setpoint(i, t, "velocity", velocity=vsp[i]))
             else:
-                pub(ksp, msg.encode_setpoint(t, name, "attitude", roll[i], pitch[i], yrate[i], thrust[i]))
+                pub(ksp, enc.setpoint(i, t, "attitude", roll[i], pitch[i], yrate[i], thrust[i]))
 
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:
         """Tick at the configured rate until `until(fleet)` is true (checked every tick)."""
+        if hasattr(self.clock, "resync"):
+            self.clock.resync()
         t_next = self.clock.now()
         t_end = None if max_time is None else t_next + max_time
         while not until(self):

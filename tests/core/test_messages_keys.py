@@ -73,17 +73,19 @@ def test_key_space():
 
 
 def test_fast_encoders_match_the_schema():
-    from drivers.base import Telemetry
     import numpy as np
+    from drivers.base import Telemetry
     c = m.clean(np.array([[1, 2, 3], [np.nan, np.inf, -np.inf]]))
     assert c == [[1.0, 2.0, 3.0], [0.0, 1e6, -1e6]]
-    p = m.decode(m.DronePose, m.encode_pose(1.5, "cf1", c[0], [0.1, 0.0, 0.0], 0.0, [0.0, 0.0, 0.0, 1.0], 1e6))
-    assert p.position == [1.0, 2.0, 3.0] and p.yaw == 0.0 and p.pose_age == 1e6
-    s = m.decode(m.DroneState, m.encode_state(2.0, 'c"f', "hovering", Telemetry(2.0, float("nan"), 0.9, "flying"),
-                                              [1.0, 1.0, 0.5], 0.01, "udp://x", "body", "event e1"))
+    enc = m.TickEncoder(["cf1", 'c"f'], ["radio://0/80/2M/E7E7E7E701", "udp://x"], ["cf1", "body"])
+    p = m.decode(m.DronePose, enc.pose(0, 1.5, c[0], [0.1, 0.0, 0.0], 0.0, [0.0, 0.0, 0.0, 1.0], 1e6))
+    assert p.name == "cf1" and p.position == [1.0, 2.0, 3.0] and p.yaw == 0.0 and p.pose_age == 1e6
+    s = m.decode(m.DroneState, enc.state(1, 2.0, "hovering", Telemetry(2.0, float("nan"), 0.9, "flying"),
+                                         [1.0, 1.0, 0.5], 0.01, "event e1"))
     assert s.name == 'c"f' and s.state == "hovering" and s.connected and s.task == "event e1" and s.battery_v == 0.0
-    sp = m.decode(m.Setpoint, m.encode_setpoint(3.0, "cf1", "attitude", 0.1, -0.2, 0.0, 0.3))
+    assert s.uri == "udp://x" and s.mocap_body == "body"
+    sp = m.decode(m.Setpoint, enc.setpoint(0, 3.0, "attitude", 0.1, -0.2, 0.0, 0.3))
     assert sp.kind == "attitude" and sp.pitch == -0.2 and sp.thrust == 0.3
-    for payload, cls in [(m.encode_pose(0.0, "a", [0.0] * 3, [0.0] * 3, 0.0, [0.0, 0.0, 0.0, 1.0], 0.0), m.DronePose),
-                         (m.encode_setpoint(0, "a", "none"), m.Setpoint)]:
+    for payload, cls in [(enc.pose(0, 0.0, [0.0] * 3, [0.0] * 3, 0.0, [0.0, 0.0, 0.0, 1.0], 0.0), m.DronePose),
+                         (enc.setpoint(1, 0.0, "none"), m.Setpoint)]:
         assert set(json.loads(payload)) <= set(m.json_schema(cls)["properties"])
