@@ -40,7 +40,7 @@ def format_table(results: dict, obstacles: bool) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from ..control import lissajous as L
-    from ..control.config import METHODS
+    from ..control.config import METHODS, for_mode
     from .lissajous import control_config
 
     methods = list(METHODS) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--methods: unknown {', '.join(bad) or '(none)'}; choose from {', '.join(METHODS)}")
     cfg = control_config(args.config)
     if args.mode:
-        cfg = dataclasses.replace(cfg, mode=args.mode)
+        cfg = for_mode(cfg, args.mode)
     obstacles = not args.no_obstacles
     results = L.compare_methods(methods, cfg, seed=args.seed, obstacles=obstacles)
     print(f"path following on the Lissajous figure eight ({'four obstacles' if obstacles else 'no obstacles'}), "

@@ -11,6 +11,11 @@ bias is perpendicular to p^, so it never adds approach speed to that pair.
 Algorithm 1 processes a drone's neighbours once in turn, so a later projection can bring
 back a component towards an earlier neighbour; `passes` > 1 repeats the sweep (Gauss-Seidel)
 so the result respects every neighbour in practice. passes = 1, bias = 0 is Algorithm 1.
+
+Two more changes for real (lagging) dynamics, both off in `avoid`'s defaults: the
+controller evaluates the rule on positions predicted `avoidance_predict` s ahead with the
+estimated velocity (so it reacts before the attitude and velocity loops' lag eats the
+margin), and `repulsion` makes drones inside r move apart instead of only not closer.
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _avoid_kernel(p, v, act, r, bias, passes, modified):  # pragma: no cover - compiled
+def _avoid_kernel(p, v, act, r, bias, passes, repulsion, modified):  # pragma: no cover - compiled
     n = p.shape[0]
     r2 = r * r
     for _ in range(passes):
@@ -49,7 +54,8 @@ def _avoid_kernel(p, v, act, r, bias, passes, modified):  # pragma: no cover - c
                     continue
                 d = np.sqrt(d2)
                 px, py, pz = dx / d, dy / d, dz / d
-                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2]
+                # allowed speed towards b: 0 (Algorithm 1), or moving apart inside r
+                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2] + repulsion * (r - d)
                 if vn <= 1e-12:
                     continue
                 v[a, 0] -= vn * px
@@ -69,12 +75,14 @@ def _avoid_kernel(p, v, act, r, bias, passes, modified):  # pragma: no cover - c
 
 
 def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = None, bias: float = 0.0,
-          passes: int = 1) -> tuple[np.ndarray, np.ndarray]:
+          passes: int = 1, repulsion: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on world-frame velocities: p, v (n, 3) -> new v (n, 3), modified (n,) bool.
 
     Only drones with `active` True take part (as obstacles and as avoiders). Neighbours of a
-    drone are handled in index order, as in the algorithm's inner loop. Compiled (numba):
-    the pair loop is O(n^2) scalar work, a few microseconds for 50 drones.
+    drone are handled in index order, as in the algorithm's inner loop. `repulsion` (1/s)
+    > 0 tightens the rule inside r: the speed towards a neighbour at distance d may be at
+    most -repulsion * (r - d), i.e. the drones must move apart the deeper they are inside.
+    Compiled (numba): the pair loop is O(n^2) scalar work, microseconds for 50 drones.
     """
     p = np.ascontiguousarray(p, dtype=np.float64)
     out = np.array(v, dtype=np.float64, copy=True, order="C")
@@ -83,7 +91,7 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     act = act & np.all(np.isfinite(p), axis=1)
     modified = np.zeros(n, dtype=np.bool_)
     if n >= 2:
-        _avoid_kernel(p, out, act, float(r), float(bias), int(passes), modified)
+        _avoid_kernel(p, out, act, float(r), float(bias), int(passes), float(repulsion), modified)
     return out, modified
 
 

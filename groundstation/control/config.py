@@ -9,12 +9,15 @@ Tilt-to-speed mapping (report IV-C, Fig. 9). The report treats a tilt as a veloc
 and gives its profile in radians of tilt. In the small-angle model a tilt theta gives a
 horizontal acceleration a = g*theta; with the linear drag of eq. (6), m*a = m*g*theta - C*v,
 the speed it settles to is v = g * tau * theta with tau = m / C (the drag time constant).
-We use that mapping, `speed = G * tilt_speed_tau * tilt`, with tau = 1 s by default: the
-Crazyflie's own drag (Förster 2015, about 7e-3 kg/s at hover) gives tau ~ 4 s, i.e. 2.6 m/s
-at the report's v_max, too fast for an indoor arena; with tau = 1 s Fig. 9's
-v_max = 0.065 rad, v_min = 0.015 rad, c = 0.15 rad*m become 0.638 m/s, 0.147 m/s and
-1.47 m^2/s. `c` multiplies 1/r, so its SI unit is m^2/s. The same tau converts the velocity
-command into tilt in the report's literal `position` mode.
+
+- The report's `position` mode (tilt = velocity command) needs the physical tau: Förster's
+  drag at hover, C = 9.1785e-7 kg/rad * 4 * 1939 rad/s = 7.1e-3 kg/s, with m = 0.029 kg gives
+  tau = 4.1 s (`tilt_speed_tau`, default 4.0 s).
+- The Fig. 9 profile is converted with PROFILE_TAU = 1 s instead: at the physical 4 s its
+  tilts would mean 0.6..2.6 m/s, too fast for an indoor arena and for the figure eight's
+  0.125 m corners; at 1 s, v_max = 0.065 rad, v_min = 0.015 rad, c = 0.15 rad*m become
+  0.638 m/s, 0.147 m/s and 1.47 m^2/s (c multiplies 1/r, so its SI unit is m^2/s). The
+  ratios of the report's profile are kept; set SI values in `[control.profile]` to change it.
 """
 from __future__ import annotations
 
@@ -26,7 +29,8 @@ from drivers.units import PWM_MAX, pwm_to_thrust
 from .. import schema
 
 G = 9.81  # m/s^2
-TILT_SPEED_TAU = 1.0  # s, default tilt -> speed time constant (see module docstring)
+TILT_SPEED_TAU = 4.0  # s, m / C of a Crazyflie 2.1 at hover (see module docstring)
+PROFILE_TAU = 1.0  # s, scale of the Fig. 9 tilt profile in m/s (see module docstring)
 FIG9_TILT = (0.065, 0.015, 0.15)  # report Fig. 9: v_max (rad), v_min (rad), c (rad*m)
 
 Mode = Literal["position", "velocity", "onboard"]
@@ -34,12 +38,12 @@ Method = Literal["cross_track", "radius", "error_radius", "line_of_sight", "curv
 METHODS: tuple[str, ...] = ("cross_track", "radius", "error_radius", "line_of_sight", "curvature_lengthened")
 
 
-def tilt_to_speed(tilt: float, tau: float = TILT_SPEED_TAU) -> float:
+def tilt_to_speed(tilt: float, tau: float = PROFILE_TAU) -> float:
     """Small-angle model: steady speed (m/s) reached with `tilt` rad against drag tau = m/C."""
     return G * tau * tilt
 
 
-def fig9_profile(tau: float = TILT_SPEED_TAU) -> tuple[float, float, float]:
+def fig9_profile(tau: float = PROFILE_TAU) -> tuple[float, float, float]:
     """(v_max m/s, v_min m/s, c m^2/s) of the report's Fig. 9 profile under the tilt mapping."""
     return tuple(tilt_to_speed(x, tau) for x in FIG9_TILT)  # type: ignore[return-value]
 
@@ -119,11 +123,13 @@ class ControlConfig:
 
     mode: Mode = "velocity"  # position: report IV-C1 (velocity command = tilt); velocity: VIII; onboard
     # loop gains (defaults for every drone; see DroneGains for per-drone overrides)
+    # (velocity mode: the inner PI rejects constant forces, so the outer loop needs no I term;
+    # position mode needs its own gains, see POSITION_MODE_GAINS / ControlConfig.for_mode)
     pos_kp_xy: float = 2.0
-    pos_ki_xy: float = 0.4
+    pos_ki_xy: float = 0.0
     pos_kd_xy: float = 0.0
     pos_kp_z: float = 2.0
-    pos_ki_z: float = 0.3
+    pos_ki_z: float = 0.0
     pos_kd_z: float = 0.0
     vel_kp_xy: float = 6.0
     vel_ki_xy: float = 1.0
@@ -149,8 +155,9 @@ class ControlConfig:
     path_method: Method = "cross_track"
     c_error: float = 0.05  # m, switch segment this far before the normal plane at its end
     arrive_radius: float = 0.10  # m, path_done once the final waypoint is this close
-    follow_radius: float = 0.15  # m, radius / error-radius / line-of-sight look-ahead (Appendix C)
-    lengthen_k: float = 3.0  # Appendix C-D gain k of c = k (1 - kappa_n)
+    follow_radius: float = 0.15  # m, radius and error-radius methods (Appendix C-A, C-B)
+    los_reach: float = 0.5  # m, line of sight (C-C): farthest waypoint considered
+    lengthen_k: float = 1.0  # Appendix C-D gain k of c = k (1 - kappa_n) (report: 15 for its 1 kg point mass)
     lengthen_r_sharp: float = 0.1  # m, turns this tight (or tighter) count as kappa_n = 1
     profile: ProfileConfig = field(default_factory=ProfileConfig)
     # collision avoidance (IV-D, Algorithm 1)
@@ -158,6 +165,8 @@ class ControlConfig:
     avoidance_radius: float = 0.5  # m, r of Algorithm 1 (report: 50 cm)
     avoidance_bias: float = 1.0  # tangential bias: removed approach speed re-added to the right (0 = report)
     avoidance_passes: int = 3  # sweeps over the neighbours (1 = Algorithm 1 exactly)
+    avoidance_predict: float = 0.3  # s, rule evaluated on positions predicted this far ahead (0 = report)
+    avoidance_repulsion: float = 1.0  # 1/s, inside r drones move apart at repulsion*(r - d) (0 = report)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def validate(self) -> None:
@@ -165,15 +174,16 @@ class ControlConfig:
             if name != "mass" and getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0")
         positive = ("max_tilt", "max_speed", "max_speed_z", "max_yaw_rate", "thrust_max", "mass",
-                    "tilt_speed_tau", "c_error", "arrive_radius", "follow_radius", "lengthen_r_sharp",
+                    "tilt_speed_tau", "c_error", "arrive_radius", "follow_radius", "los_reach", "lengthen_r_sharp",
                     "avoidance_radius", "pos_i_limit_xy", "pos_i_limit_z", "vel_i_limit_xy", "vel_i_limit_z")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
         if self.max_tilt >= 0.8:
             raise ValueError(f"max_tilt: the small-angle model needs < 0.8 rad, got {self.max_tilt}")
-        if self.marker_mass < 0 or self.lengthen_k < 0 or self.avoidance_bias < 0:
-            raise ValueError("marker_mass, lengthen_k, avoidance_bias: must be >= 0")
+        for name in ("marker_mass", "lengthen_k", "avoidance_bias", "avoidance_predict", "avoidance_repulsion"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: must be >= 0")
         if self.avoidance_passes < 1:
             raise ValueError("avoidance_passes: must be >= 1")
         if self.thrust_max <= self.total_mass * G:
@@ -194,6 +204,19 @@ class ControlConfig:
         if override is None:
             return base
         return replace(base, **{k: getattr(override, k) for k in GAIN_FIELDS if getattr(override, k) is not None})
+
+
+# Gains for the report's `position` mode (tilt = velocity command / (g tau)): there the
+# outer PID output becomes an acceleration divided by tau = 4 s, so it needs ~tau times the
+# velocity-mode gains and a D term for damping (section VIII: without velocity feedback it
+# overshoots). Tuned on the simulator's Lissajous run (BENCHMARKS.md).
+POSITION_MODE_GAINS = {"pos_kp_xy": 16.0, "pos_ki_xy": 2.0, "pos_kd_xy": 8.0, "pos_i_limit_xy": 0.8}
+
+
+def for_mode(cfg: ControlConfig, mode: str) -> ControlConfig:
+    """`cfg` switched to `mode`; switching to `position` also applies POSITION_MODE_GAINS."""
+    extra = POSITION_MODE_GAINS if mode == "position" and cfg.mode != "position" else {}
+    return replace(cfg, mode=mode, **extra)
 
 
 def load_control_config(data: dict, where: str) -> ControlConfig:

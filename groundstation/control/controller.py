@@ -177,7 +177,7 @@ class FleetController:
         if c.path_method == "radius":
             cur = alt.radius_select(x, W, nwp, cur, c.follow_radius)
         elif c.path_method == "line_of_sight":
-            cur = alt.line_of_sight_select(x, W, nwp, cur, c.follow_radius, self._lo, self._hi)
+            cur = alt.line_of_sight_select(x, W, nwp, cur, c.los_reach, self._lo, self._hi)
         else:  # error_radius, curvature_lengthened
             cur = alt.error_radius_select(x, W, nwp, cur, c.follow_radius)
         self.idx[sel] = cur
@@ -227,7 +227,7 @@ class FleetController:
             g["pos_kp"], g["pos_ki"], g["pos_kd"], g["pos_ilim"], g["vel_kp"], g["vel_ki"], g["vel_ilim"],
             g["yaw_kp"], g["mass"], self.i_pos, self.i_vel, self._sat_v, self._sat_a, self.yaw_ref, float(dt),
             c.max_speed, c.max_speed_z, c.avoidance and fly.sum() > 1, c.avoidance_radius, c.avoidance_bias,
-            c.avoidance_passes, c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
+            c.avoidance_passes, c.avoidance_repulsion, c.avoidance_predict, c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
             out["roll"], out["pitch"], out["yaw_rate"], out["thrust"], out["vcmd"], out["sp"], out["ect"],
             out["avoiding"], out["finished"])
         done = np.flatnonzero(out["finished"]) if alt_done is None else alt_done

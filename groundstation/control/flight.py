@@ -51,6 +51,12 @@ class Loop:
         self.t = clock.now()
         self.last: Estimate | None = None
 
+    def connect(self, timeout: float = 5.0) -> None:
+        for name in self.names:
+            drv = self.drivers[name]
+            if hasattr(drv, "connect") and not getattr(drv, "connected", False):
+                drv.connect(timeout)
+
     def unlock(self) -> None:
         """The firmware's thrust lock: one zero setpoint first."""
         for name in self.names:
@@ -67,6 +73,8 @@ class Loop:
                 self._last_pose_t[i] = pose.t
                 z[i] = pose.position
                 yaw[i] = yaw_from_quaternion(np.asarray(pose.quaternion, dtype=float))
+                if self.mode == "onboard":  # the onboard controller needs mocap fed to it
+                    self.drivers[name].send_external_pose(pose)
         return z, yaw
 
     def tick(self) -> tuple[Estimate, Command]:
@@ -101,9 +109,10 @@ class Loop:
                 return True
         return False
 
-    def takeoff(self, targets: np.ndarray, yaw: float = 0.0, tol: float = 0.03, timeout: float = 8.0,
+    def takeoff(self, targets: np.ndarray, yaw: float = 0.0, tol: float = 0.01, timeout: float = 10.0,
                 settle: float = 1.0) -> bool:
         """Unlock, hold each drone at `targets` (n, 3), wait until all are within `tol`, then `settle` s."""
+        self.connect()
         self.unlock()
         self.tick()
         for i in range(len(self.names)):

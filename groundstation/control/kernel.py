@@ -88,7 +88,7 @@ def _kf_reset(x, P, z, i, R, seen, last_accept, reject_count, t):  # pragma: no 
 @njit(cache=True)
 def control_tick(x, v, yaw, fly, blind, kind, hold_pos, W, T, S, nseg, idx, use_path, c_error, decel,
                  ext_err, ext_sp, ext_ect, kp, ki, kd, ilim, vkp, vki, vilim, yaw_kp, mass, i_pos, i_vel,
-                 sat_v, sat_a, yaw_ref, dt, max_speed, max_speed_z, avoid_on, r, bias, passes, tilt_mode, tau,
+                 sat_v, sat_a, yaw_ref, dt, max_speed, max_speed_z, avoid_on, r, bias, passes, repulsion, predict, tilt_mode, tau,
                  max_tilt, thrust_max, max_yaw_rate,
                  roll, pitch, yaw_rate, thrust, vcmd, sp, ect, avoiding, finished):  # pragma: no cover
     """One control tick for all drones (see controller.FleetController.step). In place."""
@@ -155,7 +155,8 @@ def control_tick(x, v, yaw, fly, blind, kind, hold_pos, W, T, S, nseg, idx, use_
             vcmd[i, a] = vff[a] + kp[i, a] * err[a] + ip + kd[i, a] * (vff[a] - v[i, a])
         _clip_v(vcmd, sat_v, i, max_speed, max_speed_z)
     if avoid_on:
-        _avoid_kernel(x, vcmd, fly, r, bias, passes, avoiding)
+        pa = x + predict * v  # positions `predict` s ahead (lag compensation)
+        _avoid_kernel(pa, vcmd, fly, r, bias, passes, repulsion, avoiding)
         scratch = np.zeros((n, 3), dtype=np.bool_)  # re-clip; saturation flags stay from the first clip
         for i in range(n):
             if avoiding[i]:

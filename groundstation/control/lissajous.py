@@ -149,26 +149,32 @@ def run_crossing(n: int = 2, cfg: ControlConfig | None = None, make_fleet: Fleet
     return _fly(names, starts, paths, cfg, make_fleet, seed, timeout)
 
 
-def lissajous_obstacles(centre=(2.0, 2.0), a: float = 1.0, b: float = 1.0, half: float = 0.12) -> list[Box]:
-    """Four boxes inside the four quarter-lobes of the figure eight (cf. Fig. 23-28)."""
+def lissajous_obstacles(centre=(2.0, 2.0), a: float = 1.0, b: float = 1.0, half: float | None = None) -> list[Box]:
+    """Four boxes tucked inside the four sharp corners of the figure eight (cf. Fig. 23-28).
+
+    For a = b = 1 each box is 6.3 cm from the path: a drone that follows the path within
+    ~2 cm passes them, one that cuts the corner (Appendix C's large radii) hits them.
+    """
     cx, cy = centre
+    half = 0.07 * min(a, b) if half is None else half
     boxes = []
     for sx in (-1, 1):
         for sy in (-1, 1):
-            x, y = cx + sx * 0.4 * a, cy + sy * 0.5 * b
+            x, y = cx + sx * 0.80 * a, cy + sy * 0.66 * b
             boxes.append(Box([x - half, y - half], [x + half, y + half]))
     return boxes
 
 
 def compare_methods(methods: list[str], cfg: ControlConfig | None = None, make_fleet: FleetFactory = sim_fleet,
-                    seed: int = 0, obstacles: bool = True, timeout: float = 120.0) -> dict[str, RunResult]:
+                    seed: int = 0, obstacles: bool = True, timeout: float = 120.0, a: float = 1.0,
+                    b: float = 1.0) -> dict[str, RunResult]:
     """One drone on the figure eight per method; returns {method: RunResult}."""
     cfg = cfg or ControlConfig()
-    boxes = lissajous_obstacles() if obstacles else None
+    boxes = lissajous_obstacles((2.0, 2.0), a, b) if obstacles else None
     out = {}
     for m in methods:
-        out[m] = run_lissajous(1, dataclasses.replace(cfg, path_method=m), make_fleet, seed, obstacles=boxes,
-                               timeout=timeout)
+        out[m] = run_lissajous(1, dataclasses.replace(cfg, path_method=m), make_fleet, seed, a=a, b=b,
+                               obstacles=boxes, timeout=timeout)
     return out
 
 

@@ -57,7 +57,8 @@ def reference_step(self, dt: float, est, active: np.ndarray):
     avoiding = np.zeros(n, dtype=bool)
     if c.avoidance and fly.sum() > 1:
         f = np.flatnonzero(fly)
-        vf, mod = avoid(x[f], v_cmd[f], c.avoidance_radius, None, c.avoidance_bias, c.avoidance_passes)
+        vf, mod = avoid(x[f] + c.avoidance_predict * v[f], v_cmd[f], c.avoidance_radius, None, c.avoidance_bias,
+                     c.avoidance_passes, c.avoidance_repulsion)
         v_cmd[f] = vf
         avoiding[f] = mod
         v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
