@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 import numpy as np
 
@@ -56,8 +55,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     speeds = scenario.fleet.speeds
     problem = CoverageProblem.from_scenario(scenario)
-    print(f"coverage: {len(problem.points)} free cells, n = {scenario.fleet.n}, "
-          f"levels m = {list(problem.levels)}, method {args.method}", file=sys.stderr)
+    if args.plot:
+        from ..coverage.plot import check_plot_path
+        check_plot_path(args.plot)
     result = optimise(problem, speeds, start=scenario.fleet.start, method=args.method,
                       restarts=args.restarts, seed=args.seed)
     if not np.isfinite(result.cost):
@@ -74,8 +74,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"positions": result.positions.tolist(), "cost": result.cost}))
         return 0
-    print(f"scenario {args.scenario}: J = {result.cost:.6g} s^2 ({args.method}, "
-          f"{result.iterations} iterations, {result.seconds:.2f} s)")
+    print(f"scenario {args.scenario}: {len(problem.points)} free cells, n = {scenario.fleet.n}, "
+          f"levels m = {list(problem.levels)}")
+    print(f"J = {result.cost:.6g} s^2 ({args.method}, {result.iterations} iterations, "
+          f"{result.seconds:.2f} s)")
     for i, (p, s) in enumerate(zip(result.positions, speeds)):
         print(f"  UAV {i}: speed {s:g} m/s at ({', '.join(f'{x:.3f}' for x in p)}) m")
     if table is not None:

@@ -19,6 +19,17 @@ from .cost import CoverageProblem, ranks  # noqa: E402
 from .optimise import CoverageResult  # noqa: E402
 
 
+def check_plot_path(path: str | Path) -> None:
+    """Fail early (UserError) when the figure could not be written: folder or format."""
+    p = Path(path)
+    if not p.parent.is_dir():
+        raise UserError(f"--plot: folder {p.parent} does not exist")
+    kinds = plt.figure().canvas.get_supported_filetypes()
+    plt.close("all")
+    if p.suffix.lstrip(".").lower() not in kinds:
+        raise UserError(f"--plot: unknown figure format {p.suffix!r} (use one of {', '.join(sorted(kinds))})")
+
+
 def _grid(problem: CoverageProblem, values: np.ndarray) -> np.ndarray:
     """Scatter per-free-cell values onto the full grid (NaN in obstacles)."""
     full = np.full(problem.arena.free_mask.size, np.nan)

@@ -22,8 +22,10 @@ class EventClass:
     m: int
     rate: float
     density: Literal["uniform", "gaussian"]
-    mean: list[float] | None = None
-    sigma: list[float] | None = None
+    # Absent keys stay None. (Typed without "| None" on purpose: schema.load's Optional
+    # handling raises a TypeError on a wrong-typed value instead of a ConfigError.)
+    mean: list[float] = None  # type: ignore[assignment]
+    sigma: list[float] = None  # type: ignore[assignment]
 
     def validate(self) -> None:
         if self.m < 1:
@@ -48,8 +50,8 @@ class Fleet:
     """`[fleet]`: n UAVs, optional speeds (m/s, default 1.0) and start positions (m)."""
 
     n: int
-    speed: list[float] | None = None
-    start: list[list[float]] | None = None
+    speed: list[float] = None  # type: ignore[assignment]   # None: absent (see EventClass)
+    start: list[list[float]] = None  # type: ignore[assignment]
 
     def validate(self) -> None:
         if self.n < 1:
