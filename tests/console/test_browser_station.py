@@ -134,6 +134,12 @@ def test_real_station_takeoff_event_served_and_estop(sim_page, sim_station, arti
         wait_state(page, name, "hovering", timeout=10)
     z = st.backend.world.positions[:, 2]
     assert np.all(np.abs(z - 0.5) < 0.1), z
+    # controller gains edited and sent with one button reach the station's controller
+    row(page, "cf2").locator('button[data-action="gains-toggle"]').click()
+    page.locator('tr.gains[data-drone="cf2"] input[data-gain="pos_kp_xy"]').fill("2.5")
+    page.locator('tr.gains[data-drone="cf2"] button[data-action="gains"]').click()
+    assert "ok: cf2 gains set" in wait_reply(page, "gains set")
+    assert st.fleet.controller.gains(1).pos_kp_xy == 2.5
     # enable the group system, then a click on the map creates an event that the station serves
     page.click("#group-enable")
     wait_reply(page, "group system enabled")
