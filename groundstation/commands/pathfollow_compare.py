@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 from ..errors import UserError
 
@@ -15,6 +14,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("position", "velocity", "onboard"), default=None)
     p.add_argument("--config", default=None, help="station config whose [control] table is used")
     p.add_argument("--no-obstacles", action="store_true", help="fly without the four boxes of Appendix C")
+    p.add_argument("--size", type=float, nargs=2, default=(1.0, 1.0), metavar=("A", "B"),
+                   help="figure eight x = A sin 2s, y = B cos s (m); obstacles scale with it")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", default=None, metavar="DIR", help="write PNG plots per method into DIR")
 
@@ -47,17 +48,20 @@ def run(args: argparse.Namespace) -> int:
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise UserError(f"--methods: unknown {', '.join(bad) or '(none)'}; choose from {', '.join(METHODS)}")
+    if min(args.size) <= 0.2 or max(args.size) > 5:
+        raise UserError(f"--size: A and B must be within 0.2..5 m, got {args.size}")
     cfg = control_config(args.config)
     if args.mode:
         cfg = for_mode(cfg, args.mode)
     obstacles = not args.no_obstacles
-    results = L.compare_methods(methods, cfg, seed=args.seed, obstacles=obstacles)
+    a, b = args.size
+    results = L.compare_methods(methods, cfg, seed=args.seed, obstacles=obstacles, a=a, b=b)
     print(f"path following on the Lissajous figure eight ({'four obstacles' if obstacles else 'no obstacles'}), "
           f"mode {cfg.mode}, follow radius {cfg.follow_radius:g} m, c_error {cfg.c_error:g} m")
     for line in format_table(results, obstacles):
         print(line)
     if args.plot:
-        boxes = L.lissajous_obstacles() if obstacles else None
+        boxes = L.lissajous_obstacles((2.0, 2.0), a, b) if obstacles else None
         for m, r in results.items():
             for f in L.plot_run(r, args.plot, f"compare_{m}", boxes):
                 print(f"wrote {f}")

@@ -109,3 +109,60 @@ def test_bench_control_tick_50_drones():
           f"speed-up {slow_med / fast_med:.1f}x")
     assert pairs > 10 and state["near"] > 0
     assert fast_med < 1000.0, f"one tick took {fast_med:.0f} us (target < 1000 us)"
+
+
+@pytest.mark.benchmark
+def test_bench_lissajous_modes_and_methods():
+    """Fig. 11/12 figures per control mode (report's position mode = baseline), and the
+    Appendix C comparison table around four obstacles, as recorded in BENCHMARKS.md."""
+    import dataclasses
+
+    from groundstation.commands.pathfollow_compare import format_table
+    from groundstation.control.config import METHODS, for_mode
+    from groundstation.control.lissajous import compare_methods, run_lissajous
+
+    t0 = time.perf_counter()
+    rows = {}
+    for mode in ("position", "velocity", "onboard"):
+        rows[mode] = run_lissajous(1, for_mode(ControlConfig(), mode)).drones[0]
+    two = run_lissajous(2, ControlConfig())
+    print("\n[control] Lissajous figure eight, Fig. 9 profile, 1 drone:")
+    print("| mode | max error (cm) | RMS error (cm) | time (s) | nominal (s) |")
+    print("|---|---:|---:|---:|---:|")
+    for mode, d in rows.items():
+        label = mode + (" (report IV-C1, baseline)" if mode == "position" else "")
+        print(f"| {label} | {100 * d.max_error:.2f} | {100 * d.rms_error:.2f} | {d.time:.1f} | {d.nominal_time:.1f} |")
+    print(f"[control] 2 drones, opposite directions (Fig. 13): max {100 * max(d.max_error for d in two.drones):.1f} cm, "
+          f"RMS {100 * max(d.rms_error for d in two.drones):.2f} cm, closest pair {two.min_distance:.3f} m")
+    res = compare_methods(list(METHODS), ControlConfig())
+    print("[control] path-following methods, velocity mode, four obstacles:")
+    for line in format_table(res, True):
+        print(line)
+    print(f"[control] wall time {time.perf_counter() - t0:.1f} s")
+    v = rows["velocity"]
+    assert v.max_error < 0.06 and v.rms_error < 0.02
+    assert v.rms_error < rows["position"].rms_error  # recommendation VIII beats the report's position mode
+    assert two.min_distance >= 0.25
+    assert dataclasses.is_dataclass(v)
+
+
+@pytest.mark.benchmark
+def test_bench_avoidance_scenarios():
+    """Head-on and n-way crossings: report's Algorithm 1 (baseline) vs bias + prediction + repulsion."""
+    import dataclasses
+
+    from groundstation.control.lissajous import run_crossing
+
+    report = dataclasses.replace(ControlConfig(), avoidance_bias=0.0, avoidance_predict=0.0,
+                                 avoidance_repulsion=0.0, avoidance_passes=1)
+    alone = run_crossing(1).drones[0].time
+    print(f"\n[control] crossings through one point, 0.4 m/s, r = 0.5 m; one drone alone: {alone:.2f} s")
+    print("| drones | Algorithm 1 as printed: finished / closest (m) | this controller: slowest (s) / closest (m) |")
+    print("|---:|---|---|")
+    for n in (2, 4, 6, 8):
+        b = run_crossing(n, report, timeout=25.0)
+        r = run_crossing(n)
+        fin = sum(np.isfinite(d.time) for d in b.drones)
+        slow = max(d.time for d in r.drones)
+        print(f"| {n} | {fin}/{n} finished, {b.min_distance:.3f} | {slow:.2f}, {r.min_distance:.3f} |")
+        assert r.min_distance >= 0.25 and slow < 2 * alone * (1 if n == 2 else 1.5)
