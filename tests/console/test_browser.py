@@ -34,9 +34,15 @@ def reply_text(page) -> str:
 
 
 def wait_reply(page, contains: str, timeout: float = 5.0) -> str:
-    page.wait_for_function(f"() => document.getElementById('last-reply').textContent.includes({contains!r})",
-                           timeout=timeout * 1000)
-    return reply_text(page)
+    """The reply/alert log line containing `contains` (replies may arrive in any order)."""
+    js = f"""() => [...document.querySelectorAll('#log li')].some(li => li.textContent.includes({contains!r}))"""
+    try:
+        page.wait_for_function(js, timeout=timeout * 1000)
+    except Exception:
+        raise AssertionError(f"no reply containing {contains!r} within {timeout} s; log: "
+                             f"{page.locator('#log').inner_text()!r}") from None
+    return page.evaluate(f"""() => [...document.querySelectorAll('#log li')].map(li => li.textContent)
+                               .find(t => t.includes({contains!r}))""")
 
 
 def click_world(page, x: float, y: float) -> None:

@@ -20,7 +20,6 @@ from groundstation.foxglove_schemas import SCHEMAS, region_runs, translate
 from groundstation.recorder import McapRecorder
 from groundstation.keys import Keys
 from groundstation.recording_reader import read_messages, summarize
-from tests.conftest import free_port
 
 
 def pose(name="cf1", t=1.25, p=(1.0, 2.0, 0.5), yaw=0.0, q=(0.0, 0.0, 0.0, 1.0)):

@@ -9,7 +9,6 @@ import time
 import urllib.request
 
 import numpy as np
-import pytest
 from websockets.sync.client import connect
 
 from groundstation import messages as m
