@@ -28,15 +28,14 @@ from dataclasses import dataclass, field
 from typing import Callable, Literal
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
-from ..planning import _geom
 from ..planning.path import SpeedsFn
 from .events import FINAL, Event, EventError, EventStatus, validate_event
-from .geometry import SeparationConfig, _to3, spread
+from .geometry import SeparationConfig, _to3
 from .recoverage import CoverageFn, recover
 from .selection import choose
+from .slots import event_slots, path_to_slot
 
 
 @dataclass(frozen=True)
@@ -320,11 +319,11 @@ class Dispatcher:
         chosen = [cand[i] for i in pick]
         for i in pick:
             path_of(int(i))
-        slots = self._slots(goal, chosen, paths, pos)
+        slots = event_slots(self.grid, self.config.separation, goal, [paths[u] for u in chosen], pos[chosen])
         for u, slot in zip(chosen, slots):
             if u in free:
                 self._busy[u] = eid
-                path = self._to_slot(paths[u], pos[u], slot)
+                path = path_to_slot(self.grid, paths[u], pos[u], slot, self.snap, self.speeds_fn)
                 self._slot[u] = path.goal        # where it will really end (snapped if need be)
                 self._emit_path(u, path, eid)
             else:
@@ -333,43 +332,6 @@ class Dispatcher:
         self._arrived[eid] = set()
         self._set(ev.with_status(EventStatus.ASSIGNED, uavs=tuple(int(u) for u in chosen), assigned_time=t))
         return "assigned"
-
-    def _slots(self, goal: np.ndarray, chosen: list[int], paths: dict[int, PlannedPath],
-               pos: np.ndarray) -> list[np.ndarray]:
-        """One slot per chosen UAV around the event, matched to the side it arrives from."""
-        if len(chosen) == 1:
-            return [goal]
-        approach = np.array([paths[u].waypoints[-2] if len(paths[u].waypoints) > 1 else pos[u] for u in chosen])
-        pts = spread(goal, len(chosen), self.grid, self.config.separation, towards=approach)
-        d = np.linalg.norm(approach[:, None, :] - pts[None, :, :], axis=2)
-        r, c = linear_sum_assignment(d)
-        out = [None] * len(chosen)
-        for i, j in zip(r, c):
-            out[i] = pts[j]
-        return out
-
-    def _to_slot(self, path: PlannedPath, start: np.ndarray, slot: np.ndarray) -> PlannedPath:
-        """The field's path to the event centre, ending at the UAV's slot instead."""
-        w = path.waypoints
-        if np.allclose(w[-1], slot):
-            return path
-        g = self.grid
-        h_slot = g.horizontal(slot)
-        clear = g.point_clear(h_slot[None])[0] and g.cell_free(h_slot[None])[0]
-        if clear and len(w) >= 2 and _geom.segment_clear(g.horizontal(w[-2]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
-            new = np.vstack([w[:-1], slot[None]])
-        elif clear and _geom.segment_clear(g.horizontal(w[-1]).copy(), h_slot.copy(), g.box_lo, g.box_hi):
-            new = np.vstack([w, slot[None]])
-        else:
-            try:
-                return plan(g, start, slot, snap=self.snap, speeds_fn=self.speeds_fn)
-            except PlanningError:
-                return path
-        if g.dim == 2:   # keep the height ramp ending at the slot's height
-            new[-1, 2] = slot[2]
-        length = float(np.linalg.norm(np.diff(new, axis=0), axis=1).sum())
-        speeds = None if self.speeds_fn is None else np.asarray(self.speeds_fn(new), float)
-        return PlannedPath(new, length, path.grid_length, speeds)
 
     # ---- re-coverage ---------------------------------------------------------------------
     def _recover(self, pos: np.ndarray, avail: np.ndarray, t: float) -> None:
