@@ -53,8 +53,18 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
         world, drivers, mocap = make_sim_fleet(names, starts, clock, sim_cfg, cfg.station.seed)
         return Backend(drivers=drivers, poses=mocap, clock=clock, world=world, closers=[mocap.close])
     from drivers.crazyflie import make_crazyflie_fleet
+
+    if cfg.mocap.kind == "sim":  # SITL: simulated Crazyflies on CRTP links, started here, with the sim's mocap
+        from sim.crtp.sitl import sitl_for_config
+
+        try:
+            sitl, poses = sitl_for_config(cfg)
+        except (ValueError, OSError) as exc:
+            raise UserError(f"{where}: mocap.kind = 'sim' (SITL): {exc}") from None
+        drivers = make_crazyflie_fleet(cfg, where, poses=poses, sim_ids=sitl.address_ids)
+        return Backend(drivers=drivers, poses=poses, clock=WallClock(), world=None, closers=[poses.close])
     from drivers.mocap import make_pose_source
 
     poses = make_pose_source(cfg)
-    drivers = make_crazyflie_fleet(cfg, where)
+    drivers = make_crazyflie_fleet(cfg, where, poses=poses)
     return Backend(drivers=drivers, poses=poses, clock=WallClock(), closers=[poses.close])

@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 
 from . import schema
+from drivers.radio import RadioConfig
 from sim.config import SimConfig
 
 from .arena import Arena
@@ -172,7 +173,7 @@ class StationConfig:
     recording: RecordingSection = field(default_factory=RecordingSection)
     sim: SimConfig = field(default_factory=SimConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
-    radio: dict = field(default_factory=dict)
+    radio: RadioConfig = field(default_factory=RadioConfig)
     mission: MissionSection = field(default_factory=MissionSection)
 
     _aliases = {"drone": "drones"}
@@ -200,8 +201,9 @@ class StationConfig:
             i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
             if gaps[i, j] < 0.2:
                 raise ValueError(f"drone[{j}].start: closer than 0.2 m to drone[{i}] ({gaps[i, j]:.2f} m)")
-        if self.mocap.kind == "sim" and any(d.driver != "sim" for d in self.drones):
-            raise ValueError("mocap.kind: real Crazyflies need a real mocap system (optitrack, vicon, ...), not 'sim'")
+        if self.mocap.kind == "sim" and any(d.driver != "sim" and not d.uri.startswith("udp://") for d in self.drones):
+            raise ValueError("mocap.kind: real Crazyflies need a real mocap system (optitrack, vicon, ...); "
+                             "'sim' only serves simulated Crazyflies on udp:// CRTP links (SITL)")
         for k, fault in enumerate(self.sim.faults):
             if fault.drone not in names:
                 raise ValueError(f"sim.faults[{k}].drone: unknown drone {fault.drone!r} (known: {', '.join(names)})")
