@@ -100,7 +100,7 @@ def _fused(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred
     exceeds the current M-th exact time: typically M + 1 geodesics instead of n.
     """
     N, n, dim = points.shape[0], uav.shape[0], points.shape[1]
-    p = nodes.shape[0]
+    p, nbox = nodes.shape[0], lo.shape[0]
     refine = _can_refine(elo, ehi)
     seq = np.empty(p, dtype=np.int64)
     pts = np.empty((p, dim))
@@ -134,7 +134,7 @@ def _fused(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred
             if cnt == M and bound[r] >= tm[M - 1]:
                 break
             i = border[r]
-            if _blocked(points, j, uav, i, lo, hi):
+            if nbox > 0 and _blocked(points, j, uav, i, lo, hi):
                 if refine:
                     dd = _bent(points, j, uav, i, vis, dp, last, nodes, pred, elo, ehi, refine, seq, pts, bend)
                 else:                            # inline: helper calls are slow in hot loops

@@ -8,7 +8,9 @@ which is the exact minimiser of the region-wise quadratic in the Euclidean case;
 grows by 1.5x after a success (up to 2) and halves until J decreases; positions are
 projected to free space. Stops when an accepted step lowers J by less than `tol` (relative)
 or no step size lowers it. J is not convex: `restarts` random starts (seeded, drawn from
-the event density) are screened on a coarse grid and the best few are polished.
+the event density) are screened on a coarse grid (about COARSE_CELLS cells), the best
+POLISH distinct ones are polished (on big grids first ranked on a 2x coarser grid, then
+only the best is polished on the full grid).
 """
 from __future__ import annotations
 
@@ -98,7 +100,8 @@ def optimise_fast(problem: CoverageProblem, speeds, start=None, restarts: int = 
     starts = random_starts(problem, n, max(restarts, 1), seed)
     if start is not None:
         starts = np.concatenate([np.asarray(start, dtype=float)[None], starts[:-1]])
-    coarse = problem.coarsened(coarse_factor(problem))
+    f = coarse_factor(problem)
+    coarse = problem.coarsened(f)
     runs, evals = [], 0
     for s in starts:
         P, ev, path, k = lloyd(coarse, speeds, s, tol=1e-4, max_iter=150)
@@ -113,6 +116,14 @@ def optimise_fast(problem: CoverageProblem, speeds, start=None, restarts: int = 
             break
     if coarse is problem:
         chosen = chosen[:1]
+    elif f >= 4:                 # big grids: rank the candidates on a 2x grid, polish one
+        mid = problem.coarsened(2)
+        ranked = []
+        for _, P, path in chosen:
+            Pm, ev, mpath, k = lloyd(mid, speeds, P, tol=1e-5)
+            evals += k
+            ranked.append((ev.cost, Pm, np.concatenate([path, mpath])))
+        chosen = [min(ranked, key=lambda r: r[0])]
     best = None
     for _, P, path in chosen:
         Pf, ev, fpath, k = lloyd(problem, speeds, P, tol=tol)
