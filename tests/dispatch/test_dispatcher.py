@@ -255,3 +255,52 @@ def test_event_in_a_corner_still_gets_separated_reachable_slots():
     dd = np.linalg.norm(ends[:, None] - ends[None], axis=2)[np.triu_indices(3, 1)]
     assert dd.min() >= SeparationConfig().distance - 1e-9
     assert np.linalg.norm(ends - [5.93, 0.08], axis=1).max() < 1.0
+
+
+LEGAL = {EventStatus.QUEUED: {EventStatus.ASSIGNED, EventStatus.FAILED},
+         EventStatus.ASSIGNED: {EventStatus.IN_SERVICE, EventStatus.FAILED},
+         EventStatus.IN_SERVICE: {EventStatus.DONE, EventStatus.FAILED}}
+
+
+@pytest.mark.parametrize("seed,use_busy", [(0, False), (1, True), (2, False), (3, True)])
+def test_random_streams_with_losses_keep_the_invariants(seed, use_busy):
+    rng = np.random.default_rng(seed)
+    grid = PlanningGrid(WALL)
+    free = WALL.centres[grid.free.ravel()]
+    n = 5
+    d = Dispatcher(grid, rng.uniform(0.5, 1.5, n), DispatchConfig(use_busy=use_busy),
+                   coverage=lambda s: free[np.linspace(0, len(free) - 1, len(s) + 2).astype(int)[1:-1]])
+    sim = Kinematic(np.column_stack([free[rng.choice(len(free), n)], np.ones(n)]), d.speeds)
+    avail = np.ones(n, bool)
+    last = {}
+    t = 0.0
+    for step in range(4000):             # events arrive for 120 s, then the queue must drain
+        if step < 1200 and rng.random() < 0.03:
+            d.submit(Event(d.next_id(), tuple(free[rng.integers(len(free))]), m=int(rng.integers(1, 4)),
+                           service_time=float(rng.uniform(0, 3)), arrival_time=t))
+        if step == 400:
+            avail[int(rng.integers(n))] = False          # one UAV lost for good
+        acts = d.tick(t, sim.pos, avail)
+        sim.apply([a for a in acts if not (isinstance(a, GoTo) and not avail[a.uav])])
+        for a in acts:
+            if isinstance(a, StatusChange):
+                prev = last.get(a.event.id)
+                assert prev is None and a.event.status is EventStatus.QUEUED or a.event.status in LEGAL[prev]
+                last[a.event.id] = a.event.status
+            if isinstance(a, GoTo):
+                assert avail[a.uav] and path_clear(grid, a.path.waypoints)
+        # a UAV serves at most one event at a time; the m UAVs of an event are distinct
+        active = [e for e in d.events.values() if e.status in (EventStatus.ASSIGNED, EventStatus.IN_SERVICE)]
+        busy_now = [u for e in active for u in e.uavs if d.task_of(u) == e.id]
+        assert len(busy_now) == len(set(busy_now))
+        assert all(len(set(e.uavs)) == e.m for e in active)
+        sim.step(0.1)
+        t = round(t + 0.1, 9)
+        if step > 1200 and all(e.status in (EventStatus.DONE, EventStatus.FAILED) for e in d.events.values()):
+            break
+    statuses_now = [e.status for e in d.events.values()]
+    assert len(statuses_now) > 20 and set(statuses_now) <= {EventStatus.DONE, EventStatus.FAILED}
+    assert statuses_now.count(EventStatus.DONE) >= len(statuses_now) - 2     # only the lost UAV's event(s) fail
+    for e in d.events.values():
+        if e.status is EventStatus.DONE:
+            assert e.waiting_time >= 0 and e.end_time == pytest.approx(e.service_start + e.service_time)
