@@ -304,3 +304,14 @@ def test_random_streams_with_losses_keep_the_invariants(seed, use_busy):
     for e in d.events.values():
         if e.status is EventStatus.DONE:
             assert e.waiting_time >= 0 and e.end_time == pytest.approx(e.service_start + e.service_time)
+
+
+def test_stacked_slots_for_an_event_differ_in_height_only():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    cfg = DispatchConfig(separation=SeparationConfig(mode="stack", vertical=0.5, floor=0.3, ceiling=2.0))
+    d = Dispatcher(grid, np.ones(2), cfg)
+    sim = Kinematic([[1.0, 5.0, 1.0], [9.0, 5.0, 1.0]], np.ones(2))
+    run(d, sim, 12.0, events=[Event("e", (5.0, 5.0), m=2, service_time=1.0)])
+    assert d.event("e").status is EventStatus.DONE
+    np.testing.assert_allclose(sim.pos[:, :2], [[5.0, 5.0], [5.0, 5.0]], atol=1e-6)
+    assert sorted(sim.pos[:, 2]) == pytest.approx([0.75, 1.25])
