@@ -56,94 +56,69 @@ def rotor_target(pwm, prm):
     return prm[P_WS] * pwm + prm[P_WO]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def deriv_body(src, r, out, o, f1, f2, f3, f4, wsum, hr, wind, i, prm):
-    """out[o, 0:13] = d src[r, 0:13] / dt for drone i (eq. 6-9) given the rotor forces f1..f4 (N),
-    the rotor-speed sum (drag) and the rotor angular momentum hr (gyroscopic term).
-    Rows of 2-D arrays rather than views: keeps the loop free of allocations."""
-    qx, qy, qz, qw = src[r, 6], src[r, 7], src[r, 8], src[r, 9]
-    ox, oy, oz = src[r, 10], src[r, 11], src[r, 12]
-    vx, vy, vz = src[r, 3], src[r, 4], src[r, 5]
-    thrust = f1 + f2 + f3 + f4
-    im = prm[P_INV_M]
-    # R e_z, third column of eq. 10's R
-    bx = 2.0 * (qx * qz + qy * qw)
-    by = 2.0 * (qy * qz - qx * qw)
-    bz = 1.0 - 2.0 * (qx * qx + qy * qy)
-    cxy = prm[P_KDXY] * wsum * prm[P_DRAG_ON]
-    cz = prm[P_KDZ] * wsum * prm[P_DRAG_ON]
-    out[o, 0] = vx
-    out[o, 1] = vy
-    out[o, 2] = vz
-    out[o, 3] = (bx * thrust - cxy * (vx - wind[i, 0])) * im
-    out[o, 4] = (by * thrust - cxy * (vy - wind[i, 1])) * im
-    out[o, 5] = (bz * thrust - cz * (vz - wind[i, 2])) * im - prm[P_G]
-    d = prm[P_ARM]
-    tx = d * (-f1 - f2 + f3 + f4)
-    ty = d * (-f1 + f2 + f3 - f4)
-    tz = prm[P_KAPPA] * (f1 - f2 + f3 - f4)
-    ixx, iyy, izz = prm[P_IXX], prm[P_IYY], prm[P_IZZ]
-    # I Omega' = -Omega x I Omega - Omega x (0, 0, hr) + tau
-    out[o, 10] = (-(oy * izz * oz - oz * iyy * oy) - oy * hr + tx) * prm[P_INV_IXX]
-    out[o, 11] = (-(oz * ixx * ox - ox * izz * oz) + ox * hr + ty) * prm[P_INV_IYY]
-    out[o, 12] = (-(ox * iyy * oy - oy * ixx * ox) + tz) * prm[P_INV_IZZ]
-    out[o, 6] = 0.5 * (qw * ox + qy * oz - qz * oy)
-    out[o, 7] = 0.5 * (qw * oy + qz * ox - qx * oz)
-    out[o, 8] = 0.5 * (qw * oz + qx * oy - qy * ox)
-    out[o, 9] = -0.5 * (qx * ox + qy * oy + qz * oz)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _rotor_terms(w1, w2, w3, w4, health, i, prm):
-    f1 = health[i, 0] * rotor_force(w1, prm)
-    f2 = health[i, 1] * rotor_force(w2, prm)
-    f3 = health[i, 2] * rotor_force(w3, prm)
-    f4 = health[i, 3] * rotor_force(w4, prm)
-    wsum = max(w1, 0.0) + max(w2, 0.0) + max(w3, 0.0) + max(w4, 0.0)
-    hr = prm[P_IR] * (-w1 + w2 - w3 + w4)
-    return f1, f2, f3, f4, wsum, hr
-
-
 @njit(cache=True, error_model="numpy")
 def rk4_step(x, i, dt, wt, health, wind, prm, work):
     """One step of drone i (row of x) in place: classic RK4 for the rigid body (13 states),
-    the linear first-order motors solved exactly, w(t) = w_t + (w0 - w_t) exp(-t / tau),
-    and evaluated at the RK4 stage times t, t + h/2 (k2 and k3 share it) and t + h.
-    work: (5, 17) scratch."""
+    the linear first-order motors solved exactly, w(t) = w_t + (w0 - w_t) exp(-t / tau), and
+    evaluated at the RK4 stage times t, t + h/2 (k2 and k3 share it) and t + h.
+    work: (8, 17) scratch; rows 0-3 the k's, 4 the stage state, 5-7 rotor terms per time.
+    The derivative (eq. 6-9) is written once, in the stage loop, to keep compile time low."""
     e1 = np.exp(-0.5 * dt * prm[P_INV_TAU])
-    e2 = e1 * e1
-    w0 = x[i, 13]
-    w1 = x[i, 14]
-    w2 = x[i, 15]
-    w3 = x[i, 16]
-    m0 = wt[0] + (w0 - wt[0]) * e1
-    m1 = wt[1] + (w1 - wt[1]) * e1
-    m2 = wt[2] + (w2 - wt[2]) * e1
-    m3 = wt[3] + (w3 - wt[3]) * e1
-    n0 = wt[0] + (w0 - wt[0]) * e2
-    n1 = wt[1] + (w1 - wt[1]) * e2
-    n2 = wt[2] + (w2 - wt[2]) * e2
-    n3 = wt[3] + (w3 - wt[3]) * e2
-    fa1, fa2, fa3, fa4, sa, ha = _rotor_terms(w0, w1, w2, w3, health, i, prm)
-    fm1, fm2, fm3, fm4, sm, hm = _rotor_terms(m0, m1, m2, m3, health, i, prm)
-    fe1, fe2, fe3, fe4, se, he = _rotor_terms(n0, n1, n2, n3, health, i, prm)
-    deriv_body(x, i, work, 0, fa1, fa2, fa3, fa4, sa, ha, wind, i, prm)
+    for r in range(3):  # rotor speeds, forces, speed sum (drag), momentum (gyro) at t, t+h/2, t+h
+        e = 1.0 if r == 0 else (e1 if r == 1 else e1 * e1)
+        wsum = 0.0
+        for j in range(4):
+            w = wt[j] + (x[i, 13 + j] - wt[j]) * e
+            work[5 + r, j] = w
+            work[5 + r, 4 + j] = health[i, j] * rotor_force(w, prm)
+            wsum += max(w, 0.0)
+        work[5 + r, 8] = wsum
+        work[5 + r, 9] = prm[P_IR] * (-work[5 + r, 0] + work[5 + r, 1] - work[5 + r, 2] + work[5 + r, 3])
     for j in range(13):
-        work[4, j] = x[i, j] + 0.5 * dt * work[0, j]
-    deriv_body(work, 4, work, 1, fm1, fm2, fm3, fm4, sm, hm, wind, i, prm)
-    for j in range(13):
-        work[4, j] = x[i, j] + 0.5 * dt * work[1, j]
-    deriv_body(work, 4, work, 2, fm1, fm2, fm3, fm4, sm, hm, wind, i, prm)
-    for j in range(13):
-        work[4, j] = x[i, j] + dt * work[2, j]
-    deriv_body(work, 4, work, 3, fe1, fe2, fe3, fe4, se, he, wind, i, prm)
+        work[4, j] = x[i, j]
+    im = prm[P_INV_M]
+    d = prm[P_ARM]
+    ixx, iyy, izz = prm[P_IXX], prm[P_IYY], prm[P_IZZ]
+    for stage in range(4):
+        r = 5 if stage == 0 else (6 if stage < 3 else 7)
+        f1, f2, f3, f4 = work[r, 4], work[r, 5], work[r, 6], work[r, 7]
+        wsum, hr = work[r, 8], work[r, 9]
+        vx, vy, vz = work[4, 3], work[4, 4], work[4, 5]
+        qx, qy, qz, qw = work[4, 6], work[4, 7], work[4, 8], work[4, 9]
+        ox, oy, oz = work[4, 10], work[4, 11], work[4, 12]
+        thrust = f1 + f2 + f3 + f4
+        bx = 2.0 * (qx * qz + qy * qw)  # R e_z, third column of eq. 10's R
+        by = 2.0 * (qy * qz - qx * qw)
+        bz = 1.0 - 2.0 * (qx * qx + qy * qy)
+        cxy = prm[P_KDXY] * wsum * prm[P_DRAG_ON]
+        cz = prm[P_KDZ] * wsum * prm[P_DRAG_ON]
+        k = work[stage]
+        k[0] = vx
+        k[1] = vy
+        k[2] = vz
+        k[3] = (bx * thrust - cxy * (vx - wind[i, 0])) * im  # eq. 6
+        k[4] = (by * thrust - cxy * (vy - wind[i, 1])) * im
+        k[5] = (bz * thrust - cz * (vz - wind[i, 2])) * im - prm[P_G]
+        tx = d * (-f1 - f2 + f3 + f4)  # eq. 8, X layout
+        ty = d * (-f1 + f2 + f3 - f4)
+        tz = prm[P_KAPPA] * (f1 - f2 + f3 - f4)
+        # eq. 7: I Omega' = -Omega x I Omega - Omega x (0, 0, hr) + tau   (G of eq. 9)
+        k[10] = (-(oy * izz * oz - oz * iyy * oy) - oy * hr + tx) * prm[P_INV_IXX]
+        k[11] = (-(oz * ixx * ox - ox * izz * oz) + ox * hr + ty) * prm[P_INV_IYY]
+        k[12] = (-(ox * iyy * oy - oy * ixx * ox) + tz) * prm[P_INV_IZZ]
+        k[6] = 0.5 * (qw * ox + qy * oz - qz * oy)
+        k[7] = 0.5 * (qw * oy + qz * ox - qx * oz)
+        k[8] = 0.5 * (qw * oz + qx * oy - qy * ox)
+        k[9] = -0.5 * (qx * ox + qy * oy + qz * oz)
+        if stage < 3:
+            c = 0.5 * dt if stage < 2 else dt
+            for j in range(13):
+                work[4, j] = x[i, j] + c * k[j]
     h6 = dt / 6.0
     for j in range(13):
         x[i, j] += h6 * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + work[3, j])
-    x[i, 13] = n0
-    x[i, 14] = n1
-    x[i, 15] = n2
-    x[i, 16] = n3
+    for j in range(4):
+        x[i, 13 + j] = work[7, j]
     inq = 1.0 / np.sqrt(x[i, 6] ** 2 + x[i, 7] ** 2 + x[i, 8] ** 2 + x[i, 9] ** 2)
     for j in range(6, 10):
         x[i, j] *= inq
@@ -162,7 +137,7 @@ def open_loop(s0, wt, health, wind, prm, dt, nsteps):
         h[0, j] = health[j]
     for j in range(3):
         v[0, j] = wind[j]
-    work = np.empty((5, NX))
+    work = np.empty((8, NX))
     out[0] = s[0]
     for k in range(nsteps):
         rk4_step(s, 0, dt, wt, h, v, prm, work)

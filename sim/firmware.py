@@ -57,12 +57,15 @@ VEL_MAX, ZVEL_MAX = 1.0, 1.0  # m/s
 EST_ALPHA, EST_KV = 0.3, 5.0  # alpha-beta filter, beta = EST_KV * 0.01 s = 0.05
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit("float64(float64, float64, float64)", cache=True, error_model="numpy")
 def _clamp(v, lo, hi):
     return lo if v < lo else (hi if v > hi else v)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# explicit signature: one compilation for every call site (column numbers would otherwise
+# be typed as distinct integer literals and compile a specialisation each)
+@njit("float64(float64[:, :], int64, int64, int64, float64, float64, float64, float64, float64, float64, float64)",
+      cache=True, error_model="numpy")
 def _pid(fw, i, ci, cp, err, kp, ki, kd, ilim, olim, dt):
     """crazyflie-firmware pid.c: kp e + ki integ(e) + kd de/dt, integral and output limits."""
     out = kp * err
@@ -205,10 +208,9 @@ def attitude_rate_control(fw, i, x, roll_d, pitch_d, yaw_mode_abs, yaw_val, thru
     m4 = thrust + 0.5 * ur - 0.5 * up - uy
     top = max(max(m1, m2), max(m3, m4))
     excess = top - 65535.0 if top > 65535.0 else 0.0
-    fw[i, F_M] = compensate(_clamp(m1 - excess, 0.0, 65535.0), vbat)
-    fw[i, F_M + 1] = compensate(_clamp(m2 - excess, 0.0, 65535.0), vbat)
-    fw[i, F_M + 2] = compensate(_clamp(m3 - excess, 0.0, 65535.0), vbat)
-    fw[i, F_M + 3] = compensate(_clamp(m4 - excess, 0.0, 65535.0), vbat)
+    for j in range(4):
+        mj = m1 if j == 0 else (m2 if j == 1 else (m3 if j == 2 else m4))
+        fw[i, F_M + j] = compensate(_clamp(mj - excess, 0.0, 65535.0), vbat)
     return yaw
 
 

@@ -25,7 +25,7 @@ from .params import P_COLL_D, P_CRASH_V
 C_RING, C_EV, C_NOISE = 0, 1, 2  # counters[...]
 
 
-@njit(cache=True, error_model="numpy")
+@njit("void(int64[:, :], int64[:], int64, int64, int64, int64)", cache=True, error_model="numpy")
 def _emit(ev, counters, k, i, code, arg):
     c = counters[C_EV]
     if c < ev.shape[0]:
@@ -221,7 +221,7 @@ def run(x, fw, fwi, sp, prm, health, drop, wind, k0, nsteps, rate, mocap_rate,
     """Advance all drones by nsteps physics steps starting at global step k0. A mocap frame
     is recorded after step kk whenever floor(kk * mocap_rate / rate) increments."""
     dt = 1.0 / rate
-    work = np.empty((5, NX))
+    work = np.empty((8, NX))
     wt = np.empty(4)
     f = math.floor(k0 * mocap_rate / rate)
     next_frame = _frame_step(f + 1, rate, mocap_rate)
