@@ -104,7 +104,7 @@ def test_bench_control_tick_50_drones():
 
     slow_med, slow_p95 = _median_us(slow, ticks=100, warm=10)
     print(f"\n[control] one tick, {N} drones ({pairs} pairs within r, avoidance active on "
-          f"{state['near'] / 450:.1f} drones/tick): vectorised median {fast_med:.0f} us (p95 {fast_p95:.0f}); "
+          f"{state['near'] / 450:.1f} drones/tick): batched KF + compiled tick median {fast_med:.0f} us (p95 {fast_p95:.0f}); "
           f"per-drone filterpy + numpy-laws baseline median {slow_med:.0f} us (p95 {slow_p95:.0f}); "
           f"speed-up {slow_med / fast_med:.1f}x")
     assert pairs > 10 and state["near"] > 0

@@ -14,6 +14,7 @@ from groundstation.control.paths import straight_path
 from sim.config import FaultSpec
 
 
+@pytest.mark.timeout(400)  # the first closed-loop test may also pay numba compilation of the sim
 def test_lissajous_fig9_profile_velocity_mode():
     r = run_lissajous(1, ControlConfig())
     d = r.drones[0]
@@ -23,7 +24,7 @@ def test_lissajous_fig9_profile_velocity_mode():
 
 @pytest.mark.parametrize("mode", ["position", "onboard"])
 def test_lissajous_other_modes(mode):
-    d = run_lissajous(1, for_mode(ControlConfig(), mode)).drones[0]
+    d = run_lissajous(1, for_mode(ControlConfig(), mode), a=0.6, b=0.6).drones[0]  # full size: benchmark
     assert d.max_error < 0.06 and d.rms_error < 0.02, d
 
 
