@@ -53,6 +53,12 @@ def click_world(page, x: float, y: float) -> None:
     page.mouse.click(box["x"] + px * s, box["y"] + py * s)
 
 
+def pixel(page, x: float, y: float) -> list[int]:
+    """RGBA of the map canvas at world point (x, y)."""
+    return page.evaluate(f"""() => {{ const [px, py] = window.consoleMap.toPx({x}, {y});
+        return Array.from(document.getElementById('map').getContext('2d').getImageData(Math.round(px), Math.round(py), 1, 1).data); }}""")
+
+
 def test_console_loads_and_lists_every_drone(page, station):
     page.wait_for_selector('#fleet tr[data-drone="cf3"]')
     assert page.locator("#conn").inner_text() == "connected"
@@ -68,6 +74,11 @@ def test_console_loads_and_lists_every_drone(page, station):
     # the map got the arena and the regions; every gain field has an input
     page.wait_for_function("() => window.consoleMap.arena && window.consoleMap.regionLayers.z1")
     assert page.evaluate("() => window.consoleMap.arena.obstacles.length") == 1
+    # Z^1 shading: cf1 owns x < 1.33 m (blue #1e88e5), cf3 owns x > 2.67 m (green #43a047)
+    page.wait_for_timeout(200)
+    blue, green = (pixel(page, 0.3, 3.0), pixel(page, 3.7, 3.0))
+    assert blue[2] - blue[0] > 20 and green[1] - green[0] > 8 and green[1] > green[2], (blue, green)
+    assert pixel(page, 2.0, 2.0)[:3] == [74, 80, 92]  # the obstacle (#4a505c)
     assert page.locator('tr.gains[data-drone="cf1"] input[data-gain]').count() >= 10
 
 
