@@ -78,7 +78,7 @@ def test_console_loads_and_lists_every_drone(page, station):
     page.wait_for_timeout(200)
     blue, green = (pixel(page, 0.3, 3.0), pixel(page, 3.7, 3.0))
     assert blue[2] - blue[0] > 20 and green[1] - green[0] > 8 and green[1] > green[2], (blue, green)
-    assert pixel(page, 2.0, 2.0)[:3] == [74, 80, 92]  # the obstacle (#4a505c)
+    assert pixel(page, 1.85, 2.15)[:3] == [74, 80, 92]  # the obstacle (#4a505c)
     assert page.locator('tr.gains[data-drone="cf1"] input[data-gain]').count() >= 10
 
 
