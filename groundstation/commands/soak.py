@@ -133,6 +133,8 @@ def soak_station_config(c: SoakConfig) -> StationConfig:
             "station": {"rate": c.station_rate, "seed": c.seed},
             "sim": {"seed": c.seed, "battery_capacity_mah": 1e6},  # batteries swapped off-line; drops are injected
             "recording": {"enabled": False}}
+    if not c.failsafes and "safety" in StationConfig.__dataclass_fields__:
+        data["safety"] = {k: {"enabled": False} for k in ("mocap_loss", "battery", "geofence", "crash", "link")}
     return schema.load(StationConfig, data, "soak")
 
 
@@ -386,15 +388,6 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
     station = Station(cfg, "soak", bus=False, record=False, realtime=False)
     rng = np.random.default_rng(c.seed)
     fleet, world = station.fleet, station.backend.world
-    if c.failsafes:
-        hooks = hooks_of(install_failsafes(station, safety))
-    else:
-        from ..safety import SafetyHooks
-        hooks = SafetyHooks(fleet.names)
-    server = EventServer(c, fleet, hooks, rng, world)
-    faults = FaultInjector(c, fleet, world, rng, safety)
-    monitor = SafetyMonitor(station)
-    fleet.listeners += [server, faults, monitor]
     marks = {"rss0": None}
     last = [0.0]
     wall0 = time.perf_counter()
@@ -410,7 +403,16 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
         return server.done
 
     try:
-        station.start()
+        station.start()  # installs the failsafes of the config's [safety] (all off for the baseline)
+        installed = [f for f in getattr(station, "failsafes", []) if f.hooks is not None]
+        if not installed and c.failsafes:
+            installed = install_failsafes(station, safety)
+        from ..safety import SafetyHooks
+        hooks = hooks_of(installed) if installed else SafetyHooks(fleet.names)
+        server = EventServer(c, fleet, hooks, rng, world)
+        faults = FaultInjector(c, fleet, world, rng, safety)
+        monitor = SafetyMonitor(station)
+        fleet.listeners += [server, faults, monitor]
         station.run(lambda fl: fl.tick_count >= 3)  # first poses in: never take off blind
         for i in range(len(fleet.names)):
             fleet.takeoff(i)

@@ -33,7 +33,7 @@ class LowBatteryFailsafe(Failsafe):
         self.resumes = np.zeros(self.n, dtype=int)
 
     def step(self, fleet) -> None:
-        v = np.array([d.telemetry().battery_v for d in fleet.drivers], dtype=float)
+        v = np.array([t.battery_v for t in self.hooks.telemetry(fleet)], dtype=float)
         a = min(1.0, fleet.dt / self.cfg.filter_tau)
         f = self.filtered
         fresh = ~np.isfinite(f)
@@ -96,7 +96,7 @@ class LowBatteryFailsafe(Failsafe):
 
     def _land_here(self, fleet, i: int) -> None:
         if fleet.states[i] in (State.TAKING_OFF, State.HOVERING, State.FLYING):
-            fleet.land(i)
+            self.land(fleet, i)
         self.phase[i] = LAND
 
     def _advance(self, fleet, i: int) -> None:
@@ -126,7 +126,7 @@ class LowBatteryFailsafe(Failsafe):
                 self._land_here(fleet, i)
                 self.fire(i, "battery_critical", f"battery {self.filtered[i]:.2f} V on the way back: landing where it is")
             elif s == State.HOVERING and np.linalg.norm(p[:2] - self.spot[i, :2]) < ARRIVED:
-                fleet.land(i)
+                self.land(fleet, i)
                 self.phase[i] = LAND
                 self.fire(i, "battery_land", "at the landing spot: landing", "info")
             elif not np.allclose(fleet.targets[i], self.spot[i], atol=1e-6):

@@ -128,7 +128,7 @@ class GeofenceFailsafe(Failsafe):
     def _stop(self, fleet, i: int, t: float, text: str) -> None:
         if not self.hooks.claim(i, self.kind):
             return
-        fleet.hover(i)
+        self.hover(fleet, i)
         self.phase[i] = HOLD
         self.t0[i] = t
         self.hooks.mark_unavailable(i, self.kind)
@@ -155,7 +155,7 @@ class GeofenceFailsafe(Failsafe):
         p = fleet._position(i)
         if self.phase[i] == HOLD:
             if s == State.FLYING:  # re-commanded while held: refuse, keep holding
-                fleet.hover(i)
+                self.hover(fleet, i)
             if t - self.t0[i] < self.cfg.hold_time:
                 return
             if not self.outside(p)[0]:
@@ -165,7 +165,7 @@ class GeofenceFailsafe(Failsafe):
                 self.goal[i] = nearest_inside(p, self.size, self.ceiling, self.cfg.margin, fleet.cfg.arena)
                 self._return(fleet, i, p)
             except (UserError, TransitionError, ValueError) as exc:
-                fleet.land(i)
+                self.land(fleet, i)
                 self.fire(i, "geofence_land", f"cannot return inside ({exc}): landing")
                 self._done(i, None)
                 return

@@ -38,6 +38,15 @@ class SafetyHooks:
         self.on_drone_unavailable: list[Callable[[str, str], None]] = []
         self.on_drone_available: list[Callable[[str], None]] = []
         self.fired: list[Firing] = []
+        self._tel_tick = -1
+        self._tel: list = []
+
+    def telemetry(self, fleet) -> list:
+        """Every driver's telemetry, read once per tick for all failsafes."""
+        if self._tel_tick != fleet.tick_count:
+            self._tel = [d.telemetry() for d in fleet.drivers]
+            self._tel_tick = fleet.tick_count
+        return self._tel
 
     # ---- claims ---------------------------------------------------------------------------
     def claim(self, i: int, kind: str) -> bool:
@@ -96,6 +105,7 @@ class Failsafe(ABC):
         self.fleet = fleet
         self.hooks = hooks
         self.n = len(fleet.names)
+        self._errors = 0
 
     def fire(self, i: int, kind: str, text: str, severity: str = "critical") -> None:
         """Publish an Alert on `<prefix>/alerts` and log the action."""
@@ -103,7 +113,33 @@ class Failsafe(ABC):
         self.hooks.fired.append(Firing(self.fleet.clock.now(), self.fleet.names[i], kind, text))
 
     def __call__(self, fleet) -> None:
-        self.step(fleet)
+        """Never let a failsafe bug stop the fleet loop: log it, alert, and carry on."""
+        try:
+            self.step(fleet)
+        except Exception as exc:
+            log.exception("%s failsafe failed", self.kind)
+            self._errors += 1
+            if self._errors <= 3:
+                self.fleet.alert(None, "failsafe_error", f"{self.kind} failsafe error: {exc}", "critical")
+
+    @staticmethod
+    def land(fleet, i: int) -> bool:
+        """Land drone i if it may (taking off, hovering or flying); True if it lands now."""
+        from ..statemachine import State
+
+        if fleet.states[i] in (State.TAKING_OFF, State.HOVERING, State.FLYING):
+            fleet.land(i)
+            return True
+        return fleet.states[i] == State.LANDING
+
+    @staticmethod
+    def hover(fleet, i: int) -> bool:
+        from ..statemachine import State
+
+        if fleet.states[i] in (State.HOVERING, State.FLYING):
+            fleet.hover(i)
+            return True
+        return False
 
     @abstractmethod
     def step(self, fleet) -> None:

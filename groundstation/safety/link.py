@@ -55,7 +55,7 @@ class LinkFailsafe(Failsafe):
                     self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
                               "old commands dropped; it needs a new take-off", "info")
         self.was = list(states)
-        q = np.array([d.telemetry().link_quality for d in fleet.drivers], dtype=float)
+        q = np.array([t.link_quality for t in self.hooks.telemetry(fleet)], dtype=float)
         low = (q < self.cfg.min_quality) & ~self.lost
         self.low_since[low & np.isnan(self.low_since)] = t
         self.low_since[~low] = np.nan

@@ -119,12 +119,12 @@ class MocapLossFailsafe(Failsafe):
         age = float(est.pose_age[i])
         s = fleet.states[i]
         if s in (State.HOVERING, State.FLYING):
-            fleet.hover(i)
+            self.hover(fleet, i)
             self.phase[i] = HOVER
             self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: holding on the estimate, landing in {self.cfg.hover_time:g} s")
         else:  # taking off or already landing: land now
             if s == State.TAKING_OFF:
-                fleet.land(i)
+                self.land(fleet, i)
             self.phase[i] = LAND
             self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s while {s.value}: landing on the estimate")
 
@@ -158,7 +158,7 @@ class MocapLossFailsafe(Failsafe):
         if seeing and self.blind[i]:
             self.blind[i] = False
             if self.phase[i] == HOVER:
-                fleet.land(i)
+                self.land(fleet, i)
                 self.phase[i] = LAND
             self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s: landing under mocap", "warning")
             return
@@ -169,13 +169,13 @@ class MocapLossFailsafe(Failsafe):
             return
         if self.phase[i] == HOVER:
             if t - self.t_fire[i] >= self.cfg.hover_time:
-                fleet.land(i)
+                self.land(fleet, i)
                 self.phase[i] = LAND
                 self.fire(i, "mocap_land", "landing on the dead-reckoned estimate")
             elif s == State.FLYING:  # someone commanded it: the failsafe keeps it
-                fleet.hover(i)
+                self.hover(fleet, i)
         elif self.phase[i] == LAND and s != State.LANDING:
-            fleet.land(i)
+            self.land(fleet, i)
 
     def _finish(self, i: int) -> None:
         """Failsafe over (landed, cut or taken over); available again once idle and seeing."""

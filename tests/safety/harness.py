@@ -1,6 +1,7 @@
 """A small simulated station with failsafes and a monitor of what matters for safety."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,10 +68,13 @@ class Rig:
     """Station (sim, no bus) + failsafes + monitor; `hover_all()` takes every drone up."""
 
     def __init__(self, cfg: StationConfig, safety: SafetyConfig | None = None, record: bool = False) -> None:
+        if safety is not None and hasattr(cfg, "safety"):
+            cfg = dataclasses.replace(cfg, safety=safety)
         self.station = Station(cfg, "test", bus=False, record=record)
         self.fleet = self.station.fleet
         self.world = self.station.backend.world
-        self.failsafes = install_failsafes(self.station, safety or SafetyConfig())
+        self.station.start()  # installs the failsafes of cfg.safety
+        self.failsafes = getattr(self.station, "failsafes", None) or install_failsafes(self.station, safety or SafetyConfig())
         self.hooks = hooks_of(self.failsafes)
         self.unavailable: list[tuple[str, str]] = []
         self.available: list[str] = []
@@ -78,7 +82,6 @@ class Rig:
         self.hooks.on_drone_available.append(self.available.append)
         self.monitor = Monitor(self.station)
         self.fleet.listeners.append(self.monitor)
-        self.station.start()
 
     @property
     def t(self) -> float:
