@@ -4,6 +4,7 @@ from __future__ import annotations
 import textwrap
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -50,6 +51,7 @@ kind = "sim"
 
 [recording]
 enabled = false
+folder = "{rec}"
 
 [mission]
 event_count = 0
@@ -67,7 +69,7 @@ def sim_station(tmp_path):
     from groundstation.station import Station
 
     path = tmp_path / "station.toml"
-    path.write_text(textwrap.dedent(CONFIG.format(cache=tmp_path / "coverage")))
+    path.write_text(textwrap.dedent(CONFIG.format(cache=tmp_path / "coverage", rec=tmp_path / "rec")))
     cfg = load_config(path)
     ep = f"tcp/127.0.0.1:{free_port()}"
     station = Station(cfg, str(path), listen=[ep], record=False, realtime=True)
@@ -155,6 +157,14 @@ def test_real_station_takeoff_event_served_and_estop(sim_page, sim_station, arti
     assert abs(ev["position"][0] - 1.0) < 0.05 and abs(ev["position"][1] - 3.0) < 0.05
     assert len(ev["uavs"]) == 1 and ev["waiting_time"] > 0
     page.screenshot(path=str(artifacts / "console-station.png"), full_page=True)
+    # start and stop recording from the page: the station writes an MCAP file
+    page.click("#rec-start")
+    wait_reply(page, "recording to")
+    time.sleep(0.5)
+    page.click("#rec-stop")
+    wait_reply(page, "recording stopped")
+    files = list(Path(st.cfg.recording.folder).glob("*.mcap"))
+    assert len(files) == 1 and files[0].stat().st_size > 1000
     # emergency stop lands/stops everything: motors off within one control tick of the command
     t_sim = st.clock.now()
     page.click("#estop-all")
