@@ -21,15 +21,18 @@ from sim.mocap import SimMocap
 from sim.world import SimWorld
 
 _SQRT_B2 = units.THRUST_B * units.THRUST_B
+_4A = 4.0 * units.THRUST_A
+_2A = 2.0 * units.THRUST_A
 
 
 def _pwm(thrust_n: float) -> int:
     """units.thrust_to_pwm + attitude_to_cflib's rounding for one float, in plain math (the
     numpy version costs ~15 us a call, this sits in the 100 Hz per-drone path)."""
-    f = max(thrust_n, 0.0) * 0.25
-    disc = _SQRT_B2 + 4.0 * units.THRUST_A * max(f - units.THRUST_C, 0.0)
-    pwm = (-units.THRUST_B + math.sqrt(disc)) / (2.0 * units.THRUST_A)
-    p = int(round(min(max(pwm, 0.0), units.PWM_MAX)))
+    f = thrust_n * 0.25 - units.THRUST_C
+    if f <= 0.0:  # thrust_to_pwm clamps F - c at 0: pwm 0
+        return 0
+    pwm = (-units.THRUST_B + math.sqrt(_SQRT_B2 + _4A * f)) / _2A  # same operations as units
+    p = round(pwm if pwm < units.PWM_MAX else units.PWM_MAX)
     return 0 if p < units.PWM_MIN_EFFECTIVE else p
 
 

@@ -267,3 +267,45 @@ def commander_receive(fw, fwi, sp, i, mode, a, b, c, d, k):
     fwi[i, I_LEVEL_SENT] = 0
     fwi[i, I_NOTIFIED] = 0
     return result
+
+
+P_STOP, P_NOTIFY, P_EXTPOSE = 5, 6, 7  # packet kinds besides the setpoint modes M_ATT..M_POS
+
+
+@njit(cache=True, error_model="numpy")
+def inbox_flush(fw, fwi, sp, packets, k, results):
+    """Apply queued radio packets in arrival order at step k. packets[p] = (drone, kind, v0..v6):
+    setpoints (kind = M_ATT..M_POS, v0..v3 as commander_receive), P_STOP, P_NOTIFY (v0 =
+    remain_valid_ms), P_EXTPOSE (v0..v2 position). results[p] = R_* of each packet; returns
+    how many packets had a result other than R_OK."""
+    flagged = 0
+    for p in range(packets.shape[0]):
+        i = int(packets[p, 0])
+        kind = int(packets[p, 1])
+        results[p] = R_OK
+        if kind <= M_POS:
+            results[p] = commander_receive(fw, fwi, sp, i, kind, packets[p, 2], packets[p, 3],
+                                           packets[p, 4], packets[p, 5], k)
+        elif kind == P_STOP:
+            # motors off now; the sim also re-engages the thrust lock (zero-thrust packet re-arms)
+            if fwi[i, I_CRASHED] == 0:
+                fwi[i, I_MODE] = M_STOP
+                fwi[i, I_LOCKED] = 1
+                fwi[i, I_LOCK_WARNED] = 0
+                if fwi[i, I_STATE] != S_CUT:
+                    fwi[i, I_STATE] = S_LOCKED
+        elif kind == P_NOTIFY:
+            if fwi[i, I_MODE] == M_NONE or fwi[i, I_MODE] == M_STOP:
+                fwi[i, I_LOCKED] = 1
+            else:
+                fwi[i, I_NOTIFIED] = 1
+                fwi[i, I_NOTIFY_STEP] = k
+                fw[i, F_NOTIFY_REMAIN] = max(0.0, packets[p, 2]) / 1000.0
+        else:
+            for a in range(3):
+                fw[i, F_EXT + a] = packets[p, 2 + a]
+            fwi[i, I_EXT_NEW] = 1
+            fwi[i, I_EXT_FED] = 1
+        if results[p] != R_OK:
+            flagged += 1
+    return flagged

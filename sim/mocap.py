@@ -11,6 +11,7 @@ unseen for more than `DROPOUT_EVENT_S` raises a "mocap_dropout" world event, and
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from drivers.base import Pose
 
@@ -19,6 +20,29 @@ from .config import SimConfig
 from .world import SimWorld
 
 DROPOUT_EVENT_S = 0.1
+
+
+@njit(cache=True, error_model="numpy")
+def _measure(ring, slot, idx, noise, sigma, keep, tf, pos, quat, t, seen):
+    """One mocap frame: true pose of ring[slot] plus N(0, sigma) position noise and a matching
+    small attitude noise, written for the bodies in `keep` (the others were dropped)."""
+    for j in range(idx.shape[0]):
+        if not keep[j]:
+            continue
+        src = ring[slot, idx[j]]
+        for a in range(3):
+            pos[j, a] = src[a] + sigma * noise[j, a]
+        qx = src[3] + 0.5 * sigma * noise[j, 3]
+        qy = src[4] + 0.5 * sigma * noise[j, 4]
+        qz = src[5] + 0.5 * sigma * noise[j, 5]
+        qw = src[6]
+        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        quat[j, 0] = qx * inv
+        quat[j, 1] = qy * inv
+        quat[j, 2] = qz * inv
+        quat[j, 3] = qw * inv
+        t[j] = tf
+        seen[j] = True
 
 
 def _pose(t: float, position: np.ndarray, quaternion: np.ndarray) -> Pose:
@@ -38,7 +62,7 @@ class SimMocap:
         self.config = config or world.config
         self.names = list(names) if names is not None else list(world.names)
         self._idx = np.array([world.index(nm) for nm in self.names], dtype=np.int64)
-        self._identity = bool(np.array_equal(self._idx, np.arange(world.n)))
+        self._all = np.ones(len(self.names), dtype=bool)
         m = len(self.names)
         base = self.config.seed if seed is None else seed
         self._rng = np.random.default_rng(np.random.SeedSequence([int(base), 0x6D6F636170]))
@@ -68,28 +92,17 @@ class SimMocap:
             if tf + lat > now:
                 break
             self._next += 1
-            frame = w.ring[slot] if self._identity else w.ring[slot, self._idx]
             noise = self._rng.standard_normal((m, 6))
-            noise *= sigma
-            q = frame[:, 3:7].copy()
-            q[:, 0:3] += 0.5 * noise[:, 3:6]
-            q /= np.sqrt((q * q).sum(1, keepdims=True))
-            pos = frame[:, 0:3] + noise[:, 0:3]
             p_drop = self.config.mocap_dropout
             if p_drop > 0 or w.faults.has_kind("mocap_dropout"):
                 p = np.maximum(p_drop, w.mocap_dropout_at(step)[self._idx])
                 keep = self._rng.random(m) >= p
-                self.pos[keep] = pos[keep]
-                self.quat[keep] = q[keep]
-                self.t[keep] = tf
-                self.seen |= keep
+                _measure(w.ring, slot, self._idx, noise, sigma, keep, tf, self.pos, self.quat, self.t, self.seen)
                 self._dropout_events(tf, keep)
             else:
-                self.pos, self.quat = pos, q
-                self.t[:] = tf
-                self.seen[:] = True
+                _measure(w.ring, slot, self._idx, noise, sigma, self._all, tf, self.pos, self.quat, self.t, self.seen)
                 if self._reported.any():
-                    self._dropout_events(tf, np.ones(m, dtype=bool))
+                    self._dropout_events(tf, self._all)
             changed = True
         if changed:
             pos, quat = self.pos.copy(), self.quat.copy()  # rows handed out as Pose arrays

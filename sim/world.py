@@ -18,11 +18,10 @@ from . import kernel
 from .config import FaultSpec, SimConfig
 from .dynamics import NX, quat_to_euler
 from .faults import FaultSchedule, to_steps
-from .firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_WD_CUT, E_WD_LEVEL, E_NOTIFY_STOP, F_BIAS, F_EP, F_EXT,
-                       F_M, F_NOTIFY_REMAIN, F_SOC, F_VBAT, I_CRASHED, I_EXT_FED, I_EXT_NEW, I_LOCK_WARNED,
-                       I_LOCKED, I_MODE, I_NOTIFIED, I_NOTIFY_STEP, I_STATE, M_ATT, M_HOVER, M_NONE, M_POS,
-                       M_STOP, M_VEL, NF, NI, R_REFUSED, R_UNLOCKED, S_CUT, S_LOCKED, STATE_NAMES,
-                       commander_receive, ocv)
+from .firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_WD_CUT, E_WD_LEVEL, E_NOTIFY_STOP, F_BIAS, F_EP, F_M,
+                       F_SOC, F_VBAT, I_CRASHED, I_EXT_FED, I_LOCKED, I_MODE, I_STATE, M_ATT, M_HOVER,
+                       M_NONE, M_POS, M_VEL, NF, NI, P_EXTPOSE, P_NOTIFY, P_STOP, R_REFUSED, R_UNLOCKED,
+                       S_LOCKED, STATE_NAMES, inbox_flush, ocv)
 from .params import QuadParams
 
 _KERNEL_EVENTS = {E_CRASH_FLOOR: "crash", E_CRASH_DRONE: "crash", E_WD_LEVEL: "watchdog_level",
@@ -99,6 +98,9 @@ class SimWorld:
         self._events: list[SimEvent] = []
         self.link_down = np.zeros(n, dtype=bool)
         self.packet_loss = np.zeros(n)
+        self._link_down = [False] * n
+        self._loss = [0.0] * n
+        self._inbox: list[tuple] = []
         self.motor_fault = np.zeros(n, dtype=bool)
         self._health, self._drop, self._wind = self.faults.arrays(0)
         for f in config.faults:
@@ -118,6 +120,7 @@ class SimWorld:
     def advance(self, t: float) -> None:
         """Integrate physics and firmware up to sim time t (SimClock listener)."""
         target = int(math.floor(t * self.rate + 1e-6))
+        self._flush()
         while self.k < target:
             if self.k >= self._faults_until:
                 self._refresh_faults(self.k)
@@ -189,6 +192,8 @@ class SimWorld:
             if f.spec.kind == "link_loss":
                 self.link_down[f.index] = True
         self.packet_loss = self.faults.magnitudes("packet_loss", step)
+        self._link_down = self.link_down.tolist()  # plain lists: read per packet
+        self._loss = self.packet_loss.tolist()
         self.motor_fault = (self._health < 1.0).any(axis=1)
 
     def mocap_dropout_at(self, step: int) -> np.ndarray:
@@ -199,81 +204,70 @@ class SimWorld:
         self._events.append(SimEvent(self.t if t is None else t, drone, kind, text))
 
     def drain_events(self) -> list[SimEvent]:
+        self._flush()
         out, self._events = self._events, []
         return out
 
     # ---- radio inbox (cflib units) -------------------------------------------------------
+    # Packets are queued and decoded in arrival order by one compiled call (`_flush`) before
+    # the next physics step or any read of firmware state: all arrive at the current sim time.
     def link_up(self, i: int) -> bool:
-        return not self.link_down[i]
+        return not self._link_down[i]
 
-    def _deliver(self, i: int) -> bool:
-        if self.link_down[i]:
+    def _send(self, packet: tuple) -> bool:
+        i = packet[0]
+        if self._link_down[i]:
             return False
-        p = self.packet_loss[i]
-        return not (p > 0.0 and self._rng_link.random() < p)
-
-    def _receive(self, i: int, mode: int, a: float, b: float, c: float, d: float) -> bool:
-        if not self._deliver(i):
+        p = self._loss[i]
+        if p > 0.0 and self._rng_link.random() < p:
             return False
-        r = commander_receive(self.fw, self.fwi, self.sp, i, mode, float(a), float(b), float(c), float(d), self.k)
-        if r == R_UNLOCKED:
-            self.emit(self.names[i], "thrust_unlocked", "zero-thrust setpoint received: thrust unlocked")
-        elif r == R_REFUSED:
-            self.emit(self.names[i], "thrust_refused", "thrust is locked: send one zero-thrust setpoint first")
+        self._inbox.append(packet)
         return True
+
+    def _flush(self) -> None:
+        if not self._inbox:
+            return
+        packets = np.array(self._inbox, dtype=float)
+        self._inbox = []
+        results = np.zeros(len(packets), dtype=np.int64)
+        if inbox_flush(self.fw, self.fwi, self.sp, packets, self.k, results):
+            for p in np.flatnonzero(results):
+                name = self.names[int(packets[p, 0])]
+                if results[p] == R_UNLOCKED:
+                    self.emit(name, "thrust_unlocked", "zero-thrust setpoint received: thrust unlocked")
+                elif results[p] == R_REFUSED:
+                    self.emit(name, "thrust_refused", "thrust is locked: send one zero-thrust setpoint first")
 
     def send_setpoint(self, i: int, roll_deg: float, pitch_deg: float, yawrate_deg: float, thrust: int) -> bool:
         """cflib commander.send_setpoint: legacy RPYT (roll, pitch deg; yaw rate deg/s, CW positive;
-        thrust uint16). Thrust stays locked until one zero-thrust packet; < 1000 counts as 0, cap 60000."""
-        return self._receive(i, M_ATT, roll_deg, pitch_deg, yawrate_deg, thrust)
+        thrust uint16). Thrust stays locked until one zero-thrust packet; < 1000 counts as 0, cap 60000.
+        Returns False when the radio lost the packet (packet_loss / link_loss faults)."""
+        return self._send((i, M_ATT, roll_deg, pitch_deg, yawrate_deg, thrust, 0, 0, 0))
 
     def send_velocity_world_setpoint(self, i: int, vx: float, vy: float, vz: float, yawrate_deg: float) -> bool:
         """Generic commander velocity-world packet (m/s, deg/s); the firmware decoder negates the yaw rate."""
-        return self._receive(i, M_VEL, vx, vy, vz, yawrate_deg)
+        return self._send((i, M_VEL, vx, vy, vz, yawrate_deg, 0, 0, 0))
 
     def send_hover_setpoint(self, i: int, vx: float, vy: float, yawrate_deg: float, z: float) -> bool:
         """Generic commander hover packet: body-frame vx, vy (m/s), yaw rate (deg/s, negated), z (m)."""
-        return self._receive(i, M_HOVER, vx, vy, yawrate_deg, z)
+        return self._send((i, M_HOVER, vx, vy, yawrate_deg, z, 0, 0, 0))
 
     def send_position_setpoint(self, i: int, x: float, y: float, z: float, yaw_deg: float) -> bool:
         """Generic commander position packet: world x, y, z (m), yaw (deg, CCW)."""
-        return self._receive(i, M_POS, x, y, z, yaw_deg)
+        return self._send((i, M_POS, x, y, z, yaw_deg, 0, 0, 0))
 
     def send_stop_setpoint(self, i: int) -> bool:
         """Motors off now; the sim also re-engages the thrust lock (zero-thrust packet to re-arm)."""
-        if not self._deliver(i):
-            return False
-        fwi = self.fwi[i]
-        if not fwi[I_CRASHED]:
-            fwi[I_MODE] = M_STOP
-            fwi[I_LOCKED] = 1
-            fwi[I_LOCK_WARNED] = 0
-            if fwi[I_STATE] != S_CUT:
-                fwi[I_STATE] = S_LOCKED
-        return True
+        return self._send((i, P_STOP, 0, 0, 0, 0, 0, 0, 0))
 
     def send_notify_setpoint_stop(self, i: int, remain_valid_ms: int = 0) -> bool:
         """commanderNotifySetpointsStop: the last setpoint stays valid remain_valid_ms, then the
         motors stop and thrust locks (no high-level commander is modelled to take over)."""
-        if not self._deliver(i):
-            return False
-        fwi = self.fwi[i]
-        if fwi[I_MODE] in (M_NONE, M_STOP):
-            fwi[I_LOCKED] = 1
-            return True
-        fwi[I_NOTIFIED] = 1
-        fwi[I_NOTIFY_STEP] = self.k
-        self.fw[i, F_NOTIFY_REMAIN] = max(0, int(remain_valid_ms)) / 1000.0
-        return True
+        return self._send((i, P_NOTIFY, remain_valid_ms, 0, 0, 0, 0, 0, 0))
 
     def send_extpose(self, i: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float) -> bool:
         """cflib extpos.send_extpose: position into the onboard estimator (attitude is the IMU's)."""
-        if not self._deliver(i):
-            return False
-        self.fw[i, F_EXT:F_EXT + 3] = (x, y, z)
-        self.fwi[i, I_EXT_NEW] = 1
-        self.fwi[i, I_EXT_FED] = 1
-        return True
+        return self._send((i, P_EXTPOSE, x, y, z, qx, qy, qz, qw))
 
     # ---- read-out ------------------------------------------------------------------------
     @property
@@ -310,26 +304,32 @@ class SimWorld:
     @property
     def motor_pwm(self) -> np.ndarray:
         """(n, 4) motor commands M1..M4 after power distribution and battery compensation."""
+        self._flush()
         return self.fw[:, F_M:F_M + 4].copy()
 
     @property
     def battery_v(self) -> np.ndarray:
+        self._flush()
         return self.fw[:, F_VBAT].copy()
 
     def battery(self, i: int) -> float:
+        self._flush()
         return float(self.fw[i, F_VBAT])
 
     @property
     def estimates(self) -> np.ndarray:
         """(n, 3) the onboard estimator's positions."""
+        self._flush()
         return self.fw[:, F_EP:F_EP + 3].copy()
 
     @property
     def crashed(self) -> np.ndarray:
+        self._flush()
         return self.fwi[:, I_CRASHED].astype(bool)
 
     def onboard_state(self, i: int) -> str:
         """One of drivers.base.Telemetry's onboard_state strings."""
+        self._flush()
         if self.fwi[i, I_CRASHED]:
             return "crashed"
         if self.motor_fault[i]:
