@@ -14,6 +14,7 @@ import numpy as np
 from ..errors import UserError
 
 NAME = "coverage"
+MAX_TABLE = 64                   # speed multisets precomputed by --table at most
 HELP = "optimal placement of idle UAVs for events needing m UAVs (FORMAT.md scenario)"
 
 
@@ -67,7 +68,10 @@ def run(args: argparse.Namespace) -> int:
     if args.table:
         table = CoverageTable(scenario, method=args.method, restarts=args.restarts, seed=args.seed,
                               cache_dir=args.cache_dir, problem=problem)
-        table.build(table.sub_multisets())
+        keys = table.sub_multisets()
+        if len(keys) > MAX_TABLE:        # many distinct speeds: the rest is computed on demand
+            keys = [k for k in keys if len(k) == scenario.fleet.n]
+        table.build(keys)
     if args.plot:
         from ..coverage.plot import plot_result
         plot_result(problem, result, speeds, args.plot, title=str(args.scenario))
@@ -82,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  UAV {i}: speed {s:g} m/s at ({', '.join(f'{x:.3f}' for x in p)}) m")
     if table is not None:
         print(f"table ({table.path}):")
-        for key in table.sub_multisets():
+        for key in sorted(table.entries, key=lambda k: (len(k), k)):
             pos = table.positions_for(key)
             where = "; ".join("(" + ", ".join(f"{x:.2f}" for x in p) + ")" for p in pos)
             print(f"  k = {len(key)}, speeds {list(key)}: J = {table.cost_for(key):.5g} s^2 at {where}")

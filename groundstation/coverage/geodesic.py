@@ -329,7 +329,6 @@ class Geometry:
         """Geodesic d (N, n) from every point to every UAV, and grad_p d as (N, n, dim)."""
         uav = np.ascontiguousarray(uav, dtype=float)
         dp, last = self.node_fields(uav)
-        n = len(uav)
         return _distances(np.ascontiguousarray(points, dtype=float), vis, uav, dp,
                           last.astype(np.int64), self.nodes, self.lo, self.hi, self.pred,
                           self.elo, self.ehi)

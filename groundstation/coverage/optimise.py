@@ -21,7 +21,7 @@ import numpy as np
 
 from .cost import CoverageProblem, Evaluation, evaluate
 
-COARSE_CELLS = 3000      # screening grid size target
+COARSE_CELLS = 1500      # screening grid size target
 POLISH = 3               # distinct coarse optima polished on the full grid
 
 
