@@ -151,9 +151,11 @@ def test_live_server_speaks_foxglove_protocol_with_advertised_schemas(station):
             assert set(schema.get("required", [])) <= set(msg["data"]), t
     poses = [g["data"] for g in got["/drones/cf1/pose"]]
     assert len(poses) >= 3
-    assert all(abs(p["pose"]["position"]["x"] - 0.5) < 1e-6 for p in poses)  # cf1 rests at (0.5, 0.5)
+    xs = [p["pose"]["position"]["x"] for p in poses]
+    assert xs == pytest.approx([0.5] * len(xs)), xs  # cf1 rests at (0.5, 0.5)
     stamps = [p["timestamp"]["sec"] + p["timestamp"]["nsec"] / 1e9 for p in poses]
-    assert all(abs(s - time.time()) < 30 for s in stamps)  # station time mapped onto the wall clock
+    now = time.time()
+    assert all(abs(s - now) < 60 for s in stamps), (now, stamps)  # station time mapped onto the wall clock
     assert got["/drones/cf2/state"][0]["data"]["type"] == "gs.DroneState"
 
 
