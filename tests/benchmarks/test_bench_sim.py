@@ -77,15 +77,18 @@ def numpy_rk4_rtf(n: int, steps: int) -> float:
     return steps * 1e-3 / (time.process_time() - t0)
 
 
-def cold_compile_seconds() -> float:
+def cold_compile_seconds() -> tuple[list[float], list[float]]:
     """Import plus first advance in a fresh interpreter with an empty numba cache (what the
     first test to touch the sim pays on a fresh clone); the cached path is measured too."""
-    code = ("import time; t=time.perf_counter(); import numpy as np; from sim.world import SimWorld; "
-            "w=SimWorld(['a'], np.zeros((1,3))); w.advance(0.01); print(time.perf_counter()-t)")
+    code = ("import time; t=time.perf_counter(); c=time.process_time(); import numpy as np; "
+            "from sim.world import SimWorld; from sim.mocap import SimMocap; "
+            "w=SimWorld(['a'], np.zeros((1,3))); w.advance(0.01); SimMocap(w).latest(); "
+            "print(time.perf_counter()-t, time.process_time()-c)")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
-        out = [float(subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True,
-                                    text=True, check=True, timeout=300).stdout) for _ in range(2)]
+        out = [[float(v) for v in subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT,
+                                                 capture_output=True, text=True, check=True,
+                                                 timeout=300).stdout.split()] for _ in range(2)]
     return out[0], out[1]
 
 
@@ -102,6 +105,7 @@ def test_fleet_loop_real_time_factor(n, sim_seconds, target):
 
 
 def test_jit_compile_time():
-    cold, warm = cold_compile_seconds()
-    print(f"\n[sim] import + first advance: {cold:.1f} s with an empty numba cache, {warm:.2f} s cached")
-    assert warm < 5.0 and cold < 90.0
+    (cold_wall, cold_cpu), (warm_wall, warm_cpu) = cold_compile_seconds()
+    print(f"\n[sim] import + first advance + first mocap frame: empty numba cache {cold_cpu:.1f} s CPU "
+          f"({cold_wall:.1f} s wall), cached {warm_cpu:.2f} s CPU ({warm_wall:.2f} s wall)")
+    assert warm_cpu < 3.0 and cold_cpu < 30.0
