@@ -37,6 +37,19 @@ STATUS_VARS = ["pm.vbat", "supervisor.info", "kalman.varPX", "kalman.varPY", "ka
                "stateEstimate.yaw", "radio.rssi"]
 
 
+def close_cf(cf) -> None:
+    """Close a cflib link; its latency-ping thread is stopped first (if it is left running,
+    it can hit the closed socket and cflib's error path then tries to join itself)."""
+    try:
+        cf.link_statistics.stop()
+    except Exception:
+        pass
+    try:
+        cf.close_link()
+    except Exception as exc:
+        log.debug("close_link: %s", exc)
+
+
 def init_cflib() -> None:
     """Register cflib's link drivers once (cflib keeps them in a module list)."""
     import cflib.crtp
@@ -169,9 +182,19 @@ class CrazyflieDriver:
 
     # ---- connection -------------------------------------------------------------------
     def connect(self, timeout: float = 5.0) -> None:
+        """Open the link within `timeout` s. Links without retransmission (udp://) can lose a
+        TOC or parameter reply, which stalls cflib's connection: retry within the budget."""
         self._connect_timeout = timeout
         t0 = self._clock()
-        self._open(timeout)
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            try:
+                self._open(min(remaining, max(1.5, timeout / 2)))
+                break
+            except DriverError:
+                if deadline - time.monotonic() < 0.5:
+                    raise
         self.connect_time = self._clock() - t0
         log.info("%s: connected to %s in %.3f s", self.name, self.uri, self.connect_time)
         if self._monitor is None:
@@ -192,15 +215,12 @@ class CrazyflieDriver:
         cf.open_link(self.uri)
         if not done.wait(timeout) or failed:
             why = failed[0].splitlines()[0] if failed else f"no complete answer within {timeout:g} s"
-            try:
-                cf.close_link()
-            except Exception:
-                pass
+            close_cf(cf)
             raise DriverError(f"{self.name}: cannot connect to {self.uri}: {why}")
         try:
             self._setup(cf, max(1.0, timeout))
         except Exception as exc:
-            cf.close_link()
+            close_cf(cf)
             raise DriverError(f"{self.name}: {self.uri}: setup failed: {exc}") from None
         with self._lock:
             self._cf = cf
@@ -276,10 +296,7 @@ class CrazyflieDriver:
             if cf is not None:
                 with self._lock:
                     self._cf, self._sender.cf = None, None
-                try:
-                    cf.close_link()
-                except Exception:
-                    pass
+                close_cf(cf)
                 next_try = now + self.cfg.reconnect_interval
             if self.cfg.reconnect_interval > 0 and now >= next_try and not self._closing.is_set():
                 try:
@@ -300,7 +317,7 @@ class CrazyflieDriver:
         with self._lock:
             cf, self._cf, self._sender.cf, self._connected = self._cf, None, None, False
         if cf is not None:
-            cf.close_link()
+            close_cf(cf)
         if self.pose_sink is not None:
             self.pose_sink.release(self.name)
 

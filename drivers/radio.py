@@ -282,22 +282,23 @@ class PoseBroadcaster:
 
     def start(self, rate: float) -> "PoseBroadcaster":
         """Send each complete frame as soon as every drone's pose is in, a partial one after
-        1/rate s, and never more than `rate` frames per second (newest pose wins)."""
+        1/rate s, and on average at most `rate` frames per second (newest pose wins)."""
 
         def loop() -> None:
             dt = 1.0 / rate
-            last = -math.inf
+            allowed = -math.inf  # token bucket of one frame: a late frame may catch up, not burst
             while not self._stop.is_set():
                 with self._cond:
                     if len(self._new) < len(self.ids):
                         self._cond.wait(dt)
-                    wait = last + dt - time.monotonic()
+                    wait = allowed - time.monotonic()
                 if wait > 0:
                     self._stop.wait(wait)
                 if self._stop.is_set():
                     return
                 if self._new:
-                    last = time.monotonic()
+                    now = time.monotonic()
+                    allowed = max(allowed + dt, now - dt)
                     try:
                         self.flush()
                     except Exception as exc:  # the radio went away: keep trying, never crash the station
