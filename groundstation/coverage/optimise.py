@@ -47,13 +47,20 @@ def lloyd(problem: CoverageProblem, speeds: np.ndarray, start: np.ndarray,
           tol: float = 1e-7, max_iter: int = 300, target_cost: float = -np.inf
           ) -> tuple[np.ndarray, Evaluation, np.ndarray, int]:
     """One start of the fast optimiser. Returns positions, evaluation, path, evaluations.
+    Converged when every UAV is within 1e-4 cells of its centroid target, or when a plain
+    (alpha <= 1) step lowers J by less than `tol` (relative; an over-relaxed step that
+    jumps across the optimum can lower J only a little far from it, so after one the next
+    step is tried plainly before stopping).
     Stops early once J <= `target_cost` (used to time it against a baseline's result)."""
     geo, margin = problem.geometry, margin_of(problem)
+    xtol = 1e-4 * problem.arena.resolution
     P = geo.project(start, margin)
     ev = evaluate(problem, P, speeds)
     path, evals, alpha = [P], 1, 1.0
     for _ in range(max_iter):
         step = ev.target - P
+        if np.sqrt(np.max(np.sum(step * step, axis=1))) < xtol:
+            break
         a = min(2.0, alpha * 1.5)
         accepted = None
         while a > 1e-3:
@@ -69,8 +76,10 @@ def lloyd(problem: CoverageProblem, speeds: np.ndarray, start: np.ndarray,
         rel = (ev.cost - accepted[1].cost) / max(ev.cost, 1e-300)
         (P, ev), alpha = accepted, a
         path.append(P)
-        if rel < tol or ev.cost <= target_cost:
+        if ev.cost <= target_cost or (rel < tol and a <= 1.0):
             break
+        if rel < tol:                  # small gain from an over-relaxed step: check plainly
+            alpha = 1.0 / 1.5
     return P, ev, np.asarray(path), evals
 
 

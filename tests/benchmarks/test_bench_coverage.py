@@ -111,6 +111,7 @@ def _bench(problem, speeds, start, name, target_s, best_known=None, alg3_iter=20
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(600)
 def test_bench_square_3_uavs_pairs():
     sc = load_scenario(SCENARIOS / "square-3-uavs-pairs.toml")
     pr = CoverageProblem.from_scenario(sc)
@@ -118,6 +119,7 @@ def test_bench_square_3_uavs_pairs():
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(600)
 def test_bench_lab_with_wall():
     sc = load_scenario(SCENARIOS / "lab-with-wall.toml")
     pr = CoverageProblem.from_scenario(sc)
@@ -125,6 +127,7 @@ def test_bench_lab_with_wall():
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(1800)                 # Algorithm 3 needs minutes of wall time when loaded
 def test_bench_20m_six_boxes_n10(tmp_path):
     p = tmp_path / "big.toml"
     p.write_text(BIG)
