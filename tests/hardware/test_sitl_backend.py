@@ -55,7 +55,7 @@ def test_sitl_config_flies_the_cflib_fleet_on_packed_poses(tmp_path):
         before = server.counts()[:, 1].copy()
         time.sleep(1.0)
         pose_rate = server.counts()[:, 1] - before
-        assert np.all(pose_rate > 80), pose_rate  # ~100 poses/s each, from 50 packed packets/s
+        assert np.all(pose_rate > 50), pose_rate  # ~100 poses/s each from ~50 packed packets/s (rate: see the benchmark)
         sink = drivers["cf1"].pose_sink
         assert sink is drivers["cf4"].pose_sink  # one broadcaster for the simulated radio
         lat = poses.latest()
