@@ -222,8 +222,10 @@ R_OK, R_UNLOCKED, R_REFUSED, R_IGNORED = 0, 1, 2, 3
 def commander_receive(fw, fwi, sp, i, mode, a, b, c, d, k):
     """Decode one streamed setpoint packet of drone i arriving at step k (crtp_commander_rpyt.c,
     crtp_commander_generic.c, commander.c). ATT: a, b, c, d = roll, pitch (deg, cflib signs),
-    yaw rate (deg/s, cflib: CW positive), thrust (uint16); VEL: vx, vy, vz, yaw rate (deg/s,
-    decoder negates); HOVER: vx, vy, yaw rate (negated), z; POS: x, y, z, yaw (deg CCW).
+    yaw rate (deg/s, cflib: CW positive, the RPYT decoder negates it), thrust (uint16);
+    VEL: vx, vy, vz, yaw rate; HOVER: body vx, vy, yaw rate, z; POS: x, y, z, yaw (deg).
+    Generic-commander yaw rates and yaw are CCW positive: the packet types 8/10 of protocol
+    > 8 carry cflib's argument unchanged (cflib negated it itself for the legacy types 1/5).
     Returns R_* (R_UNLOCKED when this packet released the thrust lock)."""
     if fwi[i, I_CRASHED] != 0:
         return R_IGNORED
@@ -253,15 +255,8 @@ def commander_receive(fw, fwi, sp, i, mode, a, b, c, d, k):
             fwi[i, I_POS_FORCE] = 1
         sp[i, 0] = a
         sp[i, 1] = b
-        if mode == M_VEL:
-            sp[i, 2] = c
-            sp[i, 3] = -d
-        elif mode == M_HOVER:
-            sp[i, 2] = -c
-            sp[i, 3] = d
-        else:
-            sp[i, 2] = c
-            sp[i, 3] = d
+        sp[i, 2] = c
+        sp[i, 3] = d
     fwi[i, I_MODE] = mode
     fwi[i, I_SP_STEP] = k
     fwi[i, I_LEVEL_SENT] = 0

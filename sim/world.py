@@ -227,8 +227,8 @@ class SimWorld:
     def _flush(self) -> None:
         if not self._inbox:
             return
-        packets = np.array(self._inbox, dtype=float)
-        self._inbox = []
+        inbox, self._inbox = self._inbox, []
+        packets = np.array(inbox, dtype=float)
         results = np.zeros(len(packets), dtype=np.int64)
         if inbox_flush(self.fw, self.fwi, self.sp, packets, self.k, results):
             for p in np.flatnonzero(results):
@@ -245,11 +245,11 @@ class SimWorld:
         return self._send((i, M_ATT, roll_deg, pitch_deg, yawrate_deg, thrust, 0, 0, 0))
 
     def send_velocity_world_setpoint(self, i: int, vx: float, vy: float, vz: float, yawrate_deg: float) -> bool:
-        """Generic commander velocity-world packet (m/s, deg/s); the firmware decoder negates the yaw rate."""
+        """Generic commander velocity-world packet: world vx, vy, vz (m/s), yaw rate (deg/s, CCW)."""
         return self._send((i, M_VEL, vx, vy, vz, yawrate_deg, 0, 0, 0))
 
     def send_hover_setpoint(self, i: int, vx: float, vy: float, yawrate_deg: float, z: float) -> bool:
-        """Generic commander hover packet: body-frame vx, vy (m/s), yaw rate (deg/s, negated), z (m)."""
+        """Generic commander hover packet: body-frame vx, vy (m/s), yaw rate (deg/s, CCW), z (m)."""
         return self._send((i, M_HOVER, vx, vy, yawrate_deg, z, 0, 0, 0))
 
     def send_position_setpoint(self, i: int, x: float, y: float, z: float, yaw_deg: float) -> bool:

@@ -140,3 +140,19 @@ def test_realtime_clock_paces_the_simulation():
     for k in range(20):
         clock.sleep_until((k + 1) * 0.01)
     assert time.monotonic() - t0 >= 0.19 and world.t == pytest.approx(0.2)
+
+
+def test_yaw_rates_through_the_driver_turn_counter_clockwise():
+    clock, world, drivers, mocap = _fleet()
+    _fly(clock, 3.0, lambda: [d.send_position(np.array([world.positions[k, 0], 0.0, 0.8]), 0.0)
+                              for k, d in enumerate(drivers.values())])
+    m, g = world.params.mass, world.params.g
+    drivers["cf1"].send_attitude(0, 0, 0, 0)
+
+    def turn():
+        p = mocap.latest()["cf1"].position
+        drivers["cf1"].send_attitude(0.0, 0.0, 0.5, m * (g + 3.0 * (0.8 - p[2]) - 2.0 * world.velocities[0, 2]))
+        drivers["cf2"].send_velocity(np.zeros(3), 0.5)
+
+    _fly(clock, 1.0, turn)
+    assert np.all(world.yaws > 0.25)  # SI +0.5 rad/s is CCW in attitude and velocity mode alike

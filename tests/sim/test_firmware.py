@@ -128,11 +128,13 @@ def test_onboard_position_velocity_and_hover_setpoints_reach_their_targets():
     assert not w.crashed.any()
 
 
-def test_velocity_world_yaw_rate_is_negated_by_the_firmware_decoder():
-    w = make_world(1)
-    hold_position(w, np.array([[0.0, 0.0, 1.0]]), 3.0)
-    run(w, 1.0, lambda w_: w_.send_velocity_world_setpoint(0, 0.0, 0.0, 0.0, 30.0))
-    assert np.degrees(w.yaws[0]) < -15  # like the RPYT decoder: positive cflib yaw rate turns CW
+def test_generic_commander_yaw_rate_is_counter_clockwise():
+    # unlike send_setpoint's (CW), the velocity-world and hover yaw rates turn CCW (protocol > 8)
+    w = make_world(2, spacing=1.0)
+    hold_position(w, np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]), 3.0)
+    run(w, 1.0, lambda w_: (w_.send_velocity_world_setpoint(0, 0.0, 0.0, 0.0, 30.0),
+                            w_.send_hover_setpoint(1, 0.0, 0.0, 30.0, 1.0)))
+    assert np.all(np.degrees(w.yaws) > 15)
 
 
 def test_onboard_estimate_follows_extpose_and_drifts_without_it():

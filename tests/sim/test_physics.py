@@ -144,3 +144,21 @@ def test_yaw_rate_sign_cflib_is_clockwise():
     w.send_setpoint(0, 0, 0, 0, 0)
     run(w, 1.0, lambda w_: w_.send_setpoint(0, 0.0, 0.0, 30.0, hover))
     assert np.degrees(w.yaws[0]) < -15  # cflib positive yaw rate = clockwise = yaw decreasing
+
+
+def test_quaternion_rotation_is_eq10_zyx_euler():
+    from sim.dynamics import quat_to_euler, quat_to_rotation
+
+    rng = np.random.default_rng(3)
+    for phi, theta, psi in rng.uniform([-1.5, -1.4, -3.1], [1.5, 1.4, 3.1], (20, 3)):
+        c, s = np.cos, np.sin
+        r10 = np.array([  # eq. 10
+            [c(theta) * c(psi), s(phi) * s(theta) * c(psi) - c(phi) * s(psi), c(phi) * s(theta) * c(psi) + s(phi) * s(psi)],
+            [c(theta) * s(psi), s(phi) * s(theta) * s(psi) + c(phi) * c(psi), c(phi) * s(theta) * s(psi) - s(phi) * c(psi)],
+            [-s(theta), s(phi) * c(theta), c(phi) * c(theta)]])
+        # q = q_z(psi) q_y(theta) q_x(phi), (x, y, z, w)
+        cr, sr, cp, sp, cy, sy = c(phi / 2), s(phi / 2), c(theta / 2), s(theta / 2), c(psi / 2), s(psi / 2)
+        q = np.array([[sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                       cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy]])
+        assert np.allclose(quat_to_rotation(q)[0], r10, atol=1e-12)
+        assert np.allclose(quat_to_euler(q)[0], [phi, theta, psi], atol=1e-9)
