@@ -97,7 +97,7 @@ def _colour(k: int):
     return f"C{k % 10}"
 
 
-def plot_paths(run: Run, out: Path, arena: Arena | None = None) -> Path:
+def plot_paths(run: Run, out: Path, arena: Arena | None = None, dpi: int = 120) -> Path:
     plt = _pyplot()
     from matplotlib.patches import Rectangle
 
@@ -136,13 +136,13 @@ def plot_paths(run: Run, out: Path, arena: Arena | None = None) -> Path:
     if names:
         ax.legend(loc="upper right", fontsize=8)
     p = out / "paths.png"
-    fig.savefig(p, dpi=120, bbox_inches="tight")
+    fig.savefig(p, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return p
 
 
 def plot_series(run: Run, out: Path, field_name: str, scale: float, ylabel: str, filename: str,
-                airborne_only: bool) -> Path:
+                airborne_only: bool, dpi: int = 120) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 3.5))
     for k, name in enumerate(sorted(run.states)):
@@ -158,7 +158,7 @@ def plot_series(run: Run, out: Path, field_name: str, scale: float, ylabel: str,
     if run.states:
         ax.legend(loc="upper right", fontsize=8, ncol=min(len(run.states), 6))
     p = out / filename
-    fig.savefig(p, dpi=120, bbox_inches="tight")
+    fig.savefig(p, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return p
 
@@ -170,7 +170,7 @@ def waiting_times(run: Run) -> tuple[list[str], np.ndarray, np.ndarray, list[str
     return [str(e["id"]) for e in evs], w, np.array([int(e["m"]) for e in evs]), [e["status"] for e in evs]
 
 
-def plot_waiting(run: Run, out: Path) -> Path:
+def plot_waiting(run: Run, out: Path, dpi: int = 120) -> Path:
     plt = _pyplot()
     ids, w, m, status = waiting_times(run)
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -192,15 +192,15 @@ def plot_waiting(run: Run, out: Path) -> Path:
     ax.set_title("waiting time of each event: arrival to the m-th UAV's arrival")
     ax.grid(alpha=0.3, axis="y")
     p = out / "waiting_times.png"
-    fig.savefig(p, dpi=120, bbox_inches="tight")
+    fig.savefig(p, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return p
 
 
-def write_plots(run: Run, out_dir: str | Path, arena: Arena | None = None) -> list[Path]:
+def write_plots(run: Run, out_dir: str | Path, arena: Arena | None = None, dpi: int = 120) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [plot_paths(run, out, arena),
-            plot_series(run, out, "cte", 100.0, "|cross-track error| (cm), airborne", "cross_track_error.png", True),
-            plot_waiting(run, out),
-            plot_series(run, out, "battery", 1.0, "battery (V)", "battery.png", False)]
+    return [plot_paths(run, out, arena, dpi),
+            plot_series(run, out, "cte", 100.0, "|cross-track error| (cm), airborne", "cross_track_error.png", True, dpi),
+            plot_waiting(run, out, dpi),
+            plot_series(run, out, "battery", 1.0, "battery (V)", "battery.png", False, dpi)]

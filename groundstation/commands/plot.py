@@ -14,6 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="an MCAP recording of the station (truncated ones are read up to the cut)")
     p.add_argument("--out", default=None, help="folder for the PNGs (default: RECORDING without .mcap)")
     p.add_argument("--config", help="station config to take the arena from when the recording has none")
+    p.add_argument("--dpi", type=int, default=120, help="resolution of the PNGs (default 120)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +31,9 @@ def run(args: argparse.Namespace) -> int:
         arena = Arena.from_geometry(0.0, cfg.arena, cfg.ceiling)
     out = Path(args.out) if args.out else src.with_suffix("")
     run_data = load_run(src)
-    pngs = write_plots(run_data, out, arena)
+    if not 30 <= args.dpi <= 600:
+        raise UserError(f"--dpi {args.dpi}: must be within 30..600")
+    pngs = write_plots(run_data, out, arena, args.dpi)
     ids, w, _, status = waiting_times(run_data)
     served = sum(s == "done" for s in status)
     print(f"{src}: {run_data.messages} messages, {len(run_data.tracks)} drones, {len(ids)} events ({served} served)")

@@ -51,12 +51,12 @@ def test_plot_command_writes_the_four_figures(tmp_path, capsys):
     ids, w, mm, status = waiting_times(run)
     assert ids == ["e1", "e2", "e3"] and w[:2].tolist() == [1.5, 2.5] and np.isnan(w[2]) and mm.tolist() == [1, 2, 1]
     out = tmp_path / "figs"
-    assert main(["plot", str(src), "--out", str(out)]) == 0
+    assert main(["plot", str(src), "--out", str(out), "--dpi", "60"]) == 0
     printed = capsys.readouterr().out
     assert "2 drones, 3 events (2 served)" in printed
     for name in ("paths.png", "cross_track_error.png", "waiting_times.png", "battery.png"):
         p = out / name
-        assert p.stat().st_size > 15_000, name
+        assert p.stat().st_size > 5_000, name
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
