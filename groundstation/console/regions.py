@@ -90,6 +90,20 @@ class Regions:
         return Regions(t=t, shape=list(z1.shape), resolution=float(resolution), uavs=list(uavs), z1=enc(z1),
                        z2=[] if z2 is None else enc(np.asarray(z2, dtype=int)), encoding=encoding)
 
+    @staticmethod
+    def from_ranks(t: float, ranks: np.ndarray, free_mask: np.ndarray, resolution: float, uavs: list[str]) -> "Regions":
+        """From `coverage.tessellation.ranks_from_times` output: (N_free, M) UAV indices of each free
+        cell's closest (column 0 -> Z^1) and second closest (column 1 -> Z^2) UAV, cells in
+        `free_mask` (arena shape, C order); obstacle cells get -1."""
+        ranks = np.asarray(ranks, dtype=int).reshape(len(ranks), -1)
+        free = np.asarray(free_mask, dtype=bool)
+        grids = []
+        for col in range(min(ranks.shape[1], 2)):
+            g = np.full(free.shape, -1, dtype=int)
+            g[free] = ranks[:, col]
+            grids.append(g)
+        return Regions.from_arrays(t, grids[0], grids[1] if len(grids) > 1 else None, resolution, uavs)
+
     def grid(self, which: Literal["z1", "z2"] = "z1") -> np.ndarray:
         """Owner grid of `shape` (-1 = none); an absent z2 gives all -1."""
         values = getattr(self, which)
@@ -132,3 +146,21 @@ def decode_arena(payload: bytes, where: str = "arena") -> Arena:
 
 def decode_regions(payload: bytes, where: str = "regions") -> Regions:
     return messages.decode(Regions, payload, where)
+
+
+class ArenaPublisher:
+    """Fleet listener publishing the station's arena on `<prefix>/group/arena` every `period` s.
+
+    `station.fleet.listeners.append(ArenaPublisher(station.cfg, station.outbox))`."""
+
+    def __init__(self, cfg, publish, period: float = 1.0) -> None:
+        self.cfg = cfg
+        self.publish = publish
+        self.period = period
+        self._last = -np.inf
+
+    def __call__(self, fleet) -> None:
+        t = fleet.clock.now()
+        if t - self._last >= self.period:
+            self._last = t
+            self.publish(arena_key(fleet.keys.prefix), Arena.from_geometry(t, self.cfg.arena, self.cfg.ceiling))

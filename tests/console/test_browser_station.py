@@ -12,7 +12,7 @@ import pytest
 from groundstation.bus import Bus
 from groundstation.config import BusSection, load_config
 from groundstation.console import start_console
-from groundstation.console.regions import Arena, arena_key
+from groundstation.console.regions import ArenaPublisher
 from tests.conftest import free_port
 
 from .test_browser import click_world, row, wait_reply, wait_state
@@ -76,15 +76,7 @@ def sim_station(tmp_path):
     station.endpoint = ep
     station.start()
     station.enable_group_system(False, progress=False)  # builds the coverage table; the page enables it
-    last = {"t": -1.0}
-
-    def publish_arena(fleet) -> None:  # what the core will publish once a second
-        t = fleet.clock.now()
-        if t - last["t"] >= 1.0:
-            last["t"] = t
-            station.outbox(arena_key(fleet.keys.prefix), Arena.from_geometry(t, cfg.arena, cfg.ceiling))
-
-    station.fleet.listeners.append(publish_arena)
+    station.fleet.listeners.append(ArenaPublisher(cfg, station.outbox))  # until the core publishes it
     stop = threading.Event()
     errors: list[BaseException] = []
 

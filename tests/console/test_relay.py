@@ -140,3 +140,19 @@ def test_cross_origin_websocket_is_refused_and_no_station_gives_an_error_reply()
     finally:
         server.close()
     server.close()  # idempotent
+
+
+def test_regions_from_tessellation_ranks():
+    from groundstation.arena import Arena as Geometry, Box
+    from groundstation.coverage.tessellation import ranks_from_times
+
+    a = Geometry(size=[2.0, 1.0], resolution=0.25, obstacles=[Box(min=[0.9, 0.0], max=[1.1, 0.3])])
+    free = a.free_mask
+    cells = a.centres[free.ravel()]
+    uavs = np.array([[0.25, 0.5], [1.75, 0.5]])
+    T = np.linalg.norm(cells[:, None, :] - uavs[None], axis=-1)  # straight-line travel times at 1 m/s
+    r = Regions.from_ranks(3.0, ranks_from_times(T, 2), free, a.resolution, ["cf1", "cf2"])
+    z1, z2 = decode_regions(encode(r)).grid("z1"), decode_regions(encode(r)).grid("z2")
+    assert z1.shape == (8, 4) and (z1[~free] == -1).all() and (z2[~free] == -1).all()
+    assert (z1[:4][free[:4]] == 0).all() and (z1[4:][free[4:]] == 1).all()  # left half cf1, right half cf2
+    assert (z2[free] == 1 - z1[free]).all()  # with two UAVs Z^2 is the other one's Z^1
