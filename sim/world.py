@@ -2,8 +2,20 @@
 
 The command inbox takes exactly what cflib would put on the wire (degrees, deg/s, uint16
 thrust; see drivers/units.py) and decodes it as the firmware does. Packets sent between two
-`advance` calls arrive at the current sim time. Radio faults (packet_loss, link_loss) drop
-packets here, so every client of the world (SimDriver, the CRTP bridge) sees them.
+`advance` calls are queued and decoded in order at the current sim time (one compiled call
+per tick). Radio faults (packet_loss, link_loss) drop packets here, so every client of the
+world (SimDriver, the CRTP bridge) sees them.
+
+Firmware choices (sim/firmware.py has the details): the thrust lock guards the RPYT
+setpoint only, as in crtp_commander_rpyt.c (generic setpoints fly from boot); the watchdog
+cut (2 s), a stop setpoint and an expired notify_setpoint_stop engage it again, and after a
+watchdog cut every setpoint is refused until one zero-thrust RPYT packet re-arms the drone
+(standing in for the reboot / re-arming the real supervisor wants).
+
+Events (`drain_events`, `SimEvent.kind`): crash (floor faster than crash_speed, or two
+drones closer than collision_distance), watchdog_level, watchdog_cut, setpoint_stop,
+thrust_unlocked, thrust_refused, fault_injected, fault_cleared, mocap_dropout and
+mocap_recovered (the last two from SimMocap).
 """
 from __future__ import annotations
 
@@ -54,7 +66,9 @@ class SimWorld:
         n = len(self.names)
         if n == 0 or len(set(self.names)) != n:
             raise UserError("sim: drone names must be non-empty and unique")
-        starts = np.asarray(starts, dtype=float).reshape(n, 3) if n else np.zeros((0, 3))
+        starts = np.asarray(starts, dtype=float)
+        if starts.shape != (n, 3):
+            raise UserError(f"sim: starts must be {n} x 3 positions, got shape {starts.shape}")
         if not np.all(np.isfinite(starts)) or np.any(starts[:, 2] < 0):
             raise UserError("sim: start positions must be finite and not below the floor (z >= 0)")
         self.params = params or params_from_config(config)
