@@ -173,7 +173,7 @@ class ConsoleServer:
         entry = STATIC.get(path)
         if entry is None:
             return connection.respond(404, "not found\n")
-        body = resources.files("groundstation.console").joinpath("static", entry[0]).read_bytes()
+        body = resources.files("groundstation.console").joinpath(entry[0]).read_bytes()  # package data (pyproject: "*.html", "*.js", "*.css")
         return _response(200, entry[1], body)
 
     # ---- WebSocket ----------------------------------------------------------------------------
