@@ -180,9 +180,15 @@ class ConsoleServer:
     async def _handle(self, ws: ServerConnection) -> None:
         client = self.relay.add_client()
         sender = asyncio.create_task(self._send_loop(ws, client))
+        answers: set[asyncio.Task] = set()  # keep references: the loop holds tasks only weakly
         try:
             async for raw in ws:
-                asyncio.create_task(self._answer(ws, raw))
+                if len(answers) >= 32:
+                    await ws.send(json.dumps({"reply": None, "ok": False, "message": "too many requests in flight", "data": {}}))
+                    continue
+                task = asyncio.create_task(self._answer(ws, raw))
+                answers.add(task)
+                task.add_done_callback(answers.discard)
         except ConnectionClosed:
             pass
         finally:

@@ -165,7 +165,7 @@ def test_real_station_takeoff_event_served_and_estop(sim_page, sim_station, arti
     for name in names:
         wait_state(page, name, "emergency", timeout=3)
     alerts = [a for a in st.fleet.alerts if a.kind == "estop"]
-    assert len(alerts) == 3 and max(a.t for a in alerts) - t_sim < 1.0
+    assert len(alerts) == 3 and max(a.t for a in alerts) - t_sim < 0.5  # applied at the station's next tick
     t0 = time.monotonic()
     while np.any(st.backend.world.positions[:, 2] > 0.05):
         assert time.monotonic() - t0 < 5, f"drones still in the air: {st.backend.world.positions[:, 2]}"
