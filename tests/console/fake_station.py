@@ -172,7 +172,7 @@ class FakeStation:
                         yaw=0.3 * i, quaternion=[0.0, 0.0, 0.0, 1.0], pose_age=0.01))
                     self.bus.put(self.keys.state(name), m.DroneState(
                         t=round(self.t, 3), name=name, state=self.state[i], onboard_state="ok",
-                        battery_v=round(4.1 - 0.001 * self.t, 4), link_quality=0.97, connected=True,
+                        battery_v=round(4.1 - 0.05 * i - 0.001 * self.t, 4), link_quality=0.97, connected=True,
                         target=self.target[i].round(3).tolist(), cross_track_error=0.01 * (1 + np.sin(self.t + i)),
                         uri=f"radio://0/80/2M/E7E7E7E70{i + 1}", mocap_body=f"body{i + 1}"))
                 if self.t - last_static >= 1.0:

@@ -177,4 +177,11 @@ def test_emergency_stop_all_stops_everything(page, station, artifacts):
     assert page.locator("#estop-all").is_visible()  # reachable from every view
     time.sleep(0.3)
     page.screenshot(path=str(artifacts / "console-plots.png"), full_page=True)
+    # live plots: each drone's line is drawn in its colour on both canvases
+    count = """(id, rgb) => { const c = document.getElementById(id); const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+                 let n = 0; for (let i = 0; i < d.length; i += 4) if (Math.abs(d[i] - rgb[0]) + Math.abs(d[i+1] - rgb[1]) + Math.abs(d[i+2] - rgb[2]) < 60) n++;
+                 return n; }"""
+    for plot in ("plot-xte", "plot-battery"):
+        for rgb in ([30, 136, 229], [229, 57, 53], [67, 160, 71]):  # cf1, cf2, cf3
+            assert page.evaluate(f"([id, rgb]) => ({count})(id, rgb)", [plot, rgb]) > 30, (plot, rgb)
     assert (artifacts / "console-estop.png").stat().st_size > 10_000
