@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 # supervisor.info bits (firmware supervisor.h; cflib crazyflie/supervisor.py)
 BIT_CAN_FLY, BIT_IS_FLYING, BIT_IS_LOCKED, BIT_IS_CRASHED = 1 << 3, 1 << 4, 1 << 6, 1 << 7
 WATCHDOG_LEVEL_S, WATCHDOG_CUT_S = 0.5, 2.0  # firmware setpoint watchdog (supervisor)
+BURST = 2  # rate limiter depth: after a scheduling stall up to 2 late packets go back to back
 
 STATE_VARS = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
               "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"]
@@ -115,10 +116,10 @@ class _Sender(threading.Thread):
         self._urgent.clear()
         if self._setpoint is not None and now >= self._next_sp:
             out.append(self._setpoint)
-            self._setpoint, self._next_sp = None, max(self._next_sp + self._sp_dt, now - self._sp_dt)
+            self._setpoint, self._next_sp = None, max(self._next_sp + self._sp_dt, now - BURST * self._sp_dt)
         if self._pose is not None and now >= self._next_pose:
             out.append(self._pose)
-            self._pose, self._next_pose = None, max(self._next_pose + self._pose_dt, now - self._pose_dt)
+            self._pose, self._next_pose = None, max(self._next_pose + self._pose_dt, now - BURST * self._pose_dt)
         return out
 
     def _wait_s(self) -> float | None:

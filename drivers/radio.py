@@ -286,7 +286,7 @@ class PoseBroadcaster:
 
         def loop() -> None:
             dt = 1.0 / rate
-            allowed = -math.inf  # token bucket of one frame: a late frame may catch up, not burst
+            allowed = -math.inf  # token bucket two frames deep: late frames catch up, the average stays capped
             while not self._stop.is_set():
                 with self._cond:
                     if len(self._new) < len(self.ids):
@@ -298,7 +298,7 @@ class PoseBroadcaster:
                     return
                 if self._new:
                     now = time.monotonic()
-                    allowed = max(allowed + dt, now - dt)
+                    allowed = max(allowed + dt, now - 2 * dt)
                     try:
                         self.flush()
                     except Exception as exc:  # the radio went away: keep trying, never crash the station

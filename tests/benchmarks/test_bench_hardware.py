@@ -8,6 +8,7 @@ port (half the pose packets on the air for the same poses received).
 """
 from __future__ import annotations
 
+import resource
 import socket
 import struct
 import time
@@ -114,7 +115,10 @@ def run_cflib(tmp_path, packed: bool):
 
     time.sleep(0.3)
     before = server.counts()
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     durations, elapsed = _loop(tick)
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime) / elapsed
     sp, poses = _rates(server, before, elapsed)
     per_drone_ms = np.percentile(durations, 99) / N * 1e3
     median_ms = np.median(durations) / N * 1e3
@@ -127,7 +131,7 @@ def run_cflib(tmp_path, packed: bool):
     server.stop()
     return {"setpoints_per_s": sp, "poses_per_s": poses, "pose_packets_per_s": radio_packets,
             "send_p99_ms_per_drone": per_drone_ms, "send_median_ms_per_drone": median_ms,
-            "connect_s": connect_s, "lost": lost}
+            "connect_s": connect_s, "lost": lost, "client_cpu": cpu}
 
 
 def run_raw():
@@ -173,7 +177,7 @@ def test_bench_crtp_streaming_10_drones_100hz(tmp_path):
     for name, r in (("raw sockets (baseline)", raw), ("cflib driver, extpose", unpacked),
                     ("cflib driver, packed", packed)):
         extra = (f", pose packets {r['pose_packets_per_s']:.0f}/s, connect {r['connect_s']:.2f} s for {N}, "
-                 f"lost {r['lost']:.0f}") if "connect_s" in r else ""
+                 f"lost {r['lost']:.0f}, client CPU {r['client_cpu']:.2f} core") if "connect_s" in r else ""
         print(f"  {name:<24} setpoints {r['setpoints_per_s']:7.1f}/s  poses {r['poses_per_s']:7.1f}/s  "
               f"send median {r['send_median_ms_per_drone']:.3f} p99 {r['send_p99_ms_per_drone']:.3f} ms/drone{extra}")
     for r in (unpacked, packed):
