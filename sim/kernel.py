@@ -195,12 +195,14 @@ def _record(kk, x, fw, fwi, ring, ring_step, counters, noise):
             ring[idx, i, 3 + j] = x[i, 6 + j]
     counters[C_RING] += 1
     nu = counters[C_NOISE]
-    if nu < noise.shape[0]:
-        for i in range(n):
-            if fwi[i, I_EXT_FED] == 0:
-                for a in range(3):
-                    fw[i, F_EXT + a] = x[i, a] + noise[nu, i, a]
-                fwi[i, I_EXT_NEW] = 1
+    used = False
+    for i in range(n):
+        if fwi[i, I_EXT_FED] == 0 and nu < noise.shape[0]:
+            for a in range(3):
+                fw[i, F_EXT + a] = x[i, a] + noise[nu, i, a]
+            fwi[i, I_EXT_NEW] = 1
+            used = True
+    if used:
         counters[C_NOISE] = nu + 1
 
 
@@ -219,7 +221,10 @@ def _frame_step(f, rate, mocap_rate):
 def run(x, fw, fwi, sp, prm, health, drop, wind, k0, nsteps, rate, mocap_rate,
         ring, ring_step, counters, noise, ev):
     """Advance all drones by nsteps physics steps starting at global step k0. A mocap frame
-    is recorded after step kk whenever floor(kk * mocap_rate / rate) increments."""
+    is recorded after step kk whenever floor(kk * mocap_rate / rate) increments; drones never
+    fed extpose take noise[counters[C_NOISE]] (advanced per such frame). Returns the number
+    of events written to ev (counted from 0 on each call)."""
+    counters[C_EV] = 0
     dt = 1.0 / rate
     work = np.empty((8, NX))
     wt = np.empty(4)
@@ -233,6 +238,7 @@ def run(x, fw, fwi, sp, prm, health, drop, wind, k0, nsteps, rate, mocap_rate,
             _record(k + 1, x, fw, fwi, ring, ring_step, counters, noise)
             f += 1
             next_frame = _frame_step(f + 1, rate, mocap_rate)
+    return counters[C_EV]
 
 
 def frames_between(k0: int, k1: int, rate: int, mocap_rate: float) -> int:

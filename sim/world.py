@@ -104,7 +104,10 @@ class SimWorld:
         self.ring_step = np.full(nring, -1, dtype=np.int64)
         self.counters = np.zeros(3, dtype=np.int64)
         self._ev = np.zeros((64 + 16 * n, 4), dtype=np.int64)
-        self._no_noise = np.zeros((0, n, 3))
+        self._noise = np.zeros((0, n, 3))
+        self._all_fed = False
+        self._ext_sent = False
+        self._mocap_rate = float(config.mocap_rate)
         self._record_frame()
         self.faults = FaultSchedule(n)
         self._active: set[int] = set()
@@ -139,19 +142,17 @@ class SimWorld:
             if self.k >= self._faults_until:
                 self._refresh_faults(self.k)
             end = min(target, self._faults_until)
-            nf = kernel.frames_between(self.k, end, self.rate, self.config.mocap_rate)
-            if nf and not self.fwi[:, I_EXT_FED].all():
-                noise = self._rng_noise.normal(0.0, self.config.mocap_noise, (nf, self.n, 3))
-            else:
-                noise = self._no_noise
-            self.counters[kernel.C_EV] = 0
-            self.counters[kernel.C_NOISE] = 0
-            kernel.run(self.x, self.fw, self.fwi, self.sp, self.prm, self._health, self._drop, self._wind,
-                       self.k, end - self.k, self.rate, float(self.config.mocap_rate),
-                       self.ring, self.ring_step, self.counters, noise, self._ev)
+            if not self._all_fed:  # self-fed estimators need one noise row per mocap frame
+                nf = kernel.frames_between(self.k, end, self.rate, self.config.mocap_rate)
+                if self.counters[kernel.C_NOISE] + nf > len(self._noise):
+                    self._noise = self._rng_noise.normal(0.0, self.config.mocap_noise, (max(256, nf), self.n, 3))
+                    self.counters[kernel.C_NOISE] = 0
+            nev = kernel.run(self.x, self.fw, self.fwi, self.sp, self.prm, self._health, self._drop, self._wind,
+                             self.k, end - self.k, self.rate, self._mocap_rate, self.ring, self.ring_step,
+                             self.counters, self._noise, self._ev)
             self.k = end
-            if self.counters[kernel.C_EV]:
-                self._collect_kernel_events()
+            if nev:
+                self._collect_kernel_events(nev)
         if self.k >= self._faults_until:
             self._refresh_faults(self.k)
 
@@ -162,8 +163,8 @@ class SimWorld:
         self.ring[idx, :, 3:7] = self.x[:, 6:10]
         self.counters[kernel.C_RING] += 1
 
-    def _collect_kernel_events(self) -> None:
-        for c in range(min(int(self.counters[kernel.C_EV]), len(self._ev))):
+    def _collect_kernel_events(self, nev: int) -> None:
+        for c in range(min(int(nev), len(self._ev))):
             k, i, code, arg = (int(v) for v in self._ev[c])
             if code == E_CRASH_FLOOR:
                 text = f"hit the floor at {arg / 1000:.2f} m/s: crashed, motors off"
@@ -243,8 +244,12 @@ class SimWorld:
             return
         inbox, self._inbox = self._inbox, []
         packets = np.array(inbox, dtype=float)
+        ext, self._ext_sent = self._ext_sent, False
         results = np.zeros(len(packets), dtype=np.int64)
-        if inbox_flush(self.fw, self.fwi, self.sp, packets, self.k, results):
+        flagged = inbox_flush(self.fw, self.fwi, self.sp, packets, self.k, results)
+        if ext and not self._all_fed:
+            self._all_fed = bool(self.fwi[:, I_EXT_FED].all())
+        if flagged:
             for p in np.flatnonzero(results):
                 name = self.names[int(packets[p, 0])]
                 if results[p] == R_UNLOCKED:
@@ -281,6 +286,7 @@ class SimWorld:
 
     def send_extpose(self, i: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float) -> bool:
         """cflib extpos.send_extpose: position into the onboard estimator (attitude is the IMU's)."""
+        self._ext_sent = True
         return self._send((i, P_EXTPOSE, x, y, z, qx, qy, qz, qw))
 
     # ---- read-out ------------------------------------------------------------------------
