@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-import numba as nb
 import numpy as np
 
 from ..arena import Arena
 from .density import free_points, level_weights
-from .geodesic import Geometry, _bent, _blocked, _can_refine
+from .geodesic import Geometry
+from .kernels import _fused
 from .scenario import Scenario
 
 
@@ -89,107 +89,6 @@ class Evaluation:
     ranks: np.ndarray       # (N, M) UAV index of the 1st..M-th closest (travel time)
     target: np.ndarray      # (n, dim) p - grad / (2 * mass): weighted geodesic centroid
     mass: np.ndarray        # (n,) sum of W / speed^2 over the UAV's regions
-
-
-@nb.njit(cache=True)
-def _fused(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi):
-    """One serial pass over the cells: the M closest UAVs in travel time, J, grad, mass.
-
-    Euclidean distance bounds the geodesic from below, so per cell the UAVs are visited
-    in order of Euclidean time and the (costlier) geodesic stops once the next bound
-    exceeds the current M-th exact time: typically M + 1 geodesics instead of n.
-    """
-    N, n, dim = points.shape[0], uav.shape[0], points.shape[1]
-    p, nbox = nodes.shape[0], lo.shape[0]
-    refine = _can_refine(elo, ehi)
-    seq = np.empty(p, dtype=np.int64)
-    pts = np.empty((p, dim))
-    bend = np.empty(dim)
-    inv2 = 1.0 / (speeds * speeds)
-    ranks = np.empty((N, M), dtype=np.int64)
-    grad = np.zeros((n, dim))
-    mass = np.zeros(n)
-    bound = np.empty(n)
-    border = np.empty(n, dtype=np.int64)
-    order = np.empty(M, dtype=np.int64)
-    tm = np.empty(M)
-    dm = np.empty(M)
-    um = np.empty((M, dim))
-    cost = 0.0
-    for j in range(N):
-        for i in range(n):                        # Euclidean time bounds, insertion-sorted
-            s = 0.0
-            for ax in range(dim):
-                s += (points[j, ax] - uav[i, ax]) ** 2
-            t = s * inv2[i]
-            pos = i
-            while pos > 0 and bound[pos - 1] > t:
-                bound[pos] = bound[pos - 1]
-                border[pos] = border[pos - 1]
-                pos -= 1
-            bound[pos] = t
-            border[pos] = i
-        cnt = 0
-        for r in range(n):
-            if cnt == M and bound[r] >= tm[M - 1]:
-                break
-            i = border[r]
-            if nbox > 0 and _blocked(points, j, uav, i, lo, hi):
-                if refine:
-                    dd = _bent(points, j, uav, i, vis, dp, last, nodes, pred, elo, ehi, refine, seq, pts, bend)
-                else:                            # inline: helper calls are slow in hot loops
-                    dd, arg = np.inf, -1
-                    for c in range(p):
-                        v = vis[j, c] + dp[i, c]
-                        if v < dd:
-                            dd, arg = v, c
-                    for ax in range(dim):
-                        bend[ax] = uav[i, ax] if arg < 0 else nodes[last[i, arg], ax]
-            else:
-                dd = np.sqrt(bound[r] / inv2[i])
-                for ax in range(dim):
-                    bend[ax] = points[j, ax]
-            t = dd * dd * inv2[i]
-            if cnt < M:
-                pos = cnt
-                cnt += 1
-            elif t < tm[M - 1]:
-                pos = M - 1
-            else:
-                continue
-            # ties: the lower UAV index first, as in tessellation.ranks_from_times
-            while pos > 0 and (tm[pos - 1] > t or (tm[pos - 1] == t and order[pos - 1] > i)):
-                tm[pos] = tm[pos - 1]
-                dm[pos] = dm[pos - 1]
-                order[pos] = order[pos - 1]
-                for ax in range(dim):
-                    um[pos, ax] = um[pos - 1, ax]
-                pos -= 1
-            tm[pos] = t
-            dm[pos] = dd
-            order[pos] = i
-            lg = 0.0
-            for ax in range(dim):
-                um[pos, ax] = uav[i, ax] - bend[ax]
-                lg += um[pos, ax] ** 2
-            lg = np.sqrt(lg)
-            for ax in range(dim):
-                um[pos, ax] = um[pos, ax] / lg if lg > 0.0 else 0.0
-        for r in range(M):
-            ranks[j, r] = order[r]
-        for lv in range(levels.shape[0]):
-            w = W[lv, j]
-            if w <= 0.0:
-                continue
-            r = min(levels[lv], n) - 1
-            k = order[r]
-            cost += w * tm[r]
-            if tm[r] < np.inf:
-                c = w * 2.0 * dm[r] * inv2[k]
-                for ax in range(dim):
-                    grad[k, ax] += c * um[r, ax]
-                mass[k] += w * inv2[k]
-    return cost, grad, mass, ranks
 
 
 def evaluate(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray,
