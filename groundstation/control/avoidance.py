@@ -15,7 +15,8 @@ so the result respects every neighbour in practice. passes = 1, bias = 0 is Algo
 Two more changes for real (lagging) dynamics, both off in `avoid`'s defaults: the
 controller evaluates the rule on positions predicted `avoidance_predict` s ahead with the
 estimated velocity (so it reacts before the attitude and velocity loops' lag eats the
-margin), and `repulsion` makes drones inside r move apart instead of only not closer.
+margin), and `repulsion` makes drones closer than `avoidance_safe_distance` move apart
+instead of only not closer (outside that distance Algorithm 1 lets drones hover side by side).
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _avoid_kernel(p, v, act, r, bias, passes, repulsion, modified):  # pragma: no cover - compiled
+def _avoid_kernel(p, v, act, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
     n = p.shape[0]
     r2 = r * r
     for _ in range(passes):
@@ -54,8 +55,8 @@ def _avoid_kernel(p, v, act, r, bias, passes, repulsion, modified):  # pragma: n
                     continue
                 d = np.sqrt(d2)
                 px, py, pz = dx / d, dy / d, dz / d
-                # allowed speed towards b: 0 (Algorithm 1), or moving apart inside r
-                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2] + repulsion * (r - d)
+                # allowed speed towards b: 0 (Algorithm 1), or moving apart inside r_safe
+                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2] + repulsion * max(r_safe - d, 0.0)
                 if vn <= 1e-12:
                     continue
                 v[a, 0] -= vn * px
@@ -75,13 +76,13 @@ def _avoid_kernel(p, v, act, r, bias, passes, repulsion, modified):  # pragma: n
 
 
 def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = None, bias: float = 0.0,
-          passes: int = 1, repulsion: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+          passes: int = 1, repulsion: float = 0.0, r_safe: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on world-frame velocities: p, v (n, 3) -> new v (n, 3), modified (n,) bool.
 
     Only drones with `active` True take part (as obstacles and as avoiders). Neighbours of a
     drone are handled in index order, as in the algorithm's inner loop. `repulsion` (1/s)
-    > 0 tightens the rule inside r: the speed towards a neighbour at distance d may be at
-    most -repulsion * (r - d), i.e. the drones must move apart the deeper they are inside.
+    > 0 tightens the rule inside `r_safe` (< r): the speed towards a neighbour at distance d
+    may be at most -repulsion * (r_safe - d), i.e. drones that got too close move apart.
     Compiled (numba): the pair loop is O(n^2) scalar work, microseconds for 50 drones.
     """
     p = np.ascontiguousarray(p, dtype=np.float64)
@@ -91,7 +92,7 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     act = act & np.all(np.isfinite(p), axis=1)
     modified = np.zeros(n, dtype=np.bool_)
     if n >= 2:
-        _avoid_kernel(p, out, act, float(r), float(bias), int(passes), float(repulsion), modified)
+        _avoid_kernel(p, out, act, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
     return out, modified
 
 

@@ -166,7 +166,8 @@ class ControlConfig:
     avoidance_bias: float = 1.0  # tangential bias: removed approach speed re-added to the right (0 = report)
     avoidance_passes: int = 3  # sweeps over the neighbours (1 = Algorithm 1 exactly)
     avoidance_predict: float = 0.3  # s, rule evaluated on positions predicted this far ahead (0 = report)
-    avoidance_repulsion: float = 1.0  # 1/s, inside r drones move apart at repulsion*(r - d) (0 = report)
+    avoidance_repulsion: float = 2.0  # 1/s, closer than safe distance: move apart at repulsion*(safe - d) (0 = report)
+    avoidance_safe_distance: float = 0.35  # m, < avoidance_radius
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def validate(self) -> None:
@@ -184,6 +185,8 @@ class ControlConfig:
         for name in ("marker_mass", "lengthen_k", "avoidance_bias", "avoidance_predict", "avoidance_repulsion"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0")
+        if not 0 <= self.avoidance_safe_distance < self.avoidance_radius:
+            raise ValueError("avoidance_safe_distance: must be within 0..avoidance_radius")
         if self.avoidance_passes < 1:
             raise ValueError("avoidance_passes: must be >= 1")
         if self.thrust_max <= self.total_mass * G:

@@ -227,7 +227,8 @@ class FleetController:
             g["pos_kp"], g["pos_ki"], g["pos_kd"], g["pos_ilim"], g["vel_kp"], g["vel_ki"], g["vel_ilim"],
             g["yaw_kp"], g["mass"], self.i_pos, self.i_vel, self._sat_v, self._sat_a, self.yaw_ref, float(dt),
             c.max_speed, c.max_speed_z, c.avoidance and fly.sum() > 1, c.avoidance_radius, c.avoidance_bias,
-            c.avoidance_passes, c.avoidance_repulsion, c.avoidance_predict, c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
+            c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, c.avoidance_predict,
+            c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
             out["roll"], out["pitch"], out["yaw_rate"], out["thrust"], out["vcmd"], out["sp"], out["ect"],
             out["avoiding"], out["finished"])
         done = np.flatnonzero(out["finished"]) if alt_done is None else alt_done

@@ -58,7 +58,7 @@ def reference_step(self, dt: float, est, active: np.ndarray):
     if c.avoidance and fly.sum() > 1:
         f = np.flatnonzero(fly)
         vf, mod = avoid(x[f] + c.avoidance_predict * v[f], v_cmd[f], c.avoidance_radius, None, c.avoidance_bias,
-                     c.avoidance_passes, c.avoidance_repulsion)
+                     c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance)
         v_cmd[f] = vf
         avoiding[f] = mod
         v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)

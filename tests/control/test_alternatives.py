@@ -39,7 +39,8 @@ def test_line_of_sight_stops_before_obstacle():
     Wy[0, :, 1] = np.where(W[0, :, 0] > 0.25, 0.0, 0.5)
     j = line_of_sight_select(x, Wy, NWP, np.array([0]), 2.0, lo, hi)[0]
     assert j == 2  # waypoint 3 at (0.3, 0) is hidden behind the box
-    assert line_of_sight_select(np.array([[0.0, 0, 1]]), W, NWP, np.array([0]), 0.35, lo[:0], hi[:0])[0] == 3  # reach cap
+    reach_only = line_of_sight_select(np.array([[0.0, 0, 1]]), W, NWP, np.array([0]), 0.35, lo[:0], hi[:0])
+    assert reach_only[0] == 3  # reach cap
 
 
 def test_lengthened_setpoint_by_hand():

@@ -74,3 +74,13 @@ def test_passes_respect_every_neighbour_and_inactive_ignored():
     act[0] = False
     o2, m2 = avoid(p, v, 0.5, active=act)
     assert o2[0] == pytest.approx(v[0]) and not m2[0]
+
+
+def test_repulsion_only_inside_safe_distance():
+    v = np.zeros((2, 3))
+    # 0.4 m apart: inside r = 0.5 but outside the 0.35 m safe distance -> hovering side by side is fine
+    out, mod = avoid(np.array([[0.0, 0, 1], [0.4, 0, 1]]), v, 0.5, repulsion=2.0, r_safe=0.35)
+    assert not mod.any() and out == pytest.approx(v)
+    # 0.25 m apart: both must move apart at 2 * (0.35 - 0.25) = 0.2 m/s
+    out, mod = avoid(np.array([[0.0, 0, 1], [0.25, 0, 1]]), v, 0.5, repulsion=2.0, r_safe=0.35)
+    assert mod.all() and out[:, 0] == pytest.approx([-0.2, 0.2])
