@@ -104,3 +104,33 @@ def test_preflight_refuses_low_battery_and_missing_body(spy_world, tmp_path):
         for d in drivers:
             d.disconnect()
         server.stop()
+
+
+def test_silent_link_reported_lost_then_reconnected(spy_world, tmp_path):
+    """The radio goes quiet (the world's link fault): lost after ~link_timeout, and the
+    driver reconnects by itself once the drone answers again."""
+    world = spy_world(1)
+    up = [True]
+    world.link_up = lambda i: up[0]
+    server = CrtpServer(world, free_udp_ports(1)).start()
+    d = CrazyflieDriver("cf1", server.uris[0], RadioConfig(toc_cache=str(tmp_path), reconnect_interval=0.2))
+    try:
+        d.connect(timeout=1.0)
+        time.sleep(0.2)
+        assert d.telemetry().connected and d.connects == 1
+        up[0] = False
+        t0 = time.monotonic()
+        while d.telemetry().connected and time.monotonic() - t0 < 3.0:
+            time.sleep(0.01)
+        lost_after = time.monotonic() - t0
+        assert 0.4 < lost_after < 1.0, lost_after
+        assert "no log data" in d.lost_reason
+        time.sleep(0.5)
+        up[0] = True
+        t1 = time.monotonic()
+        while not d.telemetry().connected and time.monotonic() - t1 < 5.0:
+            time.sleep(0.02)
+        assert d.telemetry().connected and d.connects == 2, time.monotonic() - t1
+    finally:
+        d.disconnect()
+        server.stop()
