@@ -19,8 +19,10 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "console"
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser():
+    """Module scope on purpose: while Playwright's sync API runs, the main thread has a running
+    asyncio loop, and other areas' tests that call asyncio.run() in the same worker would fail."""
     if not os.path.exists(CHROMIUM):
         pytest.skip(f"{CHROMIUM} is absent: run tests/console/install_chromium.sh (Debian package chromium)")
     from playwright.sync_api import sync_playwright

@@ -64,6 +64,24 @@ altitude = 0.5
 """
 
 
+def warm_up(cfg, where: str) -> None:
+    """Fly one take-off and landing in a lockstep station without a bus first: numba compiles the
+    path-following code on first use (seconds on a loaded machine, more than the station's 2 s
+    command timeout), and the real-time station in the test must answer its first take-off at once."""
+    from groundstation.station import Station
+    from groundstation.statemachine import State
+
+    s = Station(cfg, where, bus=False, record=False, realtime=False)
+    try:
+        s.start()
+        s.fleet.takeoff(0)
+        s.run(lambda f: f.states[0] == State.HOVERING, max_time=20)
+        s.fleet.land(0)
+        s.run(lambda f: f.states[0] == State.IDLE, max_time=20)
+    finally:
+        s.shutdown(land_timeout=1.0)
+
+
 @pytest.fixture
 def sim_station(tmp_path):
     from groundstation.station import Station
@@ -71,6 +89,7 @@ def sim_station(tmp_path):
     path = tmp_path / "station.toml"
     path.write_text(textwrap.dedent(CONFIG.format(cache=tmp_path / "coverage", rec=tmp_path / "rec")))
     cfg = load_config(path)
+    warm_up(cfg, str(path))
     ep = f"tcp/127.0.0.1:{free_port()}"
     station = Station(cfg, str(path), listen=[ep], record=False, realtime=True)
     station.endpoint = ep
