@@ -21,6 +21,8 @@ of its path, or a service finishing. Positions in between are interpolated exact
 waiting times carry no time-step error and a few hundred events take well under a
 second of simulation per strategy (the searches in the dispatcher dominate). The
 dispatcher's arrival tolerance is shrunk to 1 mm because UAVs land exactly on path ends.
+`ExperimentConfig.dt` switches to the time-stepped alternative (tick every dt seconds),
+the baseline the benchmark compares against: same numbers within a few dt, far slower.
 
 Every run starts with the UAVs at the fleet start positions; the stream starts once the
 slowest strategy has deployed its idle placement (`first_event`), so all strategies meet
@@ -65,8 +67,11 @@ class ExperimentConfig:
     dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(arrive_tolerance=1e-3))
     coverage_restarts: int | None = None   # coverage optimiser starts (None: its default)
     coverage_seed: int = 0
+    dt: float | None = None                # None: event-driven; else a fixed time step (s), the baseline
 
     def validate(self) -> None:
+        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt: must be a positive time step in s, got {self.dt!r}")
         if isinstance(self.events, bool) or not isinstance(self.events, int) or self.events < 1:
             raise ValueError(f"events: must be a positive integer, got {self.events!r}")
         if not (math.isfinite(self.rate) and self.rate > 0):
@@ -224,9 +229,10 @@ class StrategyResult:
         return float(np.percentile(self.waiting, 95)) if len(self.waiting) else math.nan
 
     def to_dict(self) -> dict:
+        fin = lambda x: x if math.isfinite(x) else None  # noqa: E731  (JSON has no NaN)
         return {"name": self.name, "label": self.label, "served": self.served, "failed": self.failed,
-                "queued": self.queued, "mean_wait": self.mean, "p95_wait": self.p95,
-                "max_wait": float(self.waiting.max()) if len(self.waiting) else math.nan,
+                "queued": self.queued, "mean_wait": fin(self.mean), "p95_wait": fin(self.p95),
+                "max_wait": float(self.waiting.max()) if len(self.waiting) else None,
                 "mean_wait_by_m": {str(m): v for m, v in sorted(self.by_m.items())},
                 "flown": self.flown, "idle_cost": self.idle_cost, "deploy_time": self.deploy_time,
                 "failures": self.reasons}
@@ -256,16 +262,23 @@ class _Run:
                 elif ev.status in FINAL:
                     self.ends.pop(ev.id, None)
 
-    def serve(self, stream: list[Event]) -> None:
-        """Event-driven loop until nothing is left to happen."""
-        i, t = 0, 0.0
+    def serve(self, stream: list[Event], dt: float | None = None) -> None:
+        """Event-driven loop (or steps of `dt`) until nothing is left to happen."""
+        i, t, k = 0, 0.0, 0
         limit = 100 * (len(stream) + 1) * (self.d.n + 1)
+        if dt is not None:
+            horizon = (stream[-1].arrival_time if stream else 0.0) + sum(e.service_time for e in stream) + 1e4
+            limit += int(horizon / dt)
         for _ in range(limit):
             nxt = min(stream[i].arrival_time if i < len(stream) else math.inf,
                       float(self.kin.end_times().min()), min(self.ends.values(), default=math.inf))
             if not math.isfinite(nxt):
                 return
-            t = max(t, nxt)
+            if dt is None:
+                t = max(t, nxt)
+            else:
+                k += 1
+                t = k * dt
             self.kin.advance(t)
             while i < len(stream) and stream[i].arrival_time <= t:
                 try:
@@ -366,7 +379,7 @@ def run_experiment(scenario: Scenario, config: ExperimentConfig, *, name: str = 
                             start=first, service_time=config.service, service=config.service_dist)
     results = []
     for r in runs:
-        r.serve(stream)
+        r.serve(stream, config.dt)
         results.append(r.result(stream, coverage_cost(problem, idle[r.name], speeds)))
     out = ExperimentResult(name, config, first, results, notes, stream)
     notes.extend(explain(out))
@@ -407,16 +420,3 @@ def explain(res: ExperimentResult) -> list[str]:
     notes.append("multi-class coverage did NOT win: " + "; ".join(why))
     return notes
 
-
-def format_table(res: ExperimentResult) -> str:
-    """The results as a fixed-width text table, then the notes."""
-    ms = sorted({m for r in res.results for m in r.by_m})
-    head = ["strategy", "served", "failed", "queued", "mean wait s", "p95 wait s",
-            *[f"mean m={m} s" for m in ms], "idle J s^2", "flown m"]
-    rows = [[r.label, str(r.served), str(r.failed), str(r.queued), f"{r.mean:.3f}", f"{r.p95:.3f}",
-             *[f"{r.by_m[m]:.3f}" if m in r.by_m else "-" for m in ms], f"{r.idle_cost:.4g}", f"{r.flown:.0f}"]
-            for r in res.results]
-    w = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
-    line = lambda cells: "  ".join(c.ljust(w[0]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(cells))  # noqa: E731
-    out = [f"experiment {res.scenario}", line(head), line(["-" * x for x in w]), *map(line, rows)]
-    return "\n".join(out + [f"note: {n}" for n in res.notes])

@@ -47,6 +47,20 @@ def _number(low_ok: bool):
     return parse
 
 
+def format_table(res) -> str:
+    """The results as a fixed-width text table, then the notes."""
+    ms = sorted({m for r in res.results for m in r.by_m})
+    head = ["strategy", "served", "failed", "queued", "mean wait s", "p95 wait s",
+            *[f"mean m={m} s" for m in ms], "idle J s^2", "flown m"]
+    rows = [[r.label, str(r.served), str(r.failed), str(r.queued), f"{r.mean:.3f}", f"{r.p95:.3f}",
+             *[f"{r.by_m[m]:.3f}" if m in r.by_m else "-" for m in ms], f"{r.idle_cost:.4g}", f"{r.flown:.0f}"]
+            for r in res.results]
+    w = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
+    line = lambda cells: "  ".join(c.ljust(w[0]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(cells))  # noqa: E731
+    out = [f"experiment {res.scenario}", line(head), line(["-" * x for x in w]), *map(line, rows)]
+    return "\n".join(out + [f"note: {n}" for n in res.notes])
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..experiment import STRATEGIES
 
@@ -69,7 +83,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..coverage import load_scenario
-    from ..experiment import ExperimentConfig, format_table, run_experiment
+    from ..experiment import ExperimentConfig, run_experiment
 
     scenario = load_scenario(args.scenario)
     strategies = tuple(s.strip() for s in args.strategies.split(",") if s.strip())

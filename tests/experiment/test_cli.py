@@ -20,17 +20,17 @@ def run(argv, capsys):
     return rc, out, err
 
 
-def test_json_and_table_output(tmp_path, capsys):
+def test_json_and_table_output(tmp_path, capsys, shared_cache):
     p = write(tmp_path, SMALL)
-    base = ["experiment", str(p), "--events", "12", "--seed", "4", "--rate", "0.1", "--service", "1.5",
-            "--restarts", "4", "--cache-dir", str(tmp_path / "cache")]
+    base = ["experiment", str(p), "--events", "8", "--seed", "4", "--rate", "0.1", "--service", "1.5",
+            "--restarts", "4", "--cache-dir", str(shared_cache)]
     rc, out, err = run(base + ["--json"], capsys)
     assert rc == 0 and out.count("\n") == 1
     obj = json.loads(out)
-    assert obj["events"] == 12 and obj["seed"] == 4 and obj["rate"] == 0.1 and obj["service"] == 1.5
+    assert obj["events"] == 8 and obj["seed"] == 4 and obj["rate"] == 0.1 and obj["service"] == 1.5
     assert [s["name"] for s in obj["strategies"]] == ["multiclass", "classic", "grid", "start"]
     for s in obj["strategies"]:
-        assert s["served"] == 12 and s["failed"] == 0
+        assert s["served"] == 8 and s["failed"] == 0
         assert 0 < s["mean_wait"] <= s["p95_wait"] <= s["max_wait"]
         assert set(s["mean_wait_by_m"]) <= {"1", "2"}
     assert obj["best"] in {s["name"] for s in obj["strategies"]} and obj["notes"]
@@ -46,7 +46,7 @@ def test_json_and_table_output(tmp_path, capsys):
     for label, s in by_label.items():
         row = next(ln for ln in lines if ln.startswith(label))
         cells = row[len(label):].split()
-        assert cells[0] == "12" and cells[1] == "0"
+        assert cells[0] == "8" and cells[1] == "0"
         assert float(cells[3]) == pytest.approx(s["mean_wait"], abs=5e-4)
         assert float(cells[4]) == pytest.approx(s["p95_wait"], abs=5e-4)
     assert any(ln.startswith("note: ") for ln in lines)

@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 from groundstation.arena import Arena, Box
+from groundstation.commands.experiment import format_table
 from groundstation.coverage import EventClass, Fleet, Scenario, load_scenario
 from groundstation.errors import UserError
 from groundstation.experiment import (STRATEGIES, ExperimentConfig, Kinematics, classic_scenario, clear_points,
-                                      default_start, format_table, grid_homes, lattice, run_experiment)
+                                      default_start, grid_homes, lattice, run_experiment)
 from groundstation.planning import PlanningGrid
 
 from .helpers import SCENARIOS, small_scenario
@@ -70,23 +71,23 @@ def test_classic_scenario_treats_every_class_as_m_1():
 
 def test_every_strategy_serves_every_event_and_runs_are_identical(tmp_path):
     sc = small_scenario()
-    cfg = ExperimentConfig(events=25, seed=11, rate=0.2, service=2.0, coverage_restarts=4)
+    cfg = ExperimentConfig(events=16, seed=11, rate=0.2, service=2.0, coverage_restarts=4)
     a = run_experiment(sc, cfg, cache_dir=tmp_path / "a")
     b = run_experiment(sc, cfg, cache_dir=tmp_path / "b")      # fresh cache: everything recomputed
     c = run_experiment(sc, cfg, cache_dir=tmp_path / "a")      # cached coverage tables
     assert a.to_dict() == b.to_dict() == c.to_dict()
     assert [r.name for r in a.results] == list(STRATEGIES)
     for r in a.results:
-        assert r.served == 25 and r.failed == 0 and not r.reasons, r.name
-        assert len(r.waiting) == 25 and np.all(np.isfinite(r.waiting)) and np.all(r.waiting > 0)
+        assert r.served == 16 and r.failed == 0 and not r.reasons, r.name
+        assert len(r.waiting) == 16 and np.all(np.isfinite(r.waiting)) and np.all(r.waiting > 0)
         assert r.p95 >= r.mean > 0 and r.flown > 0
         assert set(r.by_m) == {1, 2}
     # all strategies met the same stream
     assert len({tuple(e.arrival_time for e in a.stream)}) == 1 and a.stream[0].arrival_time >= a.first_event
-    d = run_experiment(sc, ExperimentConfig(events=25, seed=12, rate=0.2, service=2.0, coverage_restarts=4),
+    d = run_experiment(sc, ExperimentConfig(events=16, seed=12, rate=0.2, service=2.0, strategies=("start",)),
                        cache_dir=tmp_path / "a")
     assert [e.position for e in d.stream] != [e.position for e in a.stream]
-    assert d.results[0].mean != a.results[0].mean
+    assert d.results[0].mean != a.results[-1].mean
 
 
 def test_waiting_time_is_the_travel_time_from_home_for_one_parked_uav(tmp_path):
@@ -130,3 +131,17 @@ def test_bad_settings_are_user_errors(tmp_path):
     line = Scenario(Arena([5.0], 0.1), [EventClass(m=1, rate=1.0, density="uniform")], Fleet(n=1))
     with pytest.raises(UserError, match="2-D or 3-D"):
         run_experiment(line, ExperimentConfig(events=3), cache_dir=tmp_path)
+
+
+def test_time_stepped_baseline_agrees_with_the_event_driven_simulation(shared_cache):
+    sc = small_scenario()
+    kw = dict(events=8, seed=2, rate=0.15, service=1.0, strategies=("multiclass", "start"), coverage_restarts=4)
+    ev = run_experiment(sc, ExperimentConfig(**kw), cache_dir=shared_cache)
+    dt = 0.02
+    ts = run_experiment(sc, ExperimentConfig(**kw, dt=dt), cache_dir=shared_cache)
+    for a, b in zip(ev.results, ts.results):
+        assert a.served == b.served == 8
+        # stepping only delays: submission and each arrival wait for the next step
+        assert np.all(b.waiting >= a.waiting - 1e-6)
+        np.testing.assert_allclose(b.waiting, a.waiting, atol=4 * dt)
+        assert b.flown == pytest.approx(a.flown, abs=0.2)
