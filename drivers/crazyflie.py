@@ -284,10 +284,15 @@ class CrazyflieDriver:
     def _watch(self) -> None:
         """Declare the link lost after `link_timeout` without log data; reconnect."""
         next_try = 0.0
+        prev = self._clock()
+        grace_until = -math.inf
         while not self._closing.wait(0.02):
             now = self._clock()
+            if now - prev > 0.1:  # this whole process was stalled (CPU starved), not the link:
+                grace_until = now + 0.1  # let the queued log packets be read before judging
+            prev = now
             with self._lock:
-                if self._connected and now - self._last_log > self.cfg.link_timeout:
+                if self._connected and now > grace_until and now - self._last_log > self.cfg.link_timeout:
                     self._connected = False
                     self._lost_reason = f"no log data for {now - self._last_log:.2f} s"
                     log.warning("%s: link lost: %s", self.name, self._lost_reason)
