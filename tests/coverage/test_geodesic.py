@@ -84,3 +84,25 @@ def test_project_moves_out_of_boxes_and_into_the_arena():
     assert a.is_free(P).all()
     assert P[0, 0] < 2.9 and P[1, 0] > 3.1 and P[2, 1] > 2.8
     assert P[3] == pytest.approx([1e-4, 4.0 - 1e-4])
+
+
+def test_3d_cost_matches_a_finely_sampled_reference():
+    # reference: bends restricted to edge samples every 1 cm (no sliding): converges to the
+    # exact geodesic from above as the spacing shrinks; the default (sliding) must agree
+    from dataclasses import replace
+
+    from groundstation.coverage.cost import CoverageProblem, cost
+    from groundstation.coverage.scenario import EventClass
+
+    arena = Arena([2.0, 2.0, 1.0], 0.1, [Box([0.8, 0.0, 0.0], [1.2, 1.4, 0.7]),
+                                         Box([0.2, 1.5, 0.3], [0.6, 1.9, 1.0])])
+    arena.validate()
+    ev = [EventClass(1, 1.0, "uniform"), EventClass(2, 1.0, "uniform")]
+    P = np.array([[0.4, 0.5, 0.5], [1.6, 0.6, 0.3], [1.0, 1.7, 0.6]])
+    default = CoverageProblem.from_arena(arena, ev)
+    fine = CoverageProblem.from_arena(arena, ev, node_spacing=0.01)
+    geo = replace(fine.geometry, elo=fine.geometry.nodes.copy(), ehi=fine.geometry.nodes.copy())
+    ref = replace(fine, geometry=geo)
+    J, Jref = cost(default, P, np.ones(3)), cost(ref, P, np.ones(3))
+    assert J <= Jref * (1 + 1e-9)
+    assert J == pytest.approx(Jref, rel=5e-4)
