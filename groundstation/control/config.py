@@ -167,7 +167,7 @@ class ControlConfig:
     avoidance_passes: int = 3  # sweeps over the neighbours (1 = Algorithm 1 exactly)
     avoidance_predict: float = 0.3  # s, rule evaluated on positions predicted this far ahead (0 = report)
     avoidance_repulsion: float = 2.0  # 1/s, closer than safe distance: move apart at repulsion*(safe - d) (0 = report)
-    avoidance_safe_distance: float = 0.35  # m, < avoidance_radius
+    avoidance_safe_distance: float = 0.42  # m, < avoidance_radius; holds closer than this are pushed apart
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def validate(self) -> None:
