@@ -24,6 +24,7 @@ from .coverage.scenario import EventClass
 from .dispatch.dispatcher import DispatchConfig
 from .dispatch.geometry import SeparationConfig
 from .planning.grid import PlannerConfig
+from .safety.config import SafetyConfig
 from .errors import ConfigError
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
@@ -175,6 +176,7 @@ class StationConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
     mission: MissionSection = field(default_factory=MissionSection)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     _aliases = {"drone": "drones"}
 
@@ -211,6 +213,12 @@ class StationConfig:
         if self.control.avoidance and sep <= self.control.avoidance_radius:
             raise ValueError(f"mission.dispatch.separation.distance: {sep:g} m must exceed control.avoidance_radius "
                              f"({self.control.avoidance_radius:g} m), or UAVs sharing an event push each other away")
+        fence, plan = self.safety.geofence, self.mission.planner
+        if fence.enabled:
+            for what, clearance in (("margin", plan.drone_radius + plan.margin), ("wall_clearance", plan.wall_clearance)):
+                if clearance < fence.margin + 0.05:
+                    raise ValueError(f"mission.planner.{what}: planned paths keep {clearance:g} m clear, less than the "
+                                     f"geofence margin {fence.margin:g} m + 0.05 m tracking tolerance; paths would trip the fence")
         from .coverage.scenario import Fleet as CoverageFleet, Scenario
 
         try:

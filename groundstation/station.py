@@ -74,7 +74,11 @@ class Station:
         self.grid = PlanningGrid(cfg.arena, cfg.mission.planner)
         self.fleet.planner = lambda start, goal: plan(self.grid, start, goal, snap=self.grid.res * 2).waypoints
         self.group = None  # the GroupSystem, once `enable_group_system` ran
-        self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {"group": self._group_command}
+        from .commands.fault import fault_handler
+
+        self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {
+            "group": self._group_command, "fault": fault_handler(self)}
+        self.failsafes: list = []
         if record if record is not None else cfg.recording.enabled:
             self.start_recording(recording_dir or cfg.recording.folder)
         self._closed = False
@@ -103,9 +107,12 @@ class Station:
 
     # ---- start / serve --------------------------------------------------------------------
     def start(self, connect_timeout: float = 10.0) -> None:
+        from .safety import install_failsafes
+
         self.fleet.connect_all(connect_timeout)
         if self.backend.world is not None:
             self.fleet.listeners.append(self._publish_sim_events)
+        self.failsafes = install_failsafes(self, self.cfg.safety)
         if self.bus is not None:
             keys = self.fleet.keys
             self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)

@@ -32,8 +32,8 @@ class PlannerConfig:
     """Planner settings. Lengths in metres."""
 
     drone_radius: float = 0.07      # Crazyflie 2.x with propellers: ~0.13 m across
-    margin: float = 0.05            # extra clearance from obstacles
-    wall_clearance: float = 0.07    # keep the drone's centre this far from the arena walls
+    margin: float = 0.18            # extra clearance from obstacles (outside the 0.2 m geofence)
+    wall_clearance: float = 0.25    # keep the drone's centre this far from the walls (geofence: 0.2 m)
     altitude: float = 1.0           # flight height in 2-D arenas
     smooth: bool = True             # line-of-sight smoothing (Appendix C-C)
 

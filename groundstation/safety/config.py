@@ -78,7 +78,7 @@ class GeofenceConfig:
     back inside if it is outside."""
 
     enabled: bool = True
-    margin: float = 0.2  # m
+    margin: float = 0.2  # m (planned paths keep more: see PlannerConfig)
     brake_decel: float = 2.0  # m/s^2
     latency: float = 0.05  # s
     hold_time: float = 0.5  # s

@@ -18,6 +18,7 @@ from groundstation.station import Station
 from groundstation.statemachine import State
 
 
+@pytest.mark.timeout(600)
 def test_demo_flies_and_records(tmp_path, port, capsys):
     rc = main(["demo", "config/demo.toml", "--pattern", "--listen", f"tcp/127.0.0.1:{port}", "--recording-dir", str(tmp_path)])
     out = capsys.readouterr().out
@@ -90,6 +91,7 @@ def test_commands_take_effect_within_one_tick(tmp_path, port):
         st.shutdown()
 
 
+@pytest.mark.timeout(300)
 def test_station_process_serves_cli_commands(tmp_path, port):
     cfg = small_station(tmp_path, port)
     proc = subprocess.Popen([sys.executable, "-m", "groundstation", "run", str(cfg), "--no-record"],

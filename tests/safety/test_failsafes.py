@@ -120,7 +120,8 @@ def test_geofence_stops_a_path_through_an_obstacle_and_holds(rig):
     r.hover_all()
     f = r.fleet
     t0 = r.t
-    f.goto(0, np.array([3.0, 3.0, 0.5]))  # legal goal, but the straight path cuts the obstacle
+    start = f.estimate.position[0].copy()  # a path planned elsewhere (straight) that cuts the obstacle
+    f.fly_path(0, np.array([start, [3.0, 3.0, 0.5]]))
     r.run_for(0.02)
     t_fence = r.monitor.first("geofence", "cf1")
     assert t_fence - t0 <= 0.011  # the command was stopped in the tick it was applied
