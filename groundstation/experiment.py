@@ -289,7 +289,7 @@ class _Run:
             self._apply(self.d.tick(t, self.kin.pos, self.avail), t)
         raise RuntimeError(f"experiment {self.name}: the simulation did not settle after {limit} steps")
 
-    def result(self, stream: list[Event], idle_cost: float) -> StrategyResult:
+    def result(self, stream: list[Event], idle_cost: float, dt: float | None = None) -> StrategyResult:
         evs = self.d.events
         done = [evs[e.id] for e in stream if e.id in evs and evs[e.id].status is EventStatus.DONE]
         wait = np.array([e.waiting_time for e in done], float)
@@ -297,7 +297,7 @@ class _Run:
                 for m in sorted({e.m for e in done})}
         reasons = self.refused + [f"{e.id}: {evs[e.id].reason or evs[e.id].status.value}" for e in stream
                                   if e.id in evs and evs[e.id].status is not EventStatus.DONE]
-        queued = sum(1 for e in done if e.assigned_time > e.arrival_time + 1e-9)
+        queued = sum(1 for e in done if e.assigned_time > e.arrival_time + (dt or 1e-9))   # dt: next step
         return StrategyResult(self.name, LABELS[self.name], len(done), len(stream) - len(done), queued, wait,
                               by_m, float(self.kin.flown.sum()), idle_cost, self.deploy_time, reasons)
 
@@ -351,7 +351,8 @@ def run_experiment(scenario: Scenario, config: ExperimentConfig, *, name: str = 
     grid = PlanningGrid(scenario.arena, config.planner)      # PlanningError (a UserError) for 1-D arenas
     speeds = scenario.fleet.speeds
     n, dim = len(speeds), scenario.arena.dim
-    notes = []
+    notes = [f"planner: obstacles inflated by {grid.inflation:.2f} m, {grid.config.wall_clearance:.2f} m from the "
+             f"walls; separation of UAVs sharing a point {config.dispatch.separation.distance:.2f} m"]
     if scenario.fleet.start is None:
         raw = default_start(scenario.arena.size, n)
         notes.append("the scenario has no [fleet] start: UAVs start on a launch row at "
@@ -380,7 +381,7 @@ def run_experiment(scenario: Scenario, config: ExperimentConfig, *, name: str = 
     results = []
     for r in runs:
         r.serve(stream, config.dt)
-        results.append(r.result(stream, coverage_cost(problem, idle[r.name], speeds)))
+        results.append(r.result(stream, coverage_cost(problem, idle[r.name], speeds), config.dt))
     out = ExperimentResult(name, config, first, results, notes, stream)
     notes.extend(explain(out))
     return out

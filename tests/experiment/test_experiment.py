@@ -10,7 +10,7 @@ from groundstation.coverage import EventClass, Fleet, Scenario, load_scenario
 from groundstation.errors import UserError
 from groundstation.experiment import (STRATEGIES, ExperimentConfig, Kinematics, classic_scenario, clear_points,
                                       default_start, grid_homes, lattice, run_experiment)
-from groundstation.planning import PlanningGrid
+from groundstation.planning import PlannerConfig, PlanningGrid
 
 from .helpers import SCENARIOS, small_scenario
 
@@ -51,8 +51,11 @@ def test_placements_avoid_obstacles_and_homes_are_assigned_by_travel_time():
     arena = Arena([6.0, 4.0], 0.1, [Box([2.9, 0.0], [3.1, 2.8])])
     grid = PlanningGrid(arena)
     pts = clear_points(grid, [[3.0, 1.0], [1.0, 1.0]])
-    assert grid.point_clear(pts).all() and pts[1].tolist() == [1.0, 1.0, 1.0]
-    assert abs(pts[0, 0] - 3.0) < 0.3 and pts[0, 2] == 1.0
+    z = grid.config.altitude
+    assert grid.point_clear(pts).all() and pts[1].tolist() == [1.0, 1.0, z]
+    free = arena.centres[grid.free.ravel()]       # the point in the wall moved to the nearest free cell
+    nearest = np.min(np.linalg.norm(free - [3.0, 1.0], axis=1))
+    assert np.linalg.norm(pts[0, :2] - [3.0, 1.0]) == pytest.approx(nearest) and pts[0, 2] == z
     start = clear_points(grid, [[5.9 - 0.1 * i, 0.5] for i in range(4)])   # all start in the right half
     homes = grid_homes(grid, start, np.ones(4))
     assert sorted(map(tuple, homes[:, :2].round(6))) == [(1.5, 1.0), (1.5, 3.0), (4.5, 1.0), (4.5, 3.0)]
@@ -94,8 +97,9 @@ def test_waiting_time_is_the_travel_time_from_home_for_one_parked_uav(tmp_path):
     arena = Arena([8.0, 6.0], 0.1)
     sc = Scenario(arena, [EventClass(m=1, rate=1.0, density="uniform")],
                   Fleet(n=1, speed=[0.8], start=[[1.0, 1.0]]))
-    res = run_experiment(sc, ExperimentConfig(events=12, seed=3, rate=0.002, service=1.0, strategies=("start",)),
-                         cache_dir=tmp_path)
+    planner = PlannerConfig(wall_clearance=0.0)      # every event point is flyable: no snapping
+    res = run_experiment(sc, ExperimentConfig(events=12, seed=3, rate=0.002, service=1.0, strategies=("start",),
+                                              planner=planner), cache_dir=tmp_path)
     r = res.results[0]
     assert r.served == 12
     d = np.array([np.linalg.norm(np.array(e.position) - [1.0, 1.0]) for e in res.stream])
@@ -141,7 +145,8 @@ def test_time_stepped_baseline_agrees_with_the_event_driven_simulation(shared_ca
     ts = run_experiment(sc, ExperimentConfig(**kw, dt=dt), cache_dir=shared_cache)
     for a, b in zip(ev.results, ts.results):
         assert a.served == b.served == 8
-        # stepping only delays: submission and each arrival wait for the next step
-        assert np.all(b.waiting >= a.waiting - 1e-6)
+        # stepping delays submission and each arrival to the next step (and so shifts where
+        # the moving UAVs are at dispatch): every wait within a few steps
         np.testing.assert_allclose(b.waiting, a.waiting, atol=4 * dt)
+        assert abs(b.mean - a.mean) < 2 * dt and b.queued == a.queued
         assert b.flown == pytest.approx(a.flown, abs=0.2)
