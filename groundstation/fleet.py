@@ -236,7 +236,7 @@ class Fleet:
         name = self.names[i] if i is not None else ""
         a = msg.Alert(t=self.clock.now(), drone=name, kind=kind, text=text, severity=severity)  # type: ignore[arg-type]
         self.alerts.append(a)
-        log.warning("%s %s: %s", name or "fleet", kind, text)
+        log.log(logging.INFO if severity == "info" else logging.WARNING, "%s %s: %s", name or "fleet", kind, text)
         self.publish(self.keys.alerts, a)
 
     # ---- the tick -------------------------------------------------------------------------
