@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import os
 import time
 from collections import Counter
@@ -182,7 +183,7 @@ class EventServer:
 
     def _fail(self, e: int, reason: str) -> None:
         self.status[e] = "failed"
-        self.reason[e] = reason
+        self.reason[e] = re.sub(r"-?\d+(\.\d+)?", "#", reason)  # one class per kind of reason
 
     def __call__(self, fleet) -> None:
         t = fleet.clock.now()
