@@ -40,7 +40,6 @@ def control_config(path: str | None):
 
 def run(args: argparse.Namespace) -> int:
     from ..control import lissajous as L
-    from ..control.config import for_mode
 
     if not 1 <= args.drones <= 12:
         raise UserError(f"--drones: must be within 1..12, got {args.drones}")
@@ -52,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     if args.method:
         cfg = dataclasses.replace(cfg, path_method=args.method)
     if args.mode:
-        cfg = for_mode(cfg, args.mode)
+        cfg = dataclasses.replace(cfg, mode=args.mode)
     a, b = args.size
     boxes = L.lissajous_obstacles(tuple(args.centre[:2]), a, b) if args.obstacles else None
     res = L.run_lissajous(args.drones, cfg, seed=args.seed, centre=tuple(args.centre), a=a, b=b,

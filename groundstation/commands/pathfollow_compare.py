@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from ..errors import UserError
 
@@ -41,7 +42,7 @@ def format_table(results: dict, obstacles: bool) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from ..control import lissajous as L
-    from ..control.config import METHODS, for_mode
+    from ..control.config import METHODS
     from .lissajous import control_config
 
     methods = list(METHODS) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--size: A and B must be within 0.2..5 m, got {args.size}")
     cfg = control_config(args.config)
     if args.mode:
-        cfg = for_mode(cfg, args.mode)
+        cfg = dataclasses.replace(cfg, mode=args.mode)
     obstacles = not args.no_obstacles
     a, b = args.size
     results = L.compare_methods(methods, cfg, seed=args.seed, obstacles=obstacles, a=a, b=b)

@@ -98,6 +98,9 @@ class DroneGains:
     pos_kp_z: float | None = None
     pos_ki_z: float | None = None
     pos_kd_z: float | None = None
+    tilt_kp_xy: float | None = None  # position mode: the xy PID (output: velocity = tilt * g * tau)
+    tilt_ki_xy: float | None = None
+    tilt_kd_xy: float | None = None
     vel_kp_xy: float | None = None  # 1/s: velocity error -> acceleration
     vel_ki_xy: float | None = None  # 1/s^2
     vel_kp_z: float | None = None
@@ -123,14 +126,20 @@ class ControlConfig:
 
     mode: Mode = "velocity"  # position: report IV-C1 (velocity command = tilt); velocity: VIII; onboard
     # loop gains (defaults for every drone; see DroneGains for per-drone overrides)
-    # (velocity mode: the inner PI rejects constant forces, so the outer loop needs no I term;
-    # position mode needs its own gains, see POSITION_MODE_GAINS / ControlConfig.for_mode)
+    # (velocity mode: the inner PI rejects constant forces, so the outer loop needs no I term)
     pos_kp_xy: float = 2.0
     pos_ki_xy: float = 0.0
     pos_kd_xy: float = 0.0
     pos_kp_z: float = 2.0
     pos_ki_z: float = 0.0
     pos_kd_z: float = 0.0
+    # position mode (report IV-C1, tilt = velocity command / (g tau)): the xy loop's output is
+    # divided by tau = 4 s and there is no velocity feedback, so it has its own xy gains, about
+    # tau times larger and with a D term for damping (section VIII: without velocity feedback
+    # it overshoots). Tuned on the simulator's Lissajous run (BENCHMARKS.md).
+    tilt_kp_xy: float = 16.0
+    tilt_ki_xy: float = 2.0
+    tilt_kd_xy: float = 8.0
     vel_kp_xy: float = 6.0
     vel_ki_xy: float = 1.0
     vel_kp_z: float = 6.0
@@ -141,6 +150,7 @@ class ControlConfig:
     pos_i_limit_z: float = 0.3  # m/s
     vel_i_limit_xy: float = 1.0  # m/s^2
     vel_i_limit_z: float = 2.0  # m/s^2
+    tilt_i_limit_xy: float = 0.8  # m/s (position mode)
     # limits
     max_tilt: float = 0.35  # rad (firmware: 20 deg)
     max_speed: float = 1.0  # m/s horizontal velocity command
@@ -176,7 +186,8 @@ class ControlConfig:
                 raise ValueError(f"{name}: must be >= 0")
         positive = ("max_tilt", "max_speed", "max_speed_z", "max_yaw_rate", "thrust_max", "mass",
                     "tilt_speed_tau", "c_error", "arrive_radius", "follow_radius", "los_reach", "lengthen_r_sharp",
-                    "avoidance_radius", "pos_i_limit_xy", "pos_i_limit_z", "vel_i_limit_xy", "vel_i_limit_z")
+                    "avoidance_radius", "pos_i_limit_xy", "pos_i_limit_z", "vel_i_limit_xy", "vel_i_limit_z",
+                    "tilt_i_limit_xy")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
@@ -207,19 +218,6 @@ class ControlConfig:
         if override is None:
             return base
         return replace(base, **{k: getattr(override, k) for k in GAIN_FIELDS if getattr(override, k) is not None})
-
-
-# Gains for the report's `position` mode (tilt = velocity command / (g tau)): there the
-# outer PID output becomes an acceleration divided by tau = 4 s, so it needs ~tau times the
-# velocity-mode gains and a D term for damping (section VIII: without velocity feedback it
-# overshoots). Tuned on the simulator's Lissajous run (BENCHMARKS.md).
-POSITION_MODE_GAINS = {"pos_kp_xy": 16.0, "pos_ki_xy": 2.0, "pos_kd_xy": 8.0, "pos_i_limit_xy": 0.8}
-
-
-def for_mode(cfg: ControlConfig, mode: str) -> ControlConfig:
-    """`cfg` switched to `mode`; switching to `position` also applies POSITION_MODE_GAINS."""
-    extra = POSITION_MODE_GAINS if mode == "position" and cfg.mode != "position" else {}
-    return replace(cfg, mode=mode, **extra)
 
 
 def load_control_config(data: dict, where: str) -> ControlConfig:

@@ -146,13 +146,15 @@ class FleetController:
         c = self.cfg
         xyz = lambda a, b: np.stack((a, a, b), axis=1)  # noqa: E731
         ones = np.ones(len(rows))
+        tilt = c.mode == "position"  # the report's mode has its own xy gains (config.py)
+        xy = (lambda name: col["tilt" + name]) if tilt else (lambda name: col["pos" + name])  # noqa: E731
         self._g = {
-            "pos_kp": xyz(col["pos_kp_xy"], col["pos_kp_z"]),
-            "pos_ki": xyz(col["pos_ki_xy"], col["pos_ki_z"]),
-            "pos_kd": xyz(col["pos_kd_xy"], col["pos_kd_z"]),
+            "pos_kp": xyz(xy("_kp_xy"), col["pos_kp_z"]),
+            "pos_ki": xyz(xy("_ki_xy"), col["pos_ki_z"]),
+            "pos_kd": xyz(xy("_kd_xy"), col["pos_kd_z"]),
             "vel_kp": xyz(col["vel_kp_xy"], col["vel_kp_z"]),
             "vel_ki": xyz(col["vel_ki_xy"], col["vel_ki_z"]),
-            "pos_ilim": xyz(ones * c.pos_i_limit_xy, ones * c.pos_i_limit_z),
+            "pos_ilim": xyz(ones * (c.tilt_i_limit_xy if tilt else c.pos_i_limit_xy), ones * c.pos_i_limit_z),
             "vel_ilim": xyz(ones * c.vel_i_limit_xy, ones * c.vel_i_limit_z),
             "yaw_kp": col["yaw_kp"],
             "mass": col["mass"],

@@ -104,7 +104,8 @@ def test_bench_control_tick_50_drones():
 
     slow_med, slow_p95 = _median_us(slow, ticks=100, warm=10)
     print(f"\n[control] one tick, {N} drones ({pairs} pairs within r, avoidance active on "
-          f"{state['near'] / 450:.1f} drones/tick): batched KF + compiled tick median {fast_med:.0f} us (p95 {fast_p95:.0f}); "
+          f"{state['near'] / 450:.1f} drones/tick): batched KF + compiled tick median {fast_med:.0f} us "
+          f"(p95 {fast_p95:.0f}); "
           f"per-drone filterpy + numpy-laws baseline median {slow_med:.0f} us (p95 {slow_p95:.0f}); "
           f"speed-up {slow_med / fast_med:.1f}x")
     assert pairs > 10 and state["near"] > 0
@@ -118,13 +119,13 @@ def test_bench_lissajous_modes_and_methods():
     import dataclasses
 
     from groundstation.commands.pathfollow_compare import format_table
-    from groundstation.control.config import METHODS, for_mode
+    from groundstation.control.config import METHODS
     from groundstation.control.lissajous import compare_methods, run_lissajous
 
     t0 = time.perf_counter()
     rows = {}
     for mode in ("position", "velocity", "onboard"):
-        rows[mode] = run_lissajous(1, for_mode(ControlConfig(), mode)).drones[0]
+        rows[mode] = run_lissajous(1, dataclasses.replace(ControlConfig(), mode=mode)).drones[0]
     two = run_lissajous(2, ControlConfig())
     print("\n[control] Lissajous figure eight, Fig. 9 profile, 1 drone:")
     print("| mode | max error (cm) | RMS error (cm) | time (s) | nominal (s) |")
@@ -132,7 +133,8 @@ def test_bench_lissajous_modes_and_methods():
     for mode, d in rows.items():
         label = mode + (" (report IV-C1, baseline)" if mode == "position" else "")
         print(f"| {label} | {100 * d.max_error:.2f} | {100 * d.rms_error:.2f} | {d.time:.1f} | {d.nominal_time:.1f} |")
-    print(f"[control] 2 drones, opposite directions (Fig. 13): max {100 * max(d.max_error for d in two.drones):.1f} cm, "
+    worst = max(d.max_error for d in two.drones)
+    print(f"[control] 2 drones, opposite directions (Fig. 13): max {100 * worst:.1f} cm, "
           f"RMS {100 * max(d.rms_error for d in two.drones):.2f} cm, closest pair {two.min_distance:.3f} m")
     res = compare_methods(list(METHODS), ControlConfig())
     print("[control] path-following methods, velocity mode, four obstacles:")
@@ -143,7 +145,6 @@ def test_bench_lissajous_modes_and_methods():
     assert v.max_error < 0.06 and v.rms_error < 0.02
     assert v.rms_error < rows["position"].rms_error  # recommendation VIII beats the report's position mode
     assert two.min_distance >= 0.25
-    assert dataclasses.is_dataclass(v)
 
 
 @pytest.mark.benchmark

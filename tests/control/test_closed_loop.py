@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from groundstation.clock import SimClock
-from groundstation.control.config import METHODS, ControlConfig, for_mode
+from groundstation.control.config import METHODS, ControlConfig
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import FleetEstimator
 from groundstation.control.flight import Loop
@@ -24,7 +24,7 @@ def test_lissajous_fig9_profile_velocity_mode():
 
 @pytest.mark.parametrize("mode", ["position", "onboard"])
 def test_lissajous_other_modes(mode):
-    d = run_lissajous(1, for_mode(ControlConfig(), mode), a=0.6, b=0.6).drones[0]  # full size: benchmark
+    d = run_lissajous(1, dataclasses.replace(ControlConfig(), mode=mode), a=0.6, b=0.6).drones[0]  # full: bench
     assert d.max_error < 0.06 and d.rms_error < 0.02, d
 
 

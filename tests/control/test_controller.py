@@ -1,10 +1,11 @@
 """FleetController semantics by hand: hold, yaw rotation, idle/blind, run-time gains, anti-windup, paths."""
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from groundstation.control.config import G, ControlConfig, DroneGains, for_mode
+from groundstation.control.config import G, ControlConfig, DroneGains
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import Estimate
 
@@ -80,11 +81,11 @@ def test_anti_windup_integrators_bounded_and_frozen_when_saturated():
 
 
 def test_position_mode_is_tilt_equals_velocity():
-    cfg = for_mode(ControlConfig(avoidance=False), "position")
+    cfg = dataclasses.replace(ControlConfig(avoidance=False), mode="position")
     ctl = FleetController(1, cfg)
     ctl.set_hold(0, [1.01, 0.0, 1.0], 0.0)
     cmd = ctl.step(0.01, _est([1.0, 0.0, 1.0]), np.array([True]))
-    v = cfg.pos_kp_xy * 0.01 + cfg.pos_ki_xy * 0.01 * 0.01
+    v = cfg.tilt_kp_xy * 0.01 + cfg.tilt_ki_xy * 0.01 * 0.01  # position mode uses the tilt_* xy gains
     assert cmd.pitch[0] == pytest.approx(math.atan(v / cfg.tilt_speed_tau / G))
 
 
