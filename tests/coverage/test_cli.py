@@ -3,6 +3,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -90,7 +91,8 @@ def test_plot_1d_and_3d(tmp_path, capsys):
 
 
 def test_shipped_scenarios_via_subprocess():
-    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run([sys.executable, "-m", "groundstation", "coverage",
                            str(SCENARIOS / "lab-with-wall.toml"), "--json"],
                           capture_output=True, text=True, timeout=120, env=env)

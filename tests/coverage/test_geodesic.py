@@ -87,7 +87,7 @@ def test_project_moves_out_of_boxes_and_into_the_arena():
 
 
 def test_3d_cost_matches_a_finely_sampled_reference():
-    # reference: bends restricted to edge samples every 1 cm (no sliding): converges to the
+    # reference: bends restricted to edge samples every 2 cm (no sliding): converges to the
     # exact geodesic from above as the spacing shrinks; the default (sliding) must agree
     from dataclasses import replace
 
@@ -100,7 +100,7 @@ def test_3d_cost_matches_a_finely_sampled_reference():
     ev = [EventClass(1, 1.0, "uniform"), EventClass(2, 1.0, "uniform")]
     P = np.array([[0.4, 0.5, 0.5], [1.6, 0.6, 0.3], [1.0, 1.7, 0.6]])
     default = CoverageProblem.from_arena(arena, ev)
-    fine = CoverageProblem.from_arena(arena, ev, node_spacing=0.01)
+    fine = CoverageProblem.from_arena(arena, ev, node_spacing=0.02)
     geo = replace(fine.geometry, elo=fine.geometry.nodes.copy(), ehi=fine.geometry.nodes.copy())
     ref = replace(fine, geometry=geo)
     J, Jref = cost(default, P, np.ones(3)), cost(ref, P, np.ones(3))
