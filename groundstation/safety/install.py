@@ -26,11 +26,15 @@ def install_failsafes(target: Any, config: SafetyConfig | None = None,
                       hooks: SafetyHooks | None = None) -> list[Failsafe]:
     """Append every enabled failsafe to `target`'s fleet listeners, highest priority first.
 
-    `target` is a `Station` or a `Fleet`; `config` defaults to the station config's
+    `target` is a `Station` or a `Fleet`; a fleet that has failsafes already gets them back
+    unchanged (Station.start installs them from `[safety]`). `config` defaults to the station config's
     `[safety]` table. All failsafes share one `SafetyHooks` (returned as `.hooks` of each):
     subscribe `hooks.on_drone_unavailable.append(cb(name, reason))` to reassign work.
     """
     fleet = getattr(target, "fleet", target)
+    present = [x for x in fleet.listeners if isinstance(x, Failsafe)]
+    if present:  # installed already (Station.start does it): never run two sets
+        return present
     cfg = config if config is not None else safety_config_of(fleet.cfg)
     hooks = hooks or SafetyHooks(fleet.names)
     made: list[Failsafe] = []
