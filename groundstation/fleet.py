@@ -84,6 +84,7 @@ class Fleet:
         self.wall_deadlines = wall_deadlines
         self.tick_count = 0
         self.listeners: list[Callable[["Fleet"], None]] = []  # e.g. the group system, failsafes
+        self.preflight: Callable[[int], list[str]] | None = None  # real drones: problems that forbid take-off
         self.alerts: list[msg.Alert] = []
         from .keys import Keys
         self.keys = Keys(cfg.bus.prefix)
@@ -141,6 +142,10 @@ class Fleet:
         h = self.cfg.station.takeoff_height if height is None else float(height)
         if not 0.1 <= h <= self.cfg.ceiling - 0.1:
             raise UserError(f"takeoff height {h} m is outside 0.1..{self.cfg.ceiling - 0.1:g} m")
+        if self.states[i] == State.IDLE and self.preflight is not None:
+            problems = self.preflight(i)
+            if problems:
+                raise UserError(f"{self.names[i]}: pre-flight check failed: {'; '.join(problems)}")
         self._transition(i, "takeoff")
         p = self._position(i)
         goal = np.array([p[0], p[1], h])

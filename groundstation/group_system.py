@@ -126,10 +126,22 @@ class GroupSystem:
         free = self.dispatcher.free_uavs(self.available())
         if not free:
             return
-        pts = [np.round(self.goals.get(u, self.fleet.targets[u]), 3).tolist() for u in free]
+        goals = np.array([self.goals.get(u, self.fleet.targets[u]) for u in free], dtype=float)
         cost = self.table.cost_for(self.speeds[free])
+        names = [self.fleet.names[u] for u in free]
         self.publish(self.fleet.keys.coverage, msg.Coverage(
-            t=t, uavs=[self.fleet.names[u] for u in free], positions=pts, cost=round(cost, 5), enabled=self.enabled))
+            t=t, uavs=names, positions=np.round(goals, 3).tolist(), cost=round(cost, 5), enabled=self.enabled))
+        self._publish_regions(t, goals, names, self.speeds[free])
+
+    def _publish_regions(self, t: float, goals: np.ndarray, names: list[str], speeds: np.ndarray) -> None:
+        """Z^1 and Z^2 of the free UAVs at their new coverage points, for the console's map."""
+        from .console.regions import Regions, regions_key
+        from .coverage import ranks
+
+        arena = self.fleet.cfg.arena
+        r = ranks(self.table.problem, goals[:, : arena.dim], speeds, M=min(2, len(names)))
+        self.publish(regions_key(self.fleet.keys.prefix),
+                     Regions.from_ranks(t, r, arena.free_mask, arena.resolution, names))
 
     # ---- results --------------------------------------------------------------------------
     @property

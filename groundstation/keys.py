@@ -9,6 +9,8 @@
     <prefix>/events/new              queryable: EventRequest -> Reply (data: {"id": N})
     <prefix>/events/<id>             EventStatus    on every change
     <prefix>/group/coverage          Coverage       on every re-coverage
+    <prefix>/group/regions           Regions        on every re-coverage (Z^1, Z^2 owners per cell)
+    <prefix>/group/arena             Arena          once per second (size, resolution, obstacles)
     <prefix>/clock                   Clock          once per second
     <prefix>/alerts                  Alert          failsafes, crashes, link loss
     <prefix>/station/alive           liveliness token of a running station
@@ -84,4 +86,8 @@ class Keys:
             return {"pose": m.DronePose, "state": m.DroneState, "setpoint": m.Setpoint, "path": m.Path}.get(rest[2])
         if len(rest) == 2 and rest[0] == "events" and rest[1] != "new":
             return m.EventStatus
+        if rest[:1] == ["group"] and rest[1:] in (["arena"], ["regions"]):
+            from .console.regions import Arena, Regions  # the console's map messages
+
+            return Arena if rest[1] == "arena" else Regions
         return {("group", "coverage"): m.Coverage, ("clock",): m.Clock, ("alerts",): m.Alert}.get(tuple(rest))

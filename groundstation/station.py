@@ -83,6 +83,8 @@ class Station:
             self.start_recording(recording_dir or cfg.recording.folder)
         self._closed = False
         self._last_clock_pub = -np.inf
+        self._closers: list[Callable[[], None]] = []
+        self.console = None
 
     # ---- recording ------------------------------------------------------------------------
     def start_recording(self, folder: str) -> Path:
@@ -113,12 +115,37 @@ class Station:
         if self.backend.world is not None:
             self.fleet.listeners.append(self._publish_sim_events)
         self.failsafes = install_failsafes(self, self.cfg.safety)
+        from .console.regions import ArenaPublisher
+
+        self.fleet.listeners.append(ArenaPublisher(self.cfg, self.outbox))
+        if not self.backend.simulated and self.backend.world is None:
+            self.fleet.preflight = self._preflight
         if self.bus is not None:
             keys = self.fleet.keys
             self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
             self.bus.serve(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
             self.bus.serve(keys.event_new, msg.EventRequest, self._on_event_new)
             self.bus.alive_token()
+
+    def _preflight(self, i: int) -> list[str]:
+        """The pre-flight checklist of a real drone (battery, link, mocap body, estimator)."""
+        from drivers.crazyflie import preflight_problems
+
+        f = self.fleet
+        name, d = f.names[i], f.drivers[i]
+        converged = getattr(d, "estimator_converged", lambda: True)()
+        return preflight_problems({name: f.telemetry[i]}, self.backend.poses.latest(), {name: f.bodies[i]},
+                                  {name: converged}, now=self.clock.now())
+
+    def start_console(self, host: str = "127.0.0.1", port: int = 0):
+        """The operator console on this station's bus (in-process); returns the server (`.url`)."""
+        if self.bus is None:
+            raise UserError("the console needs the bus")
+        from .console import start_console
+
+        self.console = start_console(self.bus, host=host, port=port)
+        self._closers.append(self.console.close)
+        return self.console
 
     # ---- group system ---------------------------------------------------------------------
     def enable_group_system(self, enabled: bool = True, progress: bool = True):
@@ -266,6 +293,11 @@ class Station:
                 except Exception:
                     pass
             f.disconnect_all()
+            for close in self._closers:
+                try:
+                    close()
+                except Exception:
+                    pass
             self.stop_recording()
             self.backend.close()
             if self.bus is not None:

@@ -30,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--events", type=int, help="number of events in the stream (default: the config's mission.event_count)")
     p.add_argument("--pattern", action="store_true", help="fly the scripted square pattern instead of the mission")
     p.add_argument("--max-time", type=float, default=900.0, help="give up after this much sim time (s)")
+    p.add_argument("--no-console", action="store_true", help="do not serve the operator console")
+    p.add_argument("--console-port", type=int, default=0, help="console port on 127.0.0.1 (default: any free port)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
     wall0 = time.monotonic()
     try:
         station.start()
+        if not args.no_console:
+            console = station.start_console(port=args.console_port)
+            print(f"operator console: {console.url}", file=sys.stderr, flush=True)
         if not args.pattern:
             station.enable_group_system(False)  # builds the coverage table before take-off
         station.fleet.listeners.append(script)

@@ -18,6 +18,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true")
     p.add_argument("--duration", type=float, default=0.0, help="stop (landing everything) after this many seconds")
     p.add_argument("--lockstep", action="store_true", help="sim only: run as fast as possible instead of real time")
+    p.add_argument("--console", action="store_true", help="serve the operator console (printed URL)")
+    p.add_argument("--console-host", default="127.0.0.1", help="console address (default loopback only)")
+    p.add_argument("--console-port", type=int, default=8080, help="console port (default 8080; 0 = any free)")
+    p.add_argument("--group", action="store_true", help="start with the group system enabled (events are served)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,6 +38,11 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, request_stop)
     try:
         station.start()
+        if args.group:
+            station.enable_group_system(True)
+        if args.console:
+            console = station.start_console(host=args.console_host, port=args.console_port)
+            print(f"operator console: {console.url}", flush=True)
         t_end = station.clock.now() + args.duration if args.duration > 0 else None
         print(f"station running: {len(cfg.drones)} drone(s), bus {', '.join(args.listen or cfg.bus.listen)}, "
               f"prefix {cfg.bus.prefix!r}" + (f", recording {station.recording}" if station.recording else ""),

@@ -20,7 +20,7 @@ from groundstation.statemachine import State
 
 @pytest.mark.timeout(600)
 def test_demo_flies_and_records(tmp_path, port, capsys):
-    rc = main(["demo", "config/demo.toml", "--pattern", "--listen", f"tcp/127.0.0.1:{port}", "--recording-dir", str(tmp_path)])
+    rc = main(["demo", "config/demo.toml", "--pattern", "--no-console", "--listen", f"tcp/127.0.0.1:{port}", "--recording-dir", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "demo done" in out
