@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.base import Driver, PoseSource
+from drivers.base import Driver, Pose, PoseSource
 
 from . import messages as msg
 from .clock import Clock
@@ -314,8 +314,10 @@ class Fleet:
                     d.send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
                     self._unlock[i] = False
                     continue
-                if onboard:
-                    d.send_velocity(cmd.velocity_setpoint[i], 0.0)
+                if onboard:  # the onboard controller needs the mocap pose in its estimator
+                    if est.valid[i]:
+                        d.send_external_pose(Pose(t=self.last_pose_t[i], position=est.position[i], quaternion=self.quats[i]))
+                    d.send_velocity(cmd.velocity_setpoint[i], float(cmd.yaw_rate[i]))
                 else:
                     d.send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]), float(cmd.thrust[i]))
             elif s == State.EMERGENCY and self._stop_sent[i] < 10:

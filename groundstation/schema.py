@@ -61,14 +61,14 @@ def _convert(tp: Any, value: Any, where: str, path: str) -> Any:
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
+        errors: list[ConfigError] = []
         for arg in args:
             if arg is type(None):
                 continue
             try:
                 return _convert(arg, value, where, path)
             except ConfigError as exc:
-                errors.append(str(exc))
+                errors.append(exc)
         raise errors[0] if len(errors) == 1 else _fail(where, path, f"unexpected value {value!r}")
     if origin is Literal:
         allowed = get_args(tp)
@@ -124,7 +124,8 @@ def _convert_dataclass(cls: Any, value: Any, where: str, path: str) -> Any:
         name = aliases.get(key, key)
         sub = f"{path}.{key}" if path else key
         if name not in fields:
-            raise _fail(where, sub, f"unknown key (allowed: {', '.join(sorted(aliases.get(k, k) for k in fields))})")
+            toml_key = {n: k for k, n in aliases.items()}
+            raise _fail(where, sub, f"unknown key (allowed: {', '.join(sorted(toml_key.get(k, k) for k in fields))})")
         kwargs[name] = _convert(hints[name], v, where, sub)
     for name, f in fields.items():
         if name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:

@@ -114,3 +114,21 @@ def test_bad_cli_argument_exit_2(capsys):
         main(["cmd", "jump"])
     assert exc.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_optional_field_wrong_type_is_one_line(write_toml):
+    from groundstation import schema
+    from dataclasses import dataclass
+
+    @dataclass
+    class Opt:
+        x: list[float] | None = None
+
+    with pytest.raises(ConfigError, match=r"f: x\[0\]: expected a number"):
+        schema.load(Opt, {"x": ["a"]}, "f")
+
+
+def test_unknown_key_lists_toml_names(write_toml):
+    path = write_toml(GOOD.replace("[[arena.obstacle]]", "[[arena.walls]]"))
+    with pytest.raises(ConfigError, match=r"arena.walls: unknown key \(allowed: obstacle, resolution, size\)"):
+        load_config(path)
