@@ -123,6 +123,7 @@ class RecordingSection:
     enabled: bool = True
     folder: str = "recordings"
     flush_interval: float = 0.5  # s; a killed process loses at most this much (plus one tick)
+    foxglove: bool = True  # also record the Foxglove-schema view (poses at 10 Hz, scene updates)
 
     def validate(self) -> None:
         if not 0.05 <= self.flush_interval <= 1.0:

@@ -22,7 +22,11 @@ from .keys import Keys
 class McapRecorder:
     """Thread-safe MCAP writer keyed by bus topic. `write(key, payload, t_ns)`."""
 
-    def __init__(self, path: str | Path, keys: Keys, flush_interval: float = 0.5) -> None:
+    def __init__(self, path: str | Path, keys: Keys, flush_interval: float = 0.5,
+                 foxglove_offset: float | None = None, foxglove_pose_rate: float = 10.0) -> None:
+        """`foxglove_offset` (s, station time -> Unix time): also write the Foxglove-schema view
+        of each message (`groundstation.foxglove_schemas`), poses at most `foxglove_pose_rate` Hz
+        per drone, so a recording shows in Foxglove as the live view does. None: off."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: BinaryIO = open(self.path, "wb")
@@ -37,6 +41,10 @@ class McapRecorder:
         self._seq = 0
         self.count = 0
         self._closed = False
+        self._fox_offset = foxglove_offset
+        self._fox_period = 1.0 / foxglove_pose_rate
+        self._fox_last: dict[str, float] = {}
+        self._fox_schemas: dict[str, int] = {}
 
     def _channel(self, key: str) -> int:
         ch = self._channels.get(key)
@@ -66,8 +74,38 @@ class McapRecorder:
             self._seq += 1
             self._writer.add_message(channel_id=ch, log_time=t_ns, data=payload, publish_time=t_ns, sequence=self._seq)
             self.count += 1
+            if self._fox_offset is not None:
+                self._write_foxglove(key, payload, t_ns)
             if now - self._last_flush >= self._flush_interval:
                 self._flush_locked(now)
+
+    def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
+        tail = key.rsplit("/", 1)[-1]
+        if tail in ("state", "setpoint") or key.endswith("/cmd") or key.endswith("/reply"):
+            return  # plottable as they are: Foxglove reads the raw channel
+        if tail == "pose":
+            t = t_ns / 1e9
+            if t - self._fox_last.get(key, -1e18) < self._fox_period:
+                return
+            self._fox_last[key] = t
+        from .foxglove_schemas import translate
+
+        try:
+            derived = translate(key, payload, self._fox_offset)
+        except Exception:  # a view that cannot be drawn must never cost the raw recording
+            return
+        for topic, schema_name, schema, data in derived:
+            ch = self._channels.get(topic)
+            if ch is None:
+                sid = self._fox_schemas.get(schema_name)
+                if sid is None:
+                    sid = self._writer.register_schema(name=schema_name, encoding="jsonschema",
+                                                       data=json.dumps(schema).encode())
+                    self._fox_schemas[schema_name] = sid
+                ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+                self._channels[topic] = ch
+            self._seq += 1
+            self._writer.add_message(channel_id=ch, log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
 
     def flush(self) -> None:
         with self._lock:

@@ -38,6 +38,11 @@ class Outbox:
         self.count = 0
         self.taps: list[Callable[[str, bytes], None]] = []  # in-process listeners (console, foxglove)
 
+    @property
+    def epoch_s(self) -> float:
+        """Unix time (s) of station time 0."""
+        return self._epoch_ns / 1e9
+
     def log_time_ns(self) -> int:
         return self._epoch_ns + int(self._now() * 1e9)
 
@@ -91,7 +96,8 @@ class Station:
         if self.outbox.recorder is not None:
             return self.recording  # type: ignore[return-value]
         path = recording_path(folder)
-        rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval)
+        rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
+                           foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None)
         self.outbox.recorder = rec
         self._flusher = PeriodicFlusher(rec, self.cfg.recording.flush_interval)
         self.recording = path

@@ -130,3 +130,20 @@ def test_station_process_serves_cli_commands(tmp_path, port):
         except subprocess.TimeoutExpired:
             proc.kill()
     assert proc.returncode == 0, proc.stderr.read()
+
+
+def test_recording_carries_the_foxglove_view(tmp_path, port):
+    cfg = load_config(small_station(tmp_path, port))
+    st = Station(cfg, "small", bus=False, record=True, recording_dir=str(tmp_path))
+    try:
+        st.start()
+        st.fleet.takeoff(0)
+        st.run(lambda fl: fl.states[0] == State.HOVERING, max_time=20)
+    finally:
+        st.shutdown()
+    s = summarize(st.recording)
+    assert s.schemas["/drones/cf1/pose"] == "foxglove.PoseInFrame"
+    assert s.schemas["/tf"] == "foxglove.FrameTransform"
+    assert s.schemas["/scene/arena"] == "foxglove.SceneUpdate"
+    # poses decimated to 10 Hz of station time, raw poses at the full 100 Hz
+    assert s.counts["gs/drone/cf1/pose"] > 8 * s.counts["/drones/cf1/pose"] > 0
