@@ -149,7 +149,7 @@ def test_straight_line_when_nothing_is_in_the_way_and_3d_points():
 
 def test_3d_path_goes_over_a_low_wall():
     arena = Arena([4.0, 4.0, 2.0], 0.1, [Box([1.8, 0.0, 0.0], [2.2, 4.0, 1.2])])
-    grid = PlanningGrid(arena)
+    grid = PlanningGrid(arena, PlannerConfig(margin=0.05, wall_clearance=0.07))
     p = plan(grid, [0.5, 2.0, 0.5], [3.5, 2.0, 0.5])
     assert path_clear(grid, p.waypoints)
     assert p.waypoints[:, 2].max() >= 1.2 + grid.inflation - 1e-9
@@ -186,7 +186,7 @@ def test_bad_start_goal_raise_clear_errors(start, goal, words):
 
 
 def test_snap_serves_points_near_obstacles_from_the_nearest_safe_cell():
-    grid = PlanningGrid(Arena([5.0, 5.0], 0.1, [Box([2.0, 0.0], [2.5, 4.0])]))
+    grid = PlanningGrid(Arena([5.0, 5.0], 0.1, [Box([2.0, 0.0], [2.5, 4.0])]), PlannerConfig(margin=0.05, wall_clearance=0.07))
     p = plan(grid, [1.0, 1.0], [2.55, 1.0], snap=0.3)
     end = p.waypoints[-1, :2]
     assert grid.point_clear(end[None])[0]
