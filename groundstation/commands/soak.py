@@ -41,7 +41,7 @@ class SoakConfig:
     drones: int = 10
     events: int = 10000
     seed: int = 1
-    rate: float = 2.0  # events/s
+    rate: float = 1.5  # events/s (10 drones serve about 2/s; faster only grows the queue)
     service: float = 0.5  # s at the event position
     fault_interval: float = 12.0  # s, mean time between faults (whole fleet)
     motor_failures: int = 2  # at most this many (a crashed drone stays out)
@@ -154,6 +154,7 @@ class EventServer:
         self.reason: dict[int, str] = {}
         self.attempts = np.zeros(c.events, dtype=int)
         self.waiting: list[float] = []
+        self.n_final = 0
         n = len(fleet.names)
         self.task = np.full(n, -1)  # event each UAV serves
         self.t_assigned = np.zeros(n)
@@ -167,7 +168,7 @@ class EventServer:
         return self.next >= self.c.events and not self.queue and (self.task < 0).all()
 
     def final(self) -> int:
-        return sum(s in ("served", "failed") for s in self.status)
+        return self.n_final
 
     def on_unavailable(self, name: str, reason: str) -> None:
         i = self.fleet.index[name]
@@ -182,6 +183,7 @@ class EventServer:
                 self.queue.insert(0, e)
 
     def _fail(self, e: int, reason: str) -> None:
+        self.n_final += 1
         self.status[e] = "failed"
         self.reason[e] = re.sub(r"-?\d+(\.\d+)?", "#", reason)  # one class per kind of reason
 
@@ -215,6 +217,7 @@ class EventServer:
                 if fleet.states[i] in (State.FLYING, State.HOVERING):
                     fleet.hover(i)
         elif t - self.t_arrived[i] >= self.c.service:
+            self.n_final += 1
             self.status[e] = "served"
             self.task[i] = -1
 
