@@ -1,26 +1,38 @@
-"""MCAP recording of bus traffic: one file per run, chunked, JSON with JSON Schemas.
+"""MCAP recording of bus traffic: one file per run, chunked, zstd, JSON with JSON Schemas.
 
 Channels are the bus keys; each channel's schema is the JSON Schema of the key's message
 type (`groundstation.keys.Keys.message_type`), so Foxglove and `mcap` tools read the file
-as is. The writer is flushed (current chunk closed and written) every `flush_interval`
-seconds of wall time, so a killed process loses at most that much.
+as is. Built for the fleet loop's rate (15,000 messages/s for 50 drones): `write` only
+packs the message record into a buffer (a few microseconds); a flusher thread turns the
+buffer into one zstd chunk every `flush_interval` seconds (zstd runs without the GIL),
+so a killed process loses at most that much. `close()` adds the summary (schemas,
+channels, chunk indexes, statistics) and the footer; a file without them (a kill) is
+still read by a linear scan (`recording_reader`).
 """
 from __future__ import annotations
 
+import io
 import json
+import struct
 import threading
 import time
 from pathlib import Path
 from typing import BinaryIO
 
-from mcap.writer import CompressionType, Writer
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics
 
 from . import messages
 from .keys import Keys
 
+MAGIC = b"\x89MCAP0\r\n"
+_MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+
 
 class McapRecorder:
-    """Thread-safe MCAP writer keyed by bus topic. `write(key, payload, t_ns)`."""
+    """Thread-safe MCAP writer keyed by bus topic: `write(key, payload, log_time_ns)`."""
 
     def __init__(self, path: str | Path, keys: Keys, flush_interval: float = 0.5,
                  foxglove_offset: float | None = None, foxglove_pose_rate: float = 10.0) -> None:
@@ -30,54 +42,86 @@ class McapRecorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: BinaryIO = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="groundstation")
         self._keys = keys
-        self._schemas: dict[type | None, int] = {}
+        self._lock = threading.Lock()  # buffer, channels, counters
+        self._file_lock = threading.Lock()  # file writes, in order
+        self._buf = bytearray()
+        self._meta = bytearray()  # schema and channel records not yet in the file
+        self._t0: int | None = None
+        self._t1 = 0
+        self._schemas: dict[str, Schema] = {}
+        self._schema_of_type: dict[type | None, int] = {}
         self._channels: dict[str, int] = {}
-        self._lock = threading.Lock()
-        self._flush_interval = flush_interval
-        self._last_flush = time.monotonic()
+        self._channel_records: list[Channel] = []
+        self._counts: dict[int, int] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
         self._seq = 0
         self.count = 0
+        self._t_first: int | None = None
+        self._t_last = 0
         self._closed = False
         self._fox_offset = foxglove_offset
         self._fox_period = 1.0 / foxglove_pose_rate
         self._fox_last: dict[str, float] = {}
-        self._fox_schemas: dict[str, int] = {}
+        self._zstd = zstandard.ZstdCompressor(level=3)
+        head = RecordBuilder()
+        Header(profile="", library="groundstation").write(head)
+        self._file.write(MAGIC + head.end())
+        self._file.flush()
+        self._stop = threading.Event()
+        self._interval = flush_interval
+        self._thread = threading.Thread(target=self._run, name="mcap-flush", daemon=True)
+        self._thread.start()
+
+    # ---- channels ---------------------------------------------------------------------------
+    def _schema_id(self, name: str, schema: dict) -> int:
+        s = self._schemas.get(name)
+        if s is None:
+            s = Schema(id=len(self._schemas) + 1, name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self._schemas[name] = s
+            rb = RecordBuilder()
+            s.write(rb)
+            self._meta += rb.end()
+        return s.id
+
+    def _new_channel(self, topic: str, schema_id: int) -> int:
+        ch = Channel(id=len(self._channel_records) + 1, topic=topic, message_encoding="json", schema_id=schema_id,
+                     metadata={})
+        self._channel_records.append(ch)
+        self._channels[topic] = ch.id
+        rb = RecordBuilder()
+        ch.write(rb)
+        self._meta += rb.end()
+        return ch.id
 
     def _channel(self, key: str) -> int:
         ch = self._channels.get(key)
         if ch is not None:
             return ch
         tp = self._keys.message_type(key)
-        sid = self._schemas.get(tp)
-        if sid is None:
-            if tp is None:
-                sid = 0  # schemaless channel: raw JSON
-            else:
-                sid = self._writer.register_schema(
-                    name=messages.type_name(tp), encoding="jsonschema",
-                    data=json.dumps(messages.json_schema(tp)).encode())
-            self._schemas[tp] = sid
-        ch = self._writer.register_channel(topic=key, message_encoding="json", schema_id=sid)
-        self._channels[key] = ch
-        return ch
+        sid = 0 if tp is None else self._schema_id(messages.type_name(tp), messages.json_schema(tp))
+        return self._new_channel(key, sid)
 
+    # ---- writing ----------------------------------------------------------------------------
     def write(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
-        now = time.monotonic()
-        t_ns = time.time_ns() if log_time_ns is None else log_time_ns
+        t_ns = time.time_ns() if log_time_ns is None else int(log_time_ns)
         with self._lock:
             if self._closed:
                 return
-            ch = self._channel(key)
-            self._seq += 1
-            self._writer.add_message(channel_id=ch, log_time=t_ns, data=payload, publish_time=t_ns, sequence=self._seq)
-            self.count += 1
+            self._add(self._channel(key), payload, t_ns)
             if self._fox_offset is not None:
                 self._write_foxglove(key, payload, t_ns)
-            if now - self._last_flush >= self._flush_interval:
-                self._flush_locked(now)
+
+    def _add(self, ch: int, data: bytes, t_ns: int) -> None:
+        self._seq += 1
+        self._buf += _MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(data), ch, self._seq & 0xFFFFFFFF, t_ns, t_ns)
+        self._buf += data
+        self._counts[ch] = self._counts.get(ch, 0) + 1
+        self.count += 1
+        if self._t0 is None or t_ns < self._t0:
+            self._t0 = t_ns
+        if t_ns > self._t1:
+            self._t1 = t_ns
 
     def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
         tail = key.rsplit("/", 1)[-1]
@@ -97,51 +141,70 @@ class McapRecorder:
         for topic, schema_name, schema, data in derived:
             ch = self._channels.get(topic)
             if ch is None:
-                sid = self._fox_schemas.get(schema_name)
-                if sid is None:
-                    sid = self._writer.register_schema(name=schema_name, encoding="jsonschema",
-                                                       data=json.dumps(schema).encode())
-                    self._fox_schemas[schema_name] = sid
-                ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-                self._channels[topic] = ch
-            self._seq += 1
-            self._writer.add_message(channel_id=ch, log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
+                ch = self._new_channel(topic, self._schema_id(schema_name, schema))
+            self._add(ch, data, t_ns)
+
+    # ---- flushing ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.wait(self._interval):
+            self.flush()
 
     def flush(self) -> None:
-        with self._lock:
-            if not self._closed:
-                self._flush_locked(time.monotonic())
-
-    def _flush_locked(self, now: float) -> None:
-        self._writer.flush()
-        self._last_flush = now
+        """Write what is buffered as one compressed chunk (and pending channel records)."""
+        with self._file_lock:
+            with self._lock:
+                data, self._buf = bytes(self._buf), bytearray()
+                meta, self._meta = bytes(self._meta), bytearray()
+                t0, t1 = self._t0, self._t1
+                self._t0, self._t1 = None, 0
+            if self._file.closed:
+                return
+            if meta:
+                self._file.write(meta)
+            if data:
+                compressed = self._zstd.compress(data)  # releases the GIL
+                start = self._file.tell()
+                rb = RecordBuilder()
+                Chunk(compression="zstd", data=compressed, message_start_time=t0 or 0, message_end_time=t1,
+                      uncompressed_crc=0, uncompressed_size=len(data)).write(rb)
+                record = rb.end()
+                self._file.write(record)
+                self._chunk_indexes.append(ChunkIndex(
+                    chunk_length=len(record), chunk_start_offset=start, compression="zstd",
+                    compressed_size=len(compressed), message_end_time=t1, message_index_length=0,
+                    message_index_offsets={}, message_start_time=t0 or 0, uncompressed_size=len(data)))
+                self._t_first = t0 if self._t_first is None else min(self._t_first, t0 or 0)
+                self._t_last = max(self._t_last, t1)
+            self._file.flush()
 
     def close(self) -> None:
+        """Last chunk, then the summary section and the footer."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-            self._writer.finish()
-            self._file.close()
-
-
-class PeriodicFlusher:
-    """Flushes a recorder on a timer even when no message arrives (quiet buses)."""
-
-    def __init__(self, recorder: McapRecorder, interval: float) -> None:
-        self._recorder = recorder
-        self._interval = interval
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mcap-flush", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.wait(self._interval):
-            self._recorder.flush()
-
-    def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2.0)
+        self._thread.join(timeout=5.0)
+        self.flush()
+        with self._file_lock:
+            rb = RecordBuilder()
+            DataEnd(data_section_crc=0).write(rb)
+            self._file.write(rb.end())
+            summary_start = self._file.tell()
+            rb = RecordBuilder()
+            for s in self._schemas.values():
+                s.write(rb)
+            for ch in self._channel_records:
+                ch.write(rb)
+            Statistics(attachment_count=0, channel_count=len(self._channel_records), channel_message_counts=self._counts,
+                       chunk_count=len(self._chunk_indexes), message_count=self.count, metadata_count=0,
+                       message_start_time=self._t_first or 0, message_end_time=self._t_last,
+                       schema_count=len(self._schemas)).write(rb)
+            for ci in self._chunk_indexes:
+                ci.write(rb)
+            Footer(summary_start=summary_start, summary_offset_start=0, summary_crc=0).write(rb)
+            self._file.write(rb.end() + MAGIC)
+            self._file.close()
 
 
 def recording_path(folder: str | Path, stem: str = "run") -> Path:
@@ -154,3 +217,6 @@ def recording_path(folder: str | Path, stem: str = "run") -> Path:
         p = folder / f"{base}-{k}.mcap"
         k += 1
     return p
+
+
+__all__ = ["McapRecorder", "recording_path", "io"]

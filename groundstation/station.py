@@ -21,7 +21,7 @@ from .bus import Bus
 from .config import StationConfig
 from .errors import UserError
 from .fleet import Fleet
-from .recorder import McapRecorder, PeriodicFlusher, recording_path
+from .recorder import McapRecorder, recording_path
 from .statemachine import AIRBORNE, State
 
 log = logging.getLogger(__name__)
@@ -71,7 +71,6 @@ class Station:
         self.bus = Bus(cfg.bus, listen=listen) if bus else None
         self.outbox = Outbox(self.bus, self.clock.now)
         self.recording: Path | None = None
-        self._flusher: PeriodicFlusher | None = None
         self.fleet = Fleet(cfg, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
                            control=cfg.control, wall_deadlines=not self.backend.simulated)
         from .planning import PlanningGrid, plan
@@ -99,16 +98,12 @@ class Station:
         rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
                            foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None)
         self.outbox.recorder = rec
-        self._flusher = PeriodicFlusher(rec, self.cfg.recording.flush_interval)
         self.recording = path
         log.info("recording to %s", path)
         return path
 
     def stop_recording(self) -> Path | None:
         rec, self.outbox.recorder = self.outbox.recorder, None
-        if self._flusher:
-            self._flusher.stop()
-            self._flusher = None
         if rec is not None:
             rec.close()
         return self.recording

@@ -7,7 +7,7 @@ import threading
 import time
 
 from ..busclient import add_bus_arguments, open_client
-from ..recorder import McapRecorder, PeriodicFlusher, recording_path
+from ..recorder import McapRecorder, recording_path
 
 NAME = "record"
 HELP = "record every topic of a running station's bus to an MCAP file"
@@ -26,7 +26,6 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with open_client(args) as bus:
         rec = McapRecorder(out, bus.keys, args.flush_interval)
-        flusher = PeriodicFlusher(rec, args.flush_interval)
         bus.subscribe(bus.keys.everything, lambda key, payload: rec.write(key, payload))
         print(f"recording {bus.keys.everything} to {out}", flush=True)
         t0 = time.monotonic()
@@ -36,7 +35,6 @@ def run(args: argparse.Namespace) -> int:
             pass
         finally:
             bus.close()
-            flusher.stop()
             rec.close()
     print(f"{rec.count} messages in {time.monotonic() - t0:.1f} s -> {out}")
     return 0
