@@ -420,7 +420,10 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
         station.run(lambda fl: fl.tick_count >= 3)  # first poses in: never take off blind
         for i in range(len(fleet.names)):
             fleet.takeoff(i)
-        station.run(until, max_time=max_time)
+        try:
+            station.run(until, max_time=max_time)
+        except UserError:
+            pass  # out of station time: the unresolved events are reported (and fail the soak)
     finally:
         rss_end = rss_mb()
         station.shutdown(land_timeout=20.0)

@@ -2,7 +2,7 @@
 
 Target (issue 8): every event served or explicitly failed with a reason, zero collisions,
 memory growth under 10 %; here also every fault that needs a reaction gets one and no
-airborne drone is ever without commands. Baseline, side by side: the same soak (1,000
+airborne drone is ever without commands. Baseline, side by side: the same soak (500
 events) with the failsafes off (only the fleet's own link-loss and onboard-fault handling).
 """
 from __future__ import annotations
@@ -19,10 +19,10 @@ EVENTS = int(os.environ.get("SOAK_EVENTS", "10000"))
 @pytest.mark.benchmark
 @pytest.mark.timeout(7200)
 def test_soak_10_drones_10000_events():
-    base = run_soak(SoakConfig(drones=10, events=max(100, EVENTS // 10), failsafes=False))
-    print("\n--- baseline: failsafes off ---\n" + base.summary())
     r = run_soak(SoakConfig(drones=10, events=EVENTS))
-    print("\n--- failsafes on ---\n" + r.summary())
+    print("\n--- failsafes on ---\n" + r.summary(), flush=True)
+    base = run_soak(SoakConfig(drones=10, events=max(100, EVENTS // 20), failsafes=False))
+    print("\n--- baseline: failsafes off ---\n" + base.summary(), flush=True)
     assert r.pending == 0 and r.served + sum(r.failed.values()) == r.events
     assert all(reason for reason in r.failed)
     assert r.collisions == 0
