@@ -8,6 +8,7 @@ The loop knows drones only through `drivers.base.Driver` and `PoseSource`.
 """
 from __future__ import annotations
 
+import gc
 import logging
 import queue
 import time
@@ -358,6 +359,8 @@ class Fleet:
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:
         """Tick at the configured rate until `until(fleet)` is true (checked every tick)."""
+        gc.collect()
+        gc.freeze()  # start-up objects leave the collector's scans: shorter, rarer pauses in the loop
         if hasattr(self.clock, "resync"):
             self.clock.resync()
         t_next = self.clock.now()
