@@ -48,6 +48,11 @@ class Arena:
             cells = s / self.resolution
             if abs(cells - round(cells)) > 1e-6 * max(1.0, cells):
                 raise ValueError(f"size: entry {a} ({s} m) is not a whole number of {self.resolution} m cells")
+        cells = 1.0
+        for s in self.size:
+            cells *= s / self.resolution
+        if cells > 4e6:
+            raise ValueError(f"resolution: {self.resolution} m gives {cells:.3g} cells; at most 4 million are supported")
         for k, box in enumerate(self.obstacles):
             if len(box.min) != self.dim:
                 raise ValueError(f"obstacle[{k}].min: needs {self.dim} entries, got {len(box.min)}")

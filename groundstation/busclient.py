@@ -22,7 +22,8 @@ def bus_section(args: argparse.Namespace) -> BusSection:
     base = BusSection()
     path = args.config or ("config/demo.toml" if os.path.exists("config/demo.toml") and not args.connect else None)
     if path:
-        base = load_config(path).bus
+        from .commands.router import bus_of
+        base = bus_of(path)
     connect = args.connect or (base.connect if base.mode == "client" else base.listen) or [DEFAULT_ENDPOINT]
     for ep in connect:
         if "/" not in ep:

@@ -9,6 +9,7 @@ The loop knows drones only through `drivers.base.Driver` and `PoseSource`.
 from __future__ import annotations
 
 import gc
+from collections import deque
 import logging
 import queue
 import time
@@ -44,7 +45,7 @@ def straight_line(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
 class TickStats:
     """Wall-clock cost of each tick's work (s), and deadlines missed in wall-clock mode."""
 
-    durations: list[float]
+    durations: "deque[float]"  # wall-clock cost of the last ticks (bounded: one minute at 100 Hz)
     missed: int = 0
 
     def p99_ms(self) -> float:
@@ -81,12 +82,12 @@ class Fleet:
         self._pending: queue.SimpleQueue[tuple[Callable[[], msg.Reply], Future]] = queue.SimpleQueue()
         self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
         self._stop_sent = np.zeros(n, dtype=int)
-        self.stats = TickStats(durations=[])
+        self.stats = TickStats(durations=deque(maxlen=6000))
         self.wall_deadlines = wall_deadlines
         self.tick_count = 0
         self.listeners: list[Callable[["Fleet"], None]] = []  # e.g. the group system, failsafes
         self.preflight: Callable[[int], list[str]] | None = None  # real drones: problems that forbid take-off
-        self.alerts: list[msg.Alert] = []
+        self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
         from .keys import Keys
         self.keys = Keys(cfg.bus.prefix)
         self._keys_cache = [(self.keys.pose(nm), self.keys.state(nm), self.keys.setpoint(nm)) for nm in self.names]
@@ -140,6 +141,8 @@ class Fleet:
         return i
 
     def takeoff(self, i: int, height: float | None = None) -> msg.Reply:
+        if height is not None and (isinstance(height, bool) or not isinstance(height, (int, float))):
+            raise UserError(f"takeoff height must be a number of metres, got {height!r}")
         h = self.cfg.station.takeoff_height if height is None else float(height)
         if not 0.1 <= h <= self.cfg.ceiling - 0.1:
             raise UserError(f"takeoff height {h} m is outside 0.1..{self.cfg.ceiling - 0.1:g} m")

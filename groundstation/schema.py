@@ -43,7 +43,9 @@ def load(cls: type[T], data: Any, where: str, path: str = "") -> T:
 
 def _fail(where: str, path: str, problem: str) -> ConfigError:
     loc = f"{where}: {path}" if path else where
-    return ConfigError(f"{loc}: {problem}")
+    text = f"{loc}: {problem}"
+    # keys come from outside (files, bus payloads): never let one break the one-line message
+    return ConfigError("".join(c if c.isprintable() else repr(c)[1:-1] for c in text))
 
 
 def _typename(value: Any) -> str:

@@ -7,6 +7,7 @@ import signal
 import threading
 
 from ..bus import Bus
+from .. import schema
 from ..config import BusSection, load_config
 
 NAME = "router"
@@ -21,9 +22,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
 
 
+def bus_of(path: str) -> BusSection:
+    """The [bus] table of a station config, or of a bus-only file (router.toml from
+    `python -m groundstation.safety.access init`, operator and viewer files)."""
+    data = schema.read_toml(path)
+    if "arena" not in data and "drone" not in data:
+        return schema.load(BusSection, data.get("bus", {}), path, "bus")
+    return load_config(path).bus
+
+
 def run(args: argparse.Namespace) -> int:
-    base = load_config(args.config).bus if args.config else BusSection()
-    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    base = bus_of(args.config) if args.config else BusSection()
+    listen = args.listen or (base.listen if args.config else None) or ["tcp/127.0.0.1:7447"]
     bus = Bus(BusSection(mode="peer", listen=listen, connect=[], prefix=base.prefix, zenoh=base.zenoh),
               listen=listen, mode="router")
     print(f"zenoh router listening on {', '.join(listen)}", flush=True)

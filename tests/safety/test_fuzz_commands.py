@@ -68,7 +68,6 @@ def _known_bug(cmd: msg.Command) -> bool:
     return h is not None and (isinstance(h, bool) or not isinstance(h, (int, float)))
 
 
-@pytest.mark.xfail(raises=(ValueError, TypeError), strict=False, reason="takeoff height unchecked (patch in notes)")
 def test_takeoff_with_a_non_numeric_height_is_a_user_error(station):
     with pytest.raises(UserError):
         station.drone_command("cf3", msg.Command(action="takeoff", args={"height": "high"}))

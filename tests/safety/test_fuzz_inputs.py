@@ -59,7 +59,6 @@ def _load_or_user_error(load, *args):
         return None
 
 
-@pytest.mark.xfail(strict=False, reason="schema._fail copies hostile key names verbatim (patch in notes/patches)")
 def test_error_messages_stay_one_line_for_hostile_keys():
     payload = to_json({"type": "gs.Reply", "v": 1, "ok": True, "message": "x", "\nFAKE LOG LINE": 1})
     with pytest.raises(UserError) as err:
@@ -110,11 +109,6 @@ def _scenario_base() -> dict:
 SCENARIO_BASE = _scenario_base()
 # groundstation/schema.py raises a str for an invalid `X | None` value (e.g. None inside
 # fleet.speed): TypeError instead of ConfigError. Patch: /work/notes/patches/schema-union-error.diff.
-SCHEMA_UNION_BUG = pytest.mark.xfail(raises=TypeError, strict=False,
-                                     reason="schema.py Union error path raises a str (patch in notes/patches)")
-
-
-@SCHEMA_UNION_BUG
 def test_invalid_optional_value_is_a_config_error():
     from dataclasses import dataclass
 
@@ -126,7 +120,6 @@ def test_invalid_optional_value_is_a_config_error():
         schema.load(WithOptional, {"mean": [None, 1.0]}, "scenario.toml")
 
 
-@SCHEMA_UNION_BUG
 @fast(500)
 @given(mutated(SCENARIO_BASE, max_mutations=3))
 def test_scenario_mutations(data):
@@ -136,7 +129,6 @@ def test_scenario_mutations(data):
     _load_or_user_error(schema.load, Scenario, data, "scenario.toml")
 
 
-@SCHEMA_UNION_BUG
 @fast(150)
 @given(mutated(SCENARIO_BASE, max_mutations=2), st.integers(0, 3000))
 def test_scenario_files_truncated(tmp_path_factory, data, cut):
