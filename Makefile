@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/groundstation demo config/demo.toml
 
 test: $(STAMP)
-	$(BIN)/python tests/warm_caches.py > /dev/null
+	$(BIN)/python -m tests.warm_caches > /dev/null
 	$(BIN)/python -m pytest -m "not benchmark" -n 2 tests
 
 bench: $(STAMP)

@@ -1,4 +1,5 @@
-"""Compile the numba kernels once before the test workers start (`make test` runs this).
+"""Compile the numba kernels once before the test workers start (`make test` runs
+`python -m tests.warm_caches`; as a script, tests/ would shadow packages such as `coverage`).
 
 numba caches compiled kernels next to their sources; on a fresh clone every pytest-xdist
 worker would otherwise compile the same kernels at the same time (tens of seconds of CPU
