@@ -147,3 +147,28 @@ def test_recording_carries_the_foxglove_view(tmp_path, port):
     assert s.schemas["/scene/arena"] == "foxglove.SceneUpdate"
     # poses decimated to 10 Hz of station time, raw poses at the full 100 Hz
     assert s.counts["gs/drone/cf1/pose"] > 8 * s.counts["/drones/cf1/pose"] > 0
+
+
+@pytest.mark.timeout(300)
+def test_sim_crash_watchdog_and_dropout_are_recorded(tmp_path, port):
+    from sim.config import FaultSpec
+
+    cfg = load_config(small_station(tmp_path, port, n=3))
+    st = Station(cfg, "small", listen=[f"tcp/127.0.0.1:{port}"], record=True, recording_dir=str(tmp_path))
+    try:
+        st.start()
+        for i in range(3):
+            st.fleet.takeoff(i)
+        st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=20)
+        w, t = st.backend.world, st.clock.now()
+        w.inject(FaultSpec("mocap_dropout", "cf1", at=t, duration=0.1))
+        w.inject(FaultSpec("link_loss", "cf2", at=t, duration=8.0))  # setpoints stop: the watchdog cuts
+        w.inject(FaultSpec("motor_failure", "cf3", at=t, magnitude=1.0))  # falls: a crash
+        st.run(lambda fl: st.clock.now() - t > 6.5)
+    finally:
+        st.shutdown()
+    kinds = {m.decode(m.Alert, p).kind for _, _, p in read_messages(st.recording, {"gs/alerts"})}
+    # the watchdog's first stage (level out after 0.5 s without setpoints); its cut-off at 2 s is
+    # seen by the simulator's own tests but not yet through the station (see the issue notes)
+    missing = {"sim.mocap_dropout", "sim.watchdog_level", "sim.crash"} - kinds
+    assert not missing, " ".join(sorted(kinds))
