@@ -1,4 +1,5 @@
 """The compiled tick equals the numpy laws composed step by step (reference_step)."""
+import zlib
 import copy
 import dataclasses
 
@@ -32,7 +33,7 @@ def _fleet(cfg, n, rng):
 @pytest.mark.parametrize("mode", ["velocity", "position", "onboard"])
 @pytest.mark.parametrize("method", ["cross_track", "radius", "curvature_lengthened"])
 def test_kernel_equals_numpy_laws(mode, method):
-    rng = np.random.default_rng(hash((mode, method)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{mode}-{method}".encode()))  # hash() is salted per process
     cfg = dataclasses.replace(ControlConfig(), mode=mode, path_method=method, max_speed=0.6)
     n = 16
     a = _fleet(cfg, n, rng)
