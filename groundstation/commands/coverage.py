@@ -12,27 +12,11 @@ import json
 import numpy as np
 
 from ..errors import UserError
+from ..cli_args import integer as _int, positive_int as _positive_int
 
 NAME = "coverage"
 MAX_TABLE = 64                   # speed multisets precomputed by --table at most
 HELP = "optimal placement of idle UAVs for events needing m UAVs (FORMAT.md scenario)"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
-    return v
-
-
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

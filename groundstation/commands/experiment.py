@@ -14,25 +14,10 @@ import math
 import sys
 import time
 
+from ..cli_args import integer as _int, positive_int as _positive_int
+
 NAME = "experiment"
 HELP = "serve one seeded event stream under four idle placements and compare waiting times"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
-    return v
-
-
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
 def _number(low_ok: bool):
