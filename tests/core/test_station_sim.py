@@ -160,6 +160,10 @@ def test_sim_crash_watchdog_and_dropout_are_recorded(tmp_path, port):
         for i in range(3):
             st.fleet.takeoff(i)
         st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=20)
+        # settle: a drone that loses its link mid-overshoot keeps the thrust it had (the firmware
+        # keeps Z as it is) and may sink to the floor before the 2 s cut; a settled one holds height
+        t_hover = st.clock.now()
+        st.run(lambda fl: st.clock.now() - t_hover > 2.0)
         w, t = st.backend.world, st.clock.now()
         w.inject(FaultSpec("mocap_dropout", "cf1", at=t, duration=0.1))
         w.inject(FaultSpec("link_loss", "cf2", at=t, duration=8.0))  # setpoints stop: the watchdog cuts
@@ -168,7 +172,11 @@ def test_sim_crash_watchdog_and_dropout_are_recorded(tmp_path, port):
     finally:
         st.shutdown()
     kinds = {m.decode(m.Alert, p).kind for _, _, p in read_messages(st.recording, {"gs/alerts"})}
-    # the watchdog's first stage (level out after 0.5 s without setpoints); its cut-off at 2 s is
-    # seen by the simulator's own tests but not yet through the station (see the issue notes)
-    missing = {"sim.mocap_dropout", "sim.watchdog_level", "sim.crash"} - kinds
+    # the watchdog levels out after 0.5 s without setpoints and cuts the motors after 2 s
+    missing = {"sim.mocap_dropout", "sim.watchdog_level", "sim.watchdog_cut", "sim.crash"} - kinds
     assert not missing, " ".join(sorted(kinds))
+    alerts = [(t_rec, m.decode(m.Alert, p)) for t_rec, _, p in read_messages(st.recording, {"gs/alerts"})]
+    cut = [a for _, a in alerts if a.kind == "sim.watchdog_cut"]
+    level = [a for _, a in alerts if a.kind == "sim.watchdog_level"]
+    assert cut[0].drone == level[0].drone == "cf2"
+    assert cut[0].t - level[0].t == pytest.approx(1.5, abs=0.05)
