@@ -14,6 +14,7 @@ from ..errors import UserError
 from ..statemachine import AIRBORNE, State, TransitionError
 from .config import BatteryConfig
 from .hooks import Failsafe, SafetyHooks
+from .landing import floor_occupants, free_landing_spot
 
 NONE, RETURN, LAND, DONE = 0, 1, 2, 3
 ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
@@ -54,6 +55,9 @@ class LowBatteryFailsafe(Failsafe):
         critical = self.filtered[i] < self.cfg.critical_v
         p = fleet._position(i)
         self.spot[i] = self._choose_spot(i, p)
+        if critical and not self._floor_free(fleet, i, p):
+            critical = False  # a wreck or landed drone below: fly the short way to a free spot first
+            self.spot[i] = np.array([*self._clear_of_floor(i, p[:2]), p[2]])
         s = fleet.states[i]
         volts = f"{self.filtered[i]:.2f} V"
         can_fly = s in (State.HOVERING, State.FLYING)
@@ -72,7 +76,18 @@ class LowBatteryFailsafe(Failsafe):
             if free:
                 free_a = np.array(free)
                 xy = free_a[np.argmin(np.linalg.norm(free_a - p[:2], axis=1))]
+        xy = self._clear_of_floor(i, xy)
         return np.array([xy[0], xy[1], p[2]])
+
+    def _clear_of_floor(self, i: int, xy: np.ndarray) -> np.ndarray:
+        """`xy` moved to the nearest point >= the fleet's separation from wrecks and landed drones."""
+        fleet = self.fleet
+        clearance = fleet.cfg.mission.dispatch.separation.distance
+        return free_landing_spot(xy, floor_occupants(fleet, i), clearance, fleet.cfg.arena)
+
+    def _floor_free(self, fleet, i: int, p: np.ndarray) -> bool:
+        """No wreck or landed drone within the separation distance of the point below `p`."""
+        return bool(np.allclose(self._clear_of_floor(i, p[:2]), p[:2]))
 
     def _go(self, fleet, i: int, p: np.ndarray) -> bool:
         """Fly to the spot at the current height; False if the fleet refuses the path."""
@@ -117,12 +132,13 @@ class LowBatteryFailsafe(Failsafe):
             self.resumes[i] += 1
             self.fire(i, "battery_resume", "battery failsafe resumes after a higher-priority failsafe", "info")
             p = fleet._position(i)
-            if ph == RETURN and (self.resumes[i] > 2 and self._clear_below(fleet, p) or not self._go(fleet, i, p)):
+            if ph == RETURN and (self.resumes[i] > 2 and self._clear_below(fleet, p) and self._floor_free(fleet, i, p)
+                                 or not self._go(fleet, i, p)):
                 self._land_here(fleet, i)  # the way back keeps being refused: land here
             return
         if ph == RETURN:
             p = fleet._position(i)
-            if self.filtered[i] < self.cfg.critical_v and self._clear_below(fleet, p):
+            if self.filtered[i] < self.cfg.critical_v and self._clear_below(fleet, p) and self._floor_free(fleet, i, p):
                 self._land_here(fleet, i)
                 self.fire(i, "battery_critical", f"battery {self.filtered[i]:.2f} V on the way back: landing where it is")
             elif s == State.HOVERING and np.linalg.norm(p[:2] - self.spot[i, :2]) < ARRIVED:

@@ -1,0 +1,41 @@
+"""Landing clear of drones on the floor: the pure spot chooser and the battery failsafe."""
+from __future__ import annotations
+
+import numpy as np
+
+from groundstation.arena import Arena
+from groundstation.safety.landing import free_landing_spot
+from groundstation.statemachine import State
+from sim.config import FaultSpec
+
+from .harness import Rig, station_config
+
+
+def test_free_spot_is_the_candidate_when_clear_and_nearest_free_point_otherwise():
+    arena = Arena(size=[4.0, 4.0], resolution=0.1)
+    assert np.allclose(free_landing_spot([1.0, 1.0], np.zeros((0, 2)), 0.6, arena), [1.0, 1.0])
+    assert np.allclose(free_landing_spot([1.0, 1.0], [[3.0, 3.0]], 0.6, arena), [1.0, 1.0])
+    p = free_landing_spot([1.0, 1.0], [[1.0, 1.1], [1.5, 1.0]], 0.6, arena)
+    assert np.linalg.norm(np.array([[1.0, 1.1], [1.5, 1.0]]) - p, axis=1).min() >= 0.6
+    assert np.linalg.norm(p - [1.0, 1.0]) < 1.0
+    q = free_landing_spot([0.05, 0.05], [[0.3, 0.3]], 0.6, arena)  # stays inside the arena
+    assert np.all(q >= 0) and np.all(q <= 4) and np.linalg.norm(q - [0.3, 0.3]) >= 0.6
+
+
+def test_critical_battery_over_a_wreck_lands_clear_of_it():
+    r = Rig(station_config())
+    try:
+        r.hover_all()
+        r.fleet.estop(1)  # cf2 falls: a wreck on the floor
+        r.run_for(2.0)
+        assert r.fleet.states[1] == State.EMERGENCY and r.world.positions[1, 2] < 0.05
+        wreck = r.world.positions[1, :2].copy()
+        r.fleet.goto(0, np.array([wreck[0], wreck[1], 1.0]))
+        r.run_until(lambda fl: np.linalg.norm(r.world.positions[0, :2] - wreck) < 0.05, 15)
+        r.world.inject(FaultSpec("battery_drop", "cf1", at=r.t, magnitude=0.9))
+        r.run_until(lambda fl: fl.states[0] == State.IDLE, 20)
+        assert r.fleet.states[0] == State.IDLE
+        landed = r.world.positions[0, :2]
+        assert np.linalg.norm(landed - wreck) >= 0.55, (landed, wreck)
+    finally:
+        r.close()
