@@ -29,10 +29,12 @@ from .control.controller import FleetController
 from .control.estimator import FleetEstimator, yaw_from_quaternion
 from .errors import UserError
 from .statemachine import AIRBORNE, State, TransitionError, next_state
+from .tick_encoder import SETPOINT_KINDS, TickEncoder
 
 log = logging.getLogger(__name__)
 
 LANDED_HEIGHT = 0.06  # m: below this at the end of a landing, the motors are cut
+NONE, STOP, ATTITUDE, VELOCITY = (SETPOINT_KINDS.index(k) for k in ("none", "stop", "attitude", "velocity"))
 Publish = Callable[[str, Any], None]  # (key, message)
 Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)) -> waypoints (k,3)
 
@@ -90,12 +92,15 @@ class Fleet:
         self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
         from .keys import Keys
         self.keys = Keys(cfg.bus.prefix)
-        self._keys_cache = [(self.keys.pose(nm), self.keys.state(nm), self.keys.setpoint(nm)) for nm in self.names]
-        self._encoder = msg.TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
+        self._pose_keys = [self.keys.pose(nm) for nm in self.names]
+        self._state_keys = [self.keys.state(nm) for nm in self.names]
+        self._setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
+        self._encoder = TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
         self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
         self.telemetry = [d.telemetry() for d in self.drivers]
-        # bytes fast path when the sink offers one (the station's Outbox does)
-        self.publish_bytes = getattr(publish, "put_bytes", None) or (lambda key, payload: publish(key, payload))
+        # batch fast path when the sink offers one (the station's Outbox does)
+        self.publish_many = getattr(publish, "put_many", None) or (
+            lambda keys, payloads: [publish(k, p) for k, p in zip(keys, payloads)])
 
     # ---- connection -----------------------------------------------------------------------
     def connect_all(self, timeout: float = 10.0) -> None:
@@ -329,35 +334,23 @@ class Fleet:
                 self._stop_sent[i] += 1
 
     def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray) -> None:
-        """Pose, state and setpoint of every drone: arrays cleaned once per tick, then formatted."""
+        """Pose, state and setpoint of every drone, encoded from the fleet's arrays in one pass."""
         t = round(float(t), 6)
-        table = msg.clean(np.column_stack([          # one vectorised clean-up for the whole fleet
-            est.position, est.velocity, est.yaw, self.quats, est.pose_age, self.targets, cmd.cross_track_error,
-            cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust, cmd.velocity_setpoint]), 5)
-        pos = [r[0:3] for r in table]
-        vel = [r[3:6] for r in table]
-        yaw = [r[6] for r in table]
-        quat = [r[7:11] for r in table]
-        age = [r[11] for r in table]
-        target = [r[12:15] for r in table]
-        cte = [r[15] for r in table]
-        onboard = self.control.mode == "onboard"
-        roll, pitch, yrate, thrust = ([r[k] for r in table] for k in (16, 17, 18, 19))
-        vsp = [r[20:23] for r in table]
-        keys, pub, enc = self._keys_cache, self.publish_bytes, self._encoder
+        enc, tel, n = self._encoder, self.telemetry, len(self.names)
         valid = est.valid.tolist()
-        for i in range(len(self.names)):
-            kpose, kstate, ksp = keys[i]
-            if valid[i]:  # no pose published before the first mocap fix
-                pub(kpose, enc.pose(i, t, pos[i], vel[i], yaw[i], quat[i], age[i]))
-            s = self.states[i]
-            pub(kstate, enc.state(i, t, s.value, self.telemetry[i], target[i], cte[i], self.tasks[i]))
-            if not active[i]:
-                pub(ksp, enc.setpoint(i, t, "stop" if s == State.EMERGENCY else "none"))
-            elif onboard:
-                pub(ksp, enc.setpoint(i, t, "velocity", velocity=vsp[i]))
-            else:
-                pub(ksp, enc.setpoint(i, t, "attitude", roll[i], pitch[i], yrate[i], thrust[i]))
+        poses = enc.poses(t, est.position, est.velocity, est.yaw, self.quats, est.pose_age)
+        states = enc.states(t, [s.value for s in self.states], [x.onboard_state for x in tel],
+                            [x.battery_v for x in tel], [x.link_quality for x in tel], [x.connected for x in tel],
+                            self.targets, cmd.cross_track_error, self.tasks)
+        onboard = self.control.mode == "onboard"
+        emergency = np.array([s == State.EMERGENCY for s in self.states])
+        kinds = np.where(active, VELOCITY if onboard else ATTITUDE, np.where(emergency, STOP, NONE))
+        attitude = np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust]) * (kinds == ATTITUDE)[:, None]
+        velocity = cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]
+        setpoints = enc.setpoints(t, kinds, attitude, velocity, np.zeros((n, 3)))
+        keys = [k for k, ok in zip(self._pose_keys, valid) if ok] + self._state_keys + self._setpoint_keys
+        payloads = [p for p, ok in zip(poses, valid) if ok] + states + setpoints  # no pose before a mocap fix
+        self.publish_many(keys, payloads)
 
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:

@@ -13,7 +13,6 @@ import json
 import math
 import types
 
-import numpy as np
 from dataclasses import dataclass, field
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
@@ -259,55 +258,3 @@ def finite(values: Any) -> bool:
         return all(math.isfinite(float(v)) for v in values)
     except (TypeError, ValueError):
         return False
-
-
-# ---- fast encoders for the per-tick messages (same JSON as `encode` of the dataclass) -------
-# Callers pass plain Python floats and lists of floats that are already finite and rounded
-# (`clean` does that for a whole fleet's array at once); the encoders only format.
-def clean(a, decimals: int = 4, big: float = 1e6):
-    """Array -> nested Python lists of finite floats rounded to `decimals` (NaN -> 0, inf -> +-big)."""
-    x = np.clip(np.asarray(a, dtype=float), -big, big)
-    x[np.isnan(x)] = 0.0
-    return np.round(x, decimals).tolist()
-
-
-class TickEncoder:
-    """Per-tick DronePose / DroneState / Setpoint JSON for a fixed fleet, with each drone's
-    constant fragments (name, URI, mocap body) encoded once. Inputs: plain floats / lists."""
-
-    def __init__(self, names: list[str], uris: list[str], bodies: list[str]) -> None:
-        self._pose = [f'"name":{json.dumps(n)},"position":'.encode() for n in names]
-        self._state = [f'"name":{json.dumps(n)},"state":"'.encode() for n in names]
-        self._state_tail = [f',"uri":{json.dumps(u)},"mocap_body":{json.dumps(b)},"task":'.encode()
-                            for u, b in zip(uris, bodies)]
-        self._sp = [f'"name":{json.dumps(n)},"kind":"'.encode() for n in names]
-        self._str: dict[str, str] = {}
-
-    def _js(self, s: str) -> str:
-        j = self._str.get(s)
-        if j is None:
-            j = self._str[s] = json.dumps(s)
-        return j
-
-    def pose(self, i, t, position, velocity, yaw, quaternion, pose_age) -> bytes:
-        return b"".join((b'{"type":"gs.DronePose","v":1,"t":', repr(t).encode(), b",", self._pose[i], (
-            f'{position!r},"velocity":{velocity!r},"yaw":{yaw!r},"quaternion":{quaternion!r},'
-            f'"pose_age":{pose_age!r}}}').encode()))
-
-    def state(self, i, t, state, tel, target, cross_track_error, task) -> bytes:
-        return b"".join((b'{"type":"gs.DroneState","v":1,"t":', repr(t).encode(), b",", self._state[i], (
-            f'{state}","onboard_state":{self._js(tel.onboard_state)},"battery_v":{_num(tel.battery_v, 3)!r},'
-            f'"link_quality":{_num(tel.link_quality, 3)!r},"connected":{"true" if tel.connected else "false"},'
-            f'"target":{target!r},"cross_track_error":{cross_track_error!r}').encode(), self._state_tail[i],
-            self._js(task).encode(), b"}"))
-
-    def setpoint(self, i, t, kind, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=0.0,
-                 velocity=(0.0, 0.0, 0.0), position=(0.0, 0.0, 0.0)) -> bytes:
-        return b"".join((b'{"type":"gs.Setpoint","v":1,"t":', repr(t).encode(), b",", self._sp[i], (
-            f'{kind}","roll":{roll!r},"pitch":{pitch!r},"yaw_rate":{yaw_rate!r},"thrust":{thrust!r},'
-            f'"velocity":{list(velocity)!r},"position":{list(position)!r}}}').encode()))
-
-
-def _num(x: float, decimals: int) -> float:
-    x = float(x)
-    return round(x, decimals) if math.isfinite(x) else 0.0

@@ -29,6 +29,7 @@ from .keys import Keys
 
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+_NO_VIEW, _POSE_VIEW, _VIEW = 0, 1, 2  # Foxglove view of a key: none, throttled, every message
 
 
 class McapRecorder:
@@ -54,6 +55,7 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._channel_records: list[Channel] = []
         self._counts: dict[int, int] = {}
+        self._route: dict[str, tuple[int, int]] = {}  # key -> (channel id, view kind)
         self._chunk_indexes: list[ChunkIndex] = []
         self._seq = 0
         self.count = 0
@@ -62,7 +64,7 @@ class McapRecorder:
         self._closed = False
         self._fox_offset = foxglove_offset
         self._fox_period = 1.0 / foxglove_pose_rate
-        self._fox_last: dict[str, float] = {}
+        self._fox_due: dict[str, float] = {}  # pose key -> next time (s) its view is written
         self._zstd = zstandard.ZstdCompressor(level=3)
         head = RecordBuilder()
         Header(profile="", library="groundstation").write(head)
@@ -104,13 +106,35 @@ class McapRecorder:
 
     # ---- writing ----------------------------------------------------------------------------
     def write(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
+        self.write_many([key], [payload], log_time_ns)
+
+    def write_many(self, keys: list[str], payloads: list[bytes], log_time_ns: int | None = None) -> None:
+        """Messages that share one log time (a tick's), packed under one lock."""
         t_ns = time.time_ns() if log_time_ns is None else int(log_time_ns)
         with self._lock:
             if self._closed:
                 return
-            self._add(self._channel(key), payload, t_ns)
-            if self._fox_offset is not None:
-                self._write_foxglove(key, payload, t_ns)
+            route, head, buf, counts, seq = self._route, _MSG_HEAD.pack, self._buf, self._counts, self._seq
+            views = []
+            for key, data in zip(keys, payloads):
+                r = route.get(key)
+                if r is None:
+                    r = route[key] = (self._channel(key), self._view_kind(key))
+                ch = r[0]
+                seq += 1
+                buf += head(Opcode.MESSAGE, 22 + len(data), ch, seq & 0xFFFFFFFF, t_ns, t_ns)
+                buf += data
+                counts[ch] = counts.get(ch, 0) + 1
+                if r[1] and (r[1] == _VIEW or self._pose_view_due(key, t_ns)):
+                    views.append((key, data))
+            self.count += seq - self._seq
+            self._seq = seq
+            if self._t0 is None or t_ns < self._t0:
+                self._t0 = t_ns
+            if t_ns > self._t1:
+                self._t1 = t_ns
+            for key, data in views:
+                self._write_foxglove(key, data, t_ns)
 
     def _add(self, ch: int, data: bytes, t_ns: int) -> None:
         self._seq += 1
@@ -118,20 +142,31 @@ class McapRecorder:
         self._buf += data
         self._counts[ch] = self._counts.get(ch, 0) + 1
         self.count += 1
-        if self._t0 is None or t_ns < self._t0:
-            self._t0 = t_ns
-        if t_ns > self._t1:
-            self._t1 = t_ns
 
-    def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
+    def _view_kind(self, key: str) -> int:
+        """Whether a key gets a Foxglove view: no (state and setpoint plot as they are; commands),
+        throttled (poses), every message (paths, events, coverage, arena...)."""
+        if self._fox_offset is None:
+            return _NO_VIEW
         tail = key.rsplit("/", 1)[-1]
         if tail in ("state", "setpoint") or key.endswith("/cmd") or key.endswith("/reply"):
-            return  # plottable as they are: Foxglove reads the raw channel
-        if tail == "pose":
-            t = t_ns / 1e9
-            if t - self._fox_last.get(key, -1e18) < self._fox_period:
-                return
-            self._fox_last[key] = t
+            return _NO_VIEW
+        return _POSE_VIEW if tail == "pose" else _VIEW
+
+    def _pose_view_due(self, key: str, t_ns: int) -> bool:
+        """Poses at most `foxglove_pose_rate` per drone, the drones staggered over the period
+        (a few views per tick instead of all of them in one)."""
+        t, period = t_ns / 1e9, self._fox_period
+        due = self._fox_due.get(key)
+        if due is None:
+            due = t + (len(self._fox_due) % 10) * period / 10
+        if t + 1e-6 < due:
+            self._fox_due[key] = due
+            return False
+        self._fox_due[key] = due + period if due + period > t else t + period
+        return True
+
+    def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
         from .foxglove_schemas import translate
 
         try:

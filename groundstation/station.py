@@ -60,6 +60,20 @@ class Outbox:
         for tap in self.taps:
             tap(key, payload)
 
+    def put_many(self, keys: list[str], payloads: list[bytes]) -> None:
+        """A tick's messages: the same as `put_bytes` of each, with one recorder call."""
+        self.count += len(keys)
+        if self.bus is not None:
+            put = self.bus.put_bytes
+            for k, p in zip(keys, payloads):
+                put(k, p)
+        rec = self.recorder
+        if rec is not None:
+            rec.write_many(keys, payloads, self.log_time_ns())
+        for tap in self.taps:
+            for k, p in zip(keys, payloads):
+                tap(k, p)
+
 
 class Station:
     def __init__(self, cfg: StationConfig, where: str = "config", *, bus: bool = True,

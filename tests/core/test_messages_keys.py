@@ -74,18 +74,30 @@ def test_key_space():
 
 def test_fast_encoders_match_the_schema():
     import numpy as np
-    from drivers.base import Telemetry
-    c = m.clean(np.array([[1, 2, 3], [np.nan, np.inf, -np.inf]]))
+    from groundstation.tick_encoder import SETPOINT_KINDS, TickEncoder, clean
+    c = clean(np.array([[1, 2, 3], [np.nan, np.inf, -np.inf]]))
     assert c == [[1.0, 2.0, 3.0], [0.0, 1e6, -1e6]]
-    enc = m.TickEncoder(["cf1", 'c"f'], ["radio://0/80/2M/E7E7E7E701", "udp://x"], ["cf1", "body"])
-    p = m.decode(m.DronePose, enc.pose(0, 1.5, c[0], [0.1, 0.0, 0.0], 0.0, [0.0, 0.0, 0.0, 1.0], 1e6))
-    assert p.name == "cf1" and p.position == [1.0, 2.0, 3.0] and p.yaw == 0.0 and p.pose_age == 1e6
-    s = m.decode(m.DroneState, enc.state(1, 2.0, "hovering", Telemetry(2.0, float("nan"), 0.9, "flying"),
-                                         [1.0, 1.0, 0.5], 0.01, "event e1"))
-    assert s.name == 'c"f' and s.state == "hovering" and s.connected and s.task == "event e1" and s.battery_v == 0.0
-    assert s.uri == "udp://x" and s.mocap_body == "body"
-    sp = m.decode(m.Setpoint, enc.setpoint(0, 3.0, "attitude", 0.1, -0.2, 0.0, 0.3))
-    assert sp.kind == "attitude" and sp.pitch == -0.2 and sp.thrust == 0.3
-    for payload, cls in [(enc.pose(0, 0.0, [0.0] * 3, [0.0] * 3, 0.0, [0.0, 0.0, 0.0, 1.0], 0.0), m.DronePose),
-                         (enc.setpoint(1, 0.0, "none"), m.Setpoint)]:
-        assert set(json.loads(payload)) <= set(m.json_schema(cls)["properties"])
+    enc = TickEncoder(["cf1", 'c"f%s'], ["radio://0/80/2M/E7E7E7E701", "udp://x"], ["cf1", "body"])
+    poses = enc.poses(1.5, np.array([[1, 2, 3], [np.nan, 0, 0]]), np.array([[0.1, 0, 0], [0, 0, 0]]),
+                      np.array([0.0, 1.234567]), np.tile([0.0, 0.0, 0.0, 1.0], (2, 1)), np.array([1e9, 0.01]))
+    assert json.loads(poses[0]) == json.loads(m.encode(m.DronePose(1.5, "cf1", [1.0, 2.0, 3.0], [0.1, 0.0, 0.0], 0.0,
+                                                                     [0.0, 0.0, 0.0, 1.0], 1e6)))
+    p = m.decode(m.DronePose, poses[1])
+    assert p.name == 'c"f%s' and p.position == [0.0, 0.0, 0.0] and p.yaw == 1.23457 and p.pose_age == 0.01
+    states = enc.states(2.0, ["hovering", "idle"], ["flying", "locked"], [float("nan"), 3.91234], [0.9, 1.0],
+                        [True, False], np.array([[1.0, 1.0, 0.5], [0, 0, 0]]), np.array([0.01, 0.0]),
+                        ["event e1", 'say "hi"'])
+    s0 = m.decode(m.DroneState, states[0])
+    assert s0 == m.DroneState(2.0, "cf1", "hovering", "flying", 0.0, 0.9, True, [1.0, 1.0, 0.5], 0.01,
+                              "radio://0/80/2M/E7E7E7E701", "cf1", "event e1")
+    s1 = m.decode(m.DroneState, states[1])
+    assert s1.name == 'c"f%s' and s1.battery_v == 3.912 and not s1.connected and s1.task == 'say "hi"'
+    assert s1.uri == "udp://x" and s1.mocap_body == "body"
+    kinds = np.array([SETPOINT_KINDS.index("attitude"), SETPOINT_KINDS.index("velocity")])
+    sps = enc.setpoints(3.0, kinds, np.array([[0.1, -0.2, 0.0, 0.3], [0, 0, 0, 0]]),
+                        np.array([[0, 0, 0], [0.5, 0, -0.1]]), np.zeros((2, 3)))
+    assert m.decode(m.Setpoint, sps[0]) == m.Setpoint(3.0, "cf1", "attitude", 0.1, -0.2, 0.0, 0.3)
+    assert m.decode(m.Setpoint, sps[1]) == m.Setpoint(3.0, 'c"f%s', "velocity", velocity=[0.5, 0.0, -0.1])
+    for payload, cls in [(poses[0], m.DronePose), (states[0], m.DroneState), (sps[1], m.Setpoint)]:
+        assert set(json.loads(payload)) == set(m.json_schema(cls)["properties"])
+
