@@ -39,7 +39,7 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _avoid_kernel(p, v, act, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
+def _avoid_kernel(p, v, act, obst, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
     n = p.shape[0]
     r2 = r * r
     for _ in range(passes):
@@ -47,7 +47,7 @@ def _avoid_kernel(p, v, act, r, bias, passes, repulsion, r_safe, modified):  # p
             if not act[a]:
                 continue
             for b in range(n):  # neighbours in index order, as Algorithm 1's inner loop
-                if b == a or not act[b]:
+                if b == a or not obst[b]:
                     continue
                 dx, dy, dz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
                 d2 = dx * dx + dy * dy + dz * dz
@@ -76,10 +76,13 @@ def _avoid_kernel(p, v, act, r, bias, passes, repulsion, r_safe, modified):  # p
 
 
 def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = None, bias: float = 0.0,
-          passes: int = 1, repulsion: float = 0.0, r_safe: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+          passes: int = 1, repulsion: float = 0.0, r_safe: float = 0.0,
+          obstacles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on world-frame velocities: p, v (n, 3) -> new v (n, 3), modified (n,) bool.
 
-    Only drones with `active` True take part (as obstacles and as avoiders). Neighbours of a
+    Drones with `active` True avoid; drones with `obstacles` True (default: the active ones)
+    are avoided, so a drone not under control that is still somewhere (on the floor, or
+    lost and drifting) can be an obstacle without being steered. Neighbours of a
     drone are handled in index order, as in the algorithm's inner loop. `repulsion` (1/s)
     > 0 tightens the rule inside `r_safe` (< r): the speed towards a neighbour at distance d
     may be at most -repulsion * (r_safe - d), i.e. drones that got too close move apart.
@@ -89,10 +92,12 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     out = np.array(v, dtype=np.float64, copy=True, order="C")
     n = len(p)
     act = np.ones(n, dtype=np.bool_) if active is None else np.ascontiguousarray(active, dtype=np.bool_)
-    act = act & np.all(np.isfinite(p), axis=1)
+    finite = np.all(np.isfinite(p), axis=1)
+    act = act & finite
+    obst = act if obstacles is None else np.ascontiguousarray(obstacles, dtype=np.bool_) & finite
     modified = np.zeros(n, dtype=np.bool_)
     if n >= 2:
-        _avoid_kernel(p, out, act, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
+        _avoid_kernel(p, out, act, obst, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
     return out, modified
 
 

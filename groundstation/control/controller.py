@@ -5,7 +5,8 @@ an Appendix C alternative). Each tick, for every active drone with a valid estim
 
 1. outer loop: PID on the position / cross-track error (+ the path's tangent speed) ->
    world velocity command, clipped to max_speed;
-2. collision avoidance (Algorithm 1 in 3-D, with the tangential bias) across active drones;
+2. collision avoidance (Algorithm 1 in 3-D, with the tangential bias): active drones avoid every
+   drone with a valid estimate, active or not (on the floor, stopped, lost and drifting);
 3. inner loop by mode: `velocity` (recommendation VIII) PI on the velocity error -> accel;
    `position` (IV-C1 as printed) tilt = velocity command / (g tau); `onboard`: the velocity
    command is the output (`velocity_setpoint`), for the Crazyflie's own controller;
@@ -206,6 +207,10 @@ class FleetController:
         blind = active & (self.kind != IDLE) & ~fly
         x = np.where(fly[:, None], x_raw, 0.0)
         v = np.ascontiguousarray(est.velocity, dtype=float)
+        # obstacles for avoidance: every drone with a valid estimate, flown or not (landed,
+        # stopped, lost): a flying drone must not descend onto a drone on the floor
+        seen = fly | (est.valid & np.all(np.isfinite(x_raw), axis=1) & np.all(np.isfinite(v), axis=1))
+        x_seen = np.where(seen[:, None], x_raw, 0.0)
         yaw = np.ascontiguousarray(est.yaw, dtype=float)
         unset = np.isnan(self.yaw_ref) & fly
         self.yaw_ref[unset] = yaw[unset]
@@ -224,11 +229,11 @@ class FleetController:
                 alt_done = sel[fin]
         out = self._out
         kernel.control_tick(
-            x, v, yaw, fly, blind, self.kind, self.hold_pos, self._W, self._T, self._S, self._nseg, self.idx,
+            x, v, yaw, fly, blind, seen, x_seen, self.kind, self.hold_pos, self._W, self._T, self._S, self._nseg, self.idx,
             use_path, c.c_error, c.profile.decel, ext_err, ext_sp, ext_ect,
             g["pos_kp"], g["pos_ki"], g["pos_kd"], g["pos_ilim"], g["vel_kp"], g["vel_ki"], g["vel_ilim"],
             g["yaw_kp"], g["mass"], self.i_pos, self.i_vel, self._sat_v, self._sat_a, self.yaw_ref, float(dt),
-            c.max_speed, c.max_speed_z, c.avoidance and fly.sum() > 1, c.avoidance_radius, c.avoidance_bias,
+            c.max_speed, c.max_speed_z, c.avoidance and fly.any() and seen.sum() > 1, c.avoidance_radius, c.avoidance_bias,
             c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, c.avoidance_predict,
             c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
             out["roll"], out["pitch"], out["yaw_rate"], out["thrust"], out["vcmd"], out["sp"], out["ect"],

@@ -55,11 +55,13 @@ def reference_step(self, dt: float, est, active: np.ndarray):
     v_cmd, i_pos = position_loop(err, v_ff - v, v_ff, self.i_pos, g, dt, freeze_p)
     v_cmd, sat_v = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
     avoiding = np.zeros(n, dtype=bool)
-    if c.avoidance and fly.sum() > 1:
-        f = np.flatnonzero(fly)
-        vf, mod = avoid(x[f] + c.avoidance_predict * v[f], v_cmd[f], c.avoidance_radius, None, c.avoidance_bias,
-                     c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance)
-        v_cmd[f] = vf
+    seen = fly | (est.valid & np.all(np.isfinite(x_raw), axis=1) & np.all(np.isfinite(v), axis=1))
+    if c.avoidance and fly.any() and seen.sum() > 1:
+        f = np.flatnonzero(seen)  # every seen drone is an obstacle; only flying ones avoid
+        xs = np.where(fly[:, None], x, x_raw)[f]
+        vf, mod = avoid(xs + c.avoidance_predict * v[f], v_cmd[f], c.avoidance_radius, fly[f], c.avoidance_bias,
+                        c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, obstacles=np.ones(len(f), bool))
+        v_cmd[f] = np.where(fly[f][:, None], vf, v_cmd[f])
         avoiding[f] = mod
         v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
 
