@@ -87,5 +87,16 @@ class PoseSource(Protocol):
         """Release the connection."""
 
 
+@runtime_checkable
+class PoseArrays(Protocol):
+    """Optional fast path of a PoseSource (the simulated mocap has it): every body's latest
+    pose as arrays, no Pose objects. Row j is body `names[j]`; `seen[j]` false until its first pose."""
+
+    names: list[str]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(t (m,) s, positions (m, 3) m, quaternions (m, 4) x y z w, seen (m,) bool)."""
+
+
 class DriverError(Exception):
     """A link could not be opened or broke; the message says which drone and why."""

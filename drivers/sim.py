@@ -97,8 +97,8 @@ class SimDriver:
     # ---- telemetry --------------------------------------------------------------------------
     def _fresh(self) -> Telemetry:
         w, i = self.world, self.index
-        return Telemetry(t=w.t, battery_v=w.battery(i), link_quality=float(1.0 - w.packet_loss[i]),
-                         onboard_state=w.onboard_state(i), connected=True)
+        battery, state = w.status()
+        return Telemetry(w.t, battery[i], 1.0 - float(w.packet_loss[i]), state[i], True)
 
     def telemetry(self) -> Telemetry:
         """Fresh values while the link is up; under link loss the last ones, connected=False."""

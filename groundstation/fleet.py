@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.base import Driver, Pose, PoseSource
+from drivers.base import Driver, Pose, PoseArrays, PoseSource
 
 from . import messages as msg
 from .clock import Clock
@@ -97,6 +97,7 @@ class Fleet:
         self._setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
         self._encoder = TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
         self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        self._rows_of: tuple[Any, np.ndarray | None] = (None, None)  # (pose source, its row per drone)
         self.telemetry = [d.telemetry() for d in self.drivers]
         # batch fast path when the sink offers one (the station's Outbox does)
         self.publish_many = getattr(publish, "put_many", None) or (
@@ -257,17 +258,7 @@ class Fleet:
     def tick(self) -> None:
         wall0 = time.perf_counter()
         t = self.clock.now()
-        n = len(self.names)
-        poses = self.pose_source.latest()
-        meas = np.full((n, 3), np.nan)
-        fresh = np.zeros(n, dtype=bool)
-        for i, body in enumerate(self.bodies):
-            pose = poses.get(body)
-            if pose is not None and pose.t > self.last_pose_t[i]:
-                self.last_pose_t[i] = pose.t
-                meas[i] = pose.position
-                self.quats[i] = pose.quaternion
-                fresh[i] = True
+        meas, fresh = self._read_poses()
         yaws = np.where(fresh, yaw_from_quaternion(self.quats), np.nan)
         self.estimate = est = self.estimator.update(t, meas, yaws)
         self.telemetry = [d.telemetry() for d in self.drivers]
@@ -281,6 +272,40 @@ class Fleet:
         self._publish_tick(t, est, cmd, active)
         self.tick_count += 1
         self.stats.durations.append(time.perf_counter() - wall0)
+
+    def _pose_rows(self) -> np.ndarray | None:
+        """Row of each drone's body in the pose source's arrays, if it offers them (and has every body)."""
+        src = self.pose_source
+        if self._rows_of[0] is not src:
+            names = list(src.names) if isinstance(src, PoseArrays) else []
+            rows = np.array([names.index(b) for b in self.bodies]) if all(b in names for b in self.bodies) else None
+            self._rows_of = (src, rows)
+        return self._rows_of[1]
+
+    def _read_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """New mocap positions (n, 3) (NaN where none) and which drones got one; quaternions and
+        pose times are kept in `quats` / `last_pose_t`."""
+        n = len(self.names)
+        meas = np.full((n, 3), np.nan)
+        rows = self._pose_rows()
+        if rows is not None:  # array fast path (drivers.base.PoseArrays)
+            t_src, pos, quat, seen = self.pose_source.arrays()
+            t = t_src[rows]
+            fresh = seen[rows] & (t > self.last_pose_t)
+            meas[fresh] = pos[rows][fresh]
+            self.quats[fresh] = quat[rows][fresh]
+            self.last_pose_t[fresh] = t[fresh]
+            return meas, fresh
+        poses = self.pose_source.latest()
+        fresh = np.zeros(n, dtype=bool)
+        for i, body in enumerate(self.bodies):
+            pose = poses.get(body)
+            if pose is not None and pose.t > self.last_pose_t[i]:
+                self.last_pose_t[i] = pose.t
+                meas[i] = pose.position
+                self.quats[i] = pose.quaternion
+                fresh[i] = True
+        return meas, fresh
 
     def _advance_states(self, est: Any) -> None:
         done = self.controller.path_done()

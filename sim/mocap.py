@@ -73,6 +73,7 @@ class SimMocap:
         self.seen = np.zeros(m, dtype=bool)
         self._reported = np.zeros(m, dtype=bool)
         self._poses: dict[str, Pose] = {}
+        self._stale = False
         self.closed = False
 
     def _process(self) -> None:
@@ -105,11 +106,7 @@ class SimMocap:
                     self._dropout_events(tf, self._all)
             changed = True
         if changed:
-            pos, quat = self.pos.copy(), self.quat.copy()  # rows handed out as Pose arrays
-            seen, ts = self.seen.tolist(), self.t.tolist()
-            for j, name in enumerate(self.names):
-                if seen[j]:
-                    self._poses[name] = _pose(ts[j], pos[j], quat[j])
+            self._stale = True  # Pose objects are made when someone asks for them (`latest`)
 
     def _dropout_events(self, tf: float, keep: np.ndarray) -> None:
         back = keep & self._reported
@@ -125,10 +122,18 @@ class SimMocap:
         """Most recent measured pose of each body seen so far (bodies never seen are absent)."""
         if not self.closed:
             self._process()
+        if self._stale:
+            self._stale = False
+            pos, quat = self.pos.copy(), self.quat.copy()  # rows handed out as Pose arrays
+            seen, ts = self.seen.tolist(), self.t.tolist()
+            for j, name in enumerate(self.names):
+                if seen[j]:
+                    self._poses[name] = _pose(ts[j], pos[j], quat[j])
         return dict(self._poses)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(t (m,), positions (m, 3), quaternions (m, 4), seen (m,)) in `names` order, no Pose objects."""
+        """(t (m,), positions (m, 3), quaternions (m, 4), seen (m,)) in `names` order, no Pose objects
+        (the fleet loop's fast path: `drivers.base.PoseArrays`)."""
         if not self.closed:
             self._process()
         return self.t.copy(), self.pos.copy(), self.quat.copy(), self.seen.copy()

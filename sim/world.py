@@ -83,6 +83,9 @@ class SimWorld:
         self.rate = int(config.physics_rate)
         self.dt = 1.0 / self.rate
         self.k = 0
+        self._flushes = 0  # inbox flushes so far (firmware state may change at each)
+        self._status_key: tuple[int, int] | None = None
+        self._status: tuple[list[float], list[str]] = ([], [])
         ss = np.random.SeedSequence(config.seed if seed is None else seed)
         rng_bias, self._rng_noise, self._rng_link = (np.random.default_rng(s) for s in ss.spawn(3))
         self.prm = self.params.as_array()
@@ -242,6 +245,7 @@ class SimWorld:
     def _flush(self) -> None:
         if not self._inbox:
             return
+        self._flushes += 1
         inbox, self._inbox = self._inbox, []
         packets = np.array(inbox, dtype=float)
         ext, self._ext_sent = self._ext_sent, False
@@ -346,6 +350,21 @@ class SimWorld:
     def crashed(self) -> np.ndarray:
         self._flush()
         return self.fwi[:, I_CRASHED].astype(bool)
+
+    def status(self) -> tuple[list[float], list[str]]:
+        """Every drone's battery (V) and onboard state (`onboard_state` names) as Python lists,
+        made once per physics step and inbox flush (all the sim drivers' telemetry of a tick)."""
+        self._flush()
+        key = (self.k, self._flushes)
+        if self._status_key != key:
+            self._status_key = key
+            names = [STATE_NAMES[s] for s in self.fwi[:, I_STATE].tolist()]
+            for i in np.flatnonzero(self.motor_fault):
+                names[i] = "motor_fault"
+            for i in np.flatnonzero(self.fwi[:, I_CRASHED]):
+                names[i] = "crashed"
+            self._status = (self.fw[:, F_VBAT].tolist(), names)
+        return self._status
 
     def onboard_state(self, i: int) -> str:
         """One of drivers.base.Telemetry's onboard_state strings."""

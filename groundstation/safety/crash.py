@@ -35,13 +35,8 @@ class CrashFailsafe(Failsafe):
         self.emergency = np.zeros(self.n, dtype=bool)
 
     def _tilts(self, fleet) -> np.ndarray:
-        poses = fleet.pose_source.latest()
-        q = np.tile([0.0, 0.0, 0.0, 1.0], (self.n, 1))
-        for i, body in enumerate(fleet.bodies):
-            pose = poses.get(body)
-            if pose is not None and fleet.last_pose_t[i] - pose.t < 0.1:
-                q[i] = pose.quaternion
-        return tilt_of(q)
+        """Tilt (rad) from each drone's latest mocap quaternion (level before its first pose)."""
+        return np.where(np.isfinite(fleet.last_pose_t), tilt_of(fleet.quats), 0.0)
 
     def step(self, fleet) -> None:
         est, t = fleet.estimate, fleet.clock.now()

@@ -38,15 +38,10 @@ class SafetyHooks:
         self.on_drone_unavailable: list[Callable[[str, str], None]] = []
         self.on_drone_available: list[Callable[[str], None]] = []
         self.fired: list[Firing] = []
-        self._tel_tick = -1
-        self._tel: list = []
 
     def telemetry(self, fleet) -> list:
-        """Every driver's telemetry, read once per tick for all failsafes."""
-        if self._tel_tick != fleet.tick_count:
-            self._tel = [d.telemetry() for d in fleet.drivers]
-            self._tel_tick = fleet.tick_count
-        return self._tel
+        """Every driver's telemetry of this tick (the fleet reads it once, before the failsafes)."""
+        return fleet.telemetry
 
     # ---- claims ---------------------------------------------------------------------------
     def claim(self, i: int, kind: str) -> bool:

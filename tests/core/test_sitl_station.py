@@ -30,12 +30,17 @@ enabled = false
     return load_config(path)
 
 
+def arrived(f) -> bool:
+    """Telemetry (a battery reading) and a mocap pose have arrived (slower on a loaded machine)."""
+    return f.tick_count > 50 and f.telemetry[0].battery_v > 0 and f.last_pose_t[0] > -1e9
+
+
 @pytest.mark.timeout(300)
 def test_preflight_refuses_low_battery_then_flies_a_good_one(tmp_path):
     low = Station(sitl_config(tmp_path, soc=0.02), "sitl", bus=False, record=False)
     try:
         low.start()
-        low.run(lambda f: f.tick_count > 50)  # telemetry and mocap arrive
+        low.run(arrived, max_time=20)
         with pytest.raises(UserError, match="pre-flight check failed: cf1: battery"):
             low.fleet.takeoff(0)
         assert low.fleet.states[0] == State.IDLE
@@ -44,7 +49,7 @@ def test_preflight_refuses_low_battery_then_flies_a_good_one(tmp_path):
     good = Station(sitl_config(tmp_path, soc=1.0), "sitl", bus=False, record=False)
     try:
         good.start()
-        good.run(lambda f: f.tick_count > 50)
+        good.run(arrived, max_time=20)
         good.fleet.takeoff(0)
         good.run(lambda f: f.states[0] == State.HOVERING, max_time=20)
     finally:
