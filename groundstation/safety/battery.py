@@ -14,7 +14,7 @@ from ..errors import UserError
 from ..statemachine import AIRBORNE, State, TransitionError
 from .config import BatteryConfig
 from .hooks import Failsafe, SafetyHooks
-from .landing import floor_occupants, free_landing_spot
+from .landing import clear_spot, floor_free_below
 
 NONE, RETURN, LAND, DONE = 0, 1, 2, 3
 ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
@@ -81,13 +81,11 @@ class LowBatteryFailsafe(Failsafe):
 
     def _clear_of_floor(self, i: int, xy: np.ndarray) -> np.ndarray:
         """`xy` moved to the nearest point >= the fleet's separation from wrecks and landed drones."""
-        fleet = self.fleet
-        clearance = fleet.cfg.mission.dispatch.separation.distance
-        return free_landing_spot(xy, floor_occupants(fleet, i), clearance, fleet.cfg.arena)
+        return clear_spot(self.fleet, i, xy)
 
     def _floor_free(self, fleet, i: int, p: np.ndarray) -> bool:
         """No wreck or landed drone within the separation distance of the point below `p`."""
-        return bool(np.allclose(self._clear_of_floor(i, p[:2]), p[:2]))
+        return floor_free_below(fleet, i, p[:2])
 
     def _go(self, fleet, i: int, p: np.ndarray) -> bool:
         """Fly to the spot at the current height; False if the fleet refuses the path."""

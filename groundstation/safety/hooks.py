@@ -1,7 +1,7 @@
 """What the failsafes of one fleet share: who controls each drone, and availability callbacks.
 
 A failsafe that takes a drone over *claims* it; a claim by a higher-priority failsafe
-(crash > mocap_loss > geofence > battery) replaces a lower one, a lower one cannot take the
+(crash > mocap_loss > geofence > battery > link) replaces a lower one, a lower one cannot take the
 drone from a higher one. A drone taken away from its work is *unavailable* (with one or more
 reasons); the group system subscribes to `on_drone_unavailable(name, reason)` to reassign
 its event, and to `on_drone_available(name)` to use it again.
@@ -15,7 +15,7 @@ from typing import Callable
 
 log = logging.getLogger(__name__)
 
-PRIORITY = {"crash": 0, "mocap_loss": 1, "geofence": 2, "battery": 3}
+PRIORITY = {"crash": 0, "mocap_loss": 1, "geofence": 2, "battery": 3, "link": 4}
 
 
 @dataclass(frozen=True)

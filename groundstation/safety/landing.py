@@ -3,6 +3,7 @@
 A drone in `emergency` (motors stopped, a wreck on the floor) or landed and idle occupies its
 last known floor position; a failsafe that lands a drone picks the free point nearest its
 candidate spot, at least `clearance` (the fleet's separation distance) from every occupant.
+Every failsafe that lands a drone (battery, mocap loss, link loss) uses `clear_spot`.
 """
 from __future__ import annotations
 
@@ -36,3 +37,33 @@ def floor_occupants(fleet, skip: int) -> np.ndarray:
     """(m, 2) floor positions of drones on the ground (emergency or idle), drone `skip` excluded."""
     idx = [j for j, s in enumerate(fleet.states) if j != skip and s not in AIRBORNE]
     return np.array([fleet._position(j)[:2] for j in idx], dtype=float).reshape(-1, 2)
+
+
+def airborne_spots(fleet, skip: int) -> np.ndarray:
+    """(m, 2) where the other airborne drones are and where they are going (positions and targets)."""
+    idx = [j for j, s in enumerate(fleet.states) if j != skip and s in AIRBORNE]
+    pts = [fleet._position(j)[:2] for j in idx] + [np.asarray(fleet.targets[j][:2], dtype=float) for j in idx]
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def clear_spot(fleet, i: int, xy) -> np.ndarray:
+    """`xy` (2,) moved to the nearest point >= the fleet's separation distance from every
+    drone on the floor (drone i excluded), inside the arena and outside obstacles; where one
+    exists, also that far from the other airborne drones and their targets (so the drone can
+    get there: avoidance keeps flying drones apart)."""
+    clearance = fleet.cfg.mission.dispatch.separation.distance
+    floor = floor_occupants(fleet, i)
+    c = np.asarray(xy, dtype=float)[:2]
+    both = free_landing_spot(c, np.vstack([floor, airborne_spots(fleet, i)]), clearance, fleet.cfg.arena)
+    if len(floor) == 0 or np.linalg.norm(floor - both, axis=1).min() >= clearance:
+        return both
+    return free_landing_spot(c, floor, clearance, fleet.cfg.arena)
+
+
+def floor_free_below(fleet, i: int, xy) -> bool:
+    """True if drone i may land straight down at `xy`: no drone on the floor within the
+    fleet's separation distance (airborne drones do not count: avoidance handles them)."""
+    clearance = fleet.cfg.mission.dispatch.separation.distance
+    floor = floor_occupants(fleet, i)
+    xy = np.asarray(xy, dtype=float)[:2]
+    return not len(floor) or bool(np.linalg.norm(floor - xy, axis=1).min() >= clearance)

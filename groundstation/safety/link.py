@@ -4,15 +4,22 @@ the loss with what the firmware will do on its own (level after 0.5 s, motors of
 without setpoints), reassigns the drone's work, reports the outage length on reconnection,
 and warns when the link quality stays below `min_quality` for `debounce` s. A drone still
 airborne when its link returns (the firmware levels it for up to 2 s) gets a fresh command:
-it is landed under control where it is; its old command is never resumed.
+it is landed under control where it is, or, if a drone lies on the floor below (within the
+fleet's separation distance), first flown at its height to the nearest clear point
+(`landing.clear_spot`) and landed there; its old command is never resumed. It stays
+unavailable for new work until that landing is over.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..statemachine import AIRBORNE, State
+from ..errors import UserError
+from ..statemachine import AIRBORNE, State, TransitionError
 from .config import LinkConfig
 from .hooks import Failsafe, SafetyHooks
+from .landing import clear_spot, floor_free_below
+
+ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived
 
 
 class LinkFailsafe(Failsafe):
@@ -26,6 +33,8 @@ class LinkFailsafe(Failsafe):
         self.was = list(fleet.states)
         self.low_since = np.full(self.n, np.nan)
         self.degraded = np.zeros(self.n, dtype=bool)
+        self.moving = np.zeros(self.n, dtype=bool)  # reconnected airborne: flying to a clear point to land
+        self.goal = np.zeros((self.n, 3))
 
     def step(self, fleet) -> None:
         t = fleet.clock.now()
@@ -46,15 +55,14 @@ class LinkFailsafe(Failsafe):
                 z = float(est.position[i, 2]) if est is not None and est.valid[i] else 0.0
                 if s == State.IDLE and z > self.cfg.airborne_height:
                     # still up (the firmware levelled it): a new command, never the old one -
-                    # take control where it is and land it
-                    fleet.takeoff(i, max(z, 0.1))
-                    fleet.land(i)
-                    self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s with the drone still "
-                              f"airborne at {z:.2f} m: landing it under control (old commands dropped)", "warning")
+                    # take control where it is and land it (clear of drones on the floor)
+                    self._take_control(fleet, i, z, t)
                 else:
                     self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
                               "old commands dropped; it needs a new take-off", "info")
         self.was = list(states)
+        for i in np.flatnonzero(self.moving):
+            self._advance(fleet, int(i))
         q = np.array([t.link_quality for t in self.hooks.telemetry(fleet)], dtype=float)
         low = (q < self.cfg.min_quality) & ~self.lost
         self.low_since[low & np.isnan(self.low_since)] = t
@@ -66,3 +74,35 @@ class LinkFailsafe(Failsafe):
         for i in np.flatnonzero(recovered):
             self.degraded[i] = False
             self.fire(i, "link_quality_ok", f"link quality back to {q[i]:.2f}", "info")
+
+    def _take_control(self, fleet, i: int, z: float, t: float) -> None:
+        p = fleet.estimate.position[i]
+        fleet.takeoff(i, max(z, 0.1))  # already at that height: hovering from the next tick
+        outage = f"link back after {t - self.t_lost[i]:.2f} s with the drone still airborne at {z:.2f} m"
+        if floor_free_below(fleet, i, p[:2]) or not self.hooks.claim(i, self.kind):
+            fleet.land(i)
+            self.fire(i, "link_restored", f"{outage}: landing it under control (old commands dropped)", "warning")
+            return
+        xy = clear_spot(fleet, i, p[:2])
+        self.goal[i] = [xy[0], xy[1], max(z, 0.3)]
+        self.moving[i] = True
+        self.hooks.mark_unavailable(i, "link_landing")
+        self.fire(i, "link_restored", f"{outage}: a drone lies on the floor below; flying to "
+                  f"{np.round(xy, 2).tolist()} clear of it to land (old commands dropped)", "warning")
+
+    def _advance(self, fleet, i: int) -> None:
+        """A reconnected drone on its way to a clear landing point: goto, then land there."""
+        s = fleet.states[i]
+        if s not in AIRBORNE or not self.hooks.owns(i, self.kind):
+            self.moving[i] = False  # landed, lost again, stopped, or a higher failsafe has it
+            self.hooks.release(i, self.kind)
+            self.hooks.mark_available(i, "link_landing")
+            return
+        if s == State.HOVERING and np.linalg.norm(fleet.estimate.position[i, :2] - self.goal[i, :2]) < ARRIVED:
+            fleet.land(i)
+            self.fire(i, "link_land", "at a point clear of drones on the floor: landing", "info")
+        elif s in (State.HOVERING, State.FLYING) and not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
+            try:
+                fleet.goto(i, self.goal[i], task="failsafe:link")
+            except (UserError, TransitionError, ValueError):
+                fleet.land(i)  # the way is refused: land where it is

@@ -9,6 +9,9 @@ rotor drag; in `onboard` mode the velocity setpoint), the drone holds position o
 estimate for `hover_time`, then lands on it. Mocap coming back ends the dead reckoning (a
 hovering drone then lands under mocap). After `max_blind_time` blind and still airborne
 the motors are cut: the estimate can no longer be trusted.
+It never lands onto a drone lying on the floor (landed, stopped, crashed): if one is within
+the fleet's separation distance of the point below, the drone first flies at its height to
+the nearest clear point (`landing.clear_spot`), then lands there.
 """
 from __future__ import annotations
 
@@ -16,11 +19,14 @@ import numpy as np
 
 from ..control.attitude import body_to_world
 from ..control.config import G
-from ..statemachine import AIRBORNE, State
+from ..errors import UserError
+from ..statemachine import AIRBORNE, State, TransitionError
 from .config import MocapLossConfig
 from .hooks import Failsafe, SafetyHooks
+from .landing import clear_spot, floor_free_below
 
-NONE, HOVER, LAND = 0, 1, 2
+NONE, HOVER, LAND, MOVE = 0, 1, 2, 3  # MOVE: flying to a landing point clear of drones on the floor
+ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived
 FRESH = 0.05  # s: the hover thrust is learnt only on fresh poses (not while the filter coasts)
 
 
@@ -63,6 +69,7 @@ class MocapLossFailsafe(Failsafe):
         self._lift = np.full(n, np.nan)  # low-passed vertical thrust (N) in steady flight
         self._count = np.zeros(n)
         self.waiting: set[int] = set()  # failsafe over, unavailable until idle with mocap
+        self.goal = np.zeros((n, 3))  # MOVE: the clear point (at flight height) it flies to
 
     def step(self, fleet) -> None:
         est, t, c = fleet.estimate, fleet.clock.now(), self.cfg
@@ -118,7 +125,10 @@ class MocapLossFailsafe(Failsafe):
         self.hooks.mark_unavailable(i, self.kind)
         age = float(est.pose_age[i])
         s = fleet.states[i]
-        if s in (State.HOVERING, State.FLYING):
+        if s in (State.HOVERING, State.FLYING) and not floor_free_below(fleet, i, self.pos[i, :2]) and self._move(fleet, i):
+            self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: a drone lies on the floor below; flying on the "
+                      f"estimate to {np.round(self.goal[i, :2], 2).tolist()} clear of it, then landing")
+        elif s in (State.HOVERING, State.FLYING):
             self.hover(fleet, i)
             self.phase[i] = HOVER
             self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: holding on the estimate, landing in {self.cfg.hover_time:g} s")
@@ -158,24 +168,60 @@ class MocapLossFailsafe(Failsafe):
         if seeing and self.blind[i]:
             self.blind[i] = False
             if self.phase[i] == HOVER:
-                self.land(fleet, i)
-                self.phase[i] = LAND
-            self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s: landing under mocap", "warning")
+                self._land_clear(fleet, i)
+            self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s: landing under mocap"
+                      + (" clear of a drone on the floor" if self.phase[i] == MOVE else ""), "warning")
             return
         if self.blind[i] and t - self.t_fire[i] >= self.cfg.max_blind_time:
             fleet.estop(i)
             self.fire(i, "mocap_blind_cut", f"still airborne after {self.cfg.max_blind_time:g} s without mocap: motors cut")
             self._finish(i)
             return
-        if self.phase[i] == HOVER:
+        ph = self.phase[i]
+        if ph == HOVER:
             if t - self.t_fire[i] >= self.cfg.hover_time:
-                self.land(fleet, i)
-                self.phase[i] = LAND
-                self.fire(i, "mocap_land", "landing on the dead-reckoned estimate")
+                if self._land_clear(fleet, i):
+                    self.fire(i, "mocap_land", "landing on the dead-reckoned estimate" if self.blind[i] else "landing")
             elif s == State.FLYING:  # someone commanded it: the failsafe keeps it
                 self.hover(fleet, i)
-        elif self.phase[i] == LAND and s != State.LANDING:
+        elif ph == MOVE:
+            p = fleet.estimate.position[i]
+            if s == State.HOVERING and np.linalg.norm(p[:2] - self.goal[i, :2]) < ARRIVED:
+                self.land(fleet, i)
+                self.phase[i] = LAND
+                self.fire(i, "mocap_land", "at a point clear of drones on the floor: landing"
+                          + (" on the dead-reckoned estimate" if self.blind[i] else ""))
+            elif s in (State.HOVERING, State.FLYING) and not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
+                if not self._move(fleet, i):  # re-commanded by someone else, or held: resume; refused: land
+                    self.land(fleet, i)
+                    self.phase[i] = LAND
+        elif ph == LAND and s != State.LANDING:
+            if s in (State.HOVERING, State.FLYING):
+                self._land_clear(fleet, i)
+            else:
+                self.land(fleet, i)
+
+    def _move(self, fleet, i: int) -> bool:
+        """Fly at the current height to the nearest point clear of drones on the floor (phase
+        MOVE); False if the fleet refuses the path."""
+        p = fleet.estimate.position[i]
+        xy = clear_spot(fleet, i, p[:2])
+        goal = np.array([xy[0], xy[1], max(float(p[2]), 0.3)])
+        try:
+            fleet.goto(i, goal, task="failsafe:mocap_loss")
+        except (UserError, TransitionError, ValueError):
+            return False
+        self.goal[i] = goal
+        self.phase[i] = MOVE
+        return True
+
+    def _land_clear(self, fleet, i: int) -> bool:
+        """Land where the drone is if the floor below is clear (True), else fly to a clear point first."""
+        if floor_free_below(fleet, i, fleet.estimate.position[i, :2]) or not self._move(fleet, i):
             self.land(fleet, i)
+            self.phase[i] = LAND
+            return True
+        return False
 
     def _finish(self, i: int) -> None:
         """Failsafe over (landed, cut or taken over); available again once idle and seeing."""

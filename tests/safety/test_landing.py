@@ -39,3 +39,46 @@ def test_critical_battery_over_a_wreck_lands_clear_of_it():
         assert np.linalg.norm(landed - wreck) >= 0.55, (landed, wreck)
     finally:
         r.close()
+
+
+def _over_a_landed_drone(r: Rig) -> np.ndarray:
+    """cf2 lands and stays idle on the floor; cf1 hovers 0.6 m right above it. Returns cf2's xy."""
+    r.hover_all()
+    r.fleet.land(1)
+    r.run_until(lambda fl: fl.states[1] == State.IDLE, 10)
+    assert r.fleet.states[1] == State.IDLE
+    below = r.world.positions[1, :2].copy()
+    r.fleet.goto(0, np.array([below[0] + 0.03, below[1], 0.6]))
+    r.run_until(lambda fl: fl.states[0] == State.HOVERING and np.linalg.norm(r.world.positions[0, :2] - below) < 0.06, 15)
+    r.run_for(1.0)
+    return below
+
+
+def test_mocap_loss_over_a_landed_drone_lands_clear_of_it():
+    r = Rig(station_config())
+    try:
+        below = _over_a_landed_drone(r)
+        r.world.inject(FaultSpec("mocap_dropout", "cf1", at=r.t, duration=2.0, magnitude=1.0))
+        r.run_until(lambda fl: fl.states[0] == State.IDLE, 15)
+        assert r.fleet.states[0] == State.IDLE and "mocap_lost" in r.monitor.kinds("cf1")
+        assert not r.sim_events("crash"), r.sim_events("crash")
+        assert np.linalg.norm(r.world.positions[0, :2] - below) >= 0.5, (r.world.positions[0], below)
+    finally:
+        r.close()
+
+
+def test_link_loss_over_a_landed_drone_lands_clear_of_it():
+    r = Rig(station_config())
+    try:
+        below = _over_a_landed_drone(r)
+        r.world.inject(FaultSpec("link_loss", "cf1", at=r.t, duration=1.0))
+        r.run_until(lambda fl: fl.states[0] == State.LOST, 2)
+        r.run_until(lambda fl: fl.states[0] not in (State.LOST, State.IDLE), 3)  # back: a fresh command
+        r.run_until(lambda fl: fl.states[0] == State.IDLE, 15)
+        assert r.fleet.states[0] == State.IDLE and "link_restored" in r.monitor.kinds("cf1")
+        assert not r.sim_events("crash"), r.sim_events("crash")
+        assert r.world.positions[0, 2] < 0.05
+        assert np.linalg.norm(r.world.positions[0, :2] - below) >= 0.5, (r.world.positions[0], below)
+        assert "cf1" in r.available  # usable again once landed
+    finally:
+        r.close()
