@@ -24,6 +24,7 @@ import zlib
 from typing import Any
 
 import numpy as np
+import orjson
 
 from . import messages
 
@@ -144,8 +145,8 @@ def _text(x: float, y: float, z: float, text: str, size: float = 14.0) -> dict:
 def translate(key: str, payload: bytes, time_offset: float = 0.0) -> list[Out]:
     """One bus message -> the Foxglove messages showing it (empty for anything else)."""
     try:
-        d = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
+        d = orjson.loads(payload)
+    except orjson.JSONDecodeError:  # a ValueError: also bad UTF-8
         return []
     if not isinstance(d, dict):
         return []
@@ -172,7 +173,7 @@ def pose_quaternion(quaternion: list[float], yaw: float) -> tuple[float, float, 
 
 
 def _drone_pose(d: dict, payload: bytes, off: float) -> list[Out]:
-    """Hot path (every tick, every drone): formatted directly instead of json.dumps."""
+    """Hot path (every drone, 10 Hz in recordings, every tick live): orjson, no validation."""
     name = d["name"]
     ts = stamp(d["t"] + off)
     x, y, z = _xyz(d["position"])
@@ -180,14 +181,13 @@ def _drone_pose(d: dict, payload: bytes, off: float) -> list[Out]:
     for v in (x, y, z, qx, qy, qz, qw):
         if not math.isfinite(v):
             return []
-    t = f'{{"sec":{ts["sec"]},"nsec":{ts["nsec"]}}}'
-    p = f'{{"x":{x!r},"y":{y!r},"z":{z!r}}}'
-    q = f'{{"x":{qx!r},"y":{qy!r},"z":{qz!r},"w":{qw!r}}}'
-    pose = f'{{"timestamp":{t},"frame_id":"{WORLD}","pose":{{"position":{p},"orientation":{q}}}}}'
-    tf = (f'{{"timestamp":{t},"parent_frame_id":"{WORLD}","child_frame_id":{json.dumps(name)},'
-          f'"translation":{p},"rotation":{q}}}')
-    return [(f"/drones/{name}/pose", POSE_IN_FRAME["title"], POSE_IN_FRAME, pose.encode()),
-            ("/tf", FRAME_TRANSFORM["title"], FRAME_TRANSFORM, tf.encode())]
+    p = {"x": x, "y": y, "z": z}
+    q = {"x": qx, "y": qy, "z": qz, "w": qw}
+    pose = orjson.dumps({"timestamp": ts, "frame_id": WORLD, "pose": {"position": p, "orientation": q}})
+    tf = orjson.dumps({"timestamp": ts, "parent_frame_id": WORLD, "child_frame_id": name, "translation": p,
+                       "rotation": q})
+    return [(f"/drones/{name}/pose", POSE_IN_FRAME["title"], POSE_IN_FRAME, pose),
+            ("/tf", FRAME_TRANSFORM["title"], FRAME_TRANSFORM, tf)]
 
 
 def _passthrough(topic_of):
