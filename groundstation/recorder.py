@@ -2,10 +2,10 @@
 
 Channels are the bus keys; each channel's schema is the JSON Schema of the key's message
 type (`groundstation.keys.Keys.message_type`), so Foxglove and `mcap` tools read the file
-as is. Built for the fleet loop's rate (15,000 messages/s for 50 drones): `write` only
-packs the message record into a buffer (a few microseconds); a flusher thread turns the
-buffer into one zstd chunk every `flush_interval` seconds (zstd runs without the GIL),
-so a killed process loses at most that much. `close()` adds the summary (schemas,
+as is. Built for the fleet loop's rate (15,000 messages/s for 50 drones): `write_many`
+packs a tick's message records (a couple of microseconds each) and feeds them to a
+streaming zstd frame; every `flush_interval` seconds the frame becomes one chunk record
+in the file, so a killed process loses at most that much. `close()` adds the summary (schemas,
 channels, chunk indexes, statistics) and the footer; a file without them (a kill) is
 still read by a linear scan (`recording_reader`).
 """
@@ -44,8 +44,7 @@ class McapRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: BinaryIO = open(self.path, "wb")
         self._keys = keys
-        self._lock = threading.Lock()  # buffer, channels, counters
-        self._file_lock = threading.Lock()  # file writes, in order
+        self._lock = threading.Lock()  # buffers, channels, counters, the file
         self._buf = bytearray()
         self._meta = bytearray()  # schema and channel records not yet in the file
         self._t0: int | None = None
@@ -66,6 +65,10 @@ class McapRecorder:
         self._fox_period = 1.0 / foxglove_pose_rate
         self._fox_due: dict[str, float] = {}  # pose key -> next time (s) its view is written
         self._zstd = zstandard.ZstdCompressor(level=3)
+        self._zc = self._zstd.compressobj()  # the current chunk's zstd frame
+        self._zbuf = bytearray()  # its compressed bytes so far
+        self._raw = 0  # its uncompressed size
+        self._chunk_started = time.monotonic()
         head = RecordBuilder()
         Header(profile="", library="groundstation").write(head)
         self._file.write(MAGIC + head.end())
@@ -135,6 +138,9 @@ class McapRecorder:
                 self._t1 = t_ns
             for key, data in views:
                 self._write_foxglove(key, data, t_ns)
+            self._feed()
+            if time.monotonic() - self._chunk_started >= self._interval:
+                self._end_chunk()
 
     def _add(self, ch: int, data: bytes, t_ns: int) -> None:
         self._seq += 1
@@ -180,37 +186,56 @@ class McapRecorder:
             self._add(ch, data, t_ns)
 
     # ---- flushing ---------------------------------------------------------------------------
+    # The writer thread compresses as it goes (a few tens of microseconds per tick) and ends a
+    # chunk once `flush_interval` has passed; a compressor thread would hold the GIL at moments
+    # the fleet loop needs it (seen as 5 ms tick spikes). The background thread only flushes
+    # when nobody has written for a while (the last messages before an idle spell).
+    def _feed(self) -> None:
+        if self._buf:
+            self._raw += len(self._buf)
+            self._zbuf += self._zc.compress(bytes(self._buf))
+            self._buf = bytearray()
+
+    def _end_chunk(self) -> None:
+        """Write pending channel records and the current chunk (caller holds the lock)."""
+        self._chunk_started = time.monotonic()
+        if self._file.closed:
+            return
+        if self._meta:
+            self._file.write(bytes(self._meta))
+            self._meta = bytearray()
+        if self._raw:
+            compressed = bytes(self._zbuf + self._zc.flush())
+            t0, t1, size = self._t0 or 0, self._t1, self._raw
+            self._zc, self._zbuf, self._raw = self._zstd.compressobj(), bytearray(), 0
+            self._t0, self._t1 = None, 0
+            start = self._file.tell()
+            rb = RecordBuilder()
+            Chunk(compression="zstd", data=compressed, message_start_time=t0, message_end_time=t1,
+                  uncompressed_crc=0, uncompressed_size=size).write(rb)
+            record = rb.end()
+            self._file.write(record)
+            self._chunk_indexes.append(ChunkIndex(
+                chunk_length=len(record), chunk_start_offset=start, compression="zstd",
+                compressed_size=len(compressed), message_end_time=t1, message_index_length=0,
+                message_index_offsets={}, message_start_time=t0, uncompressed_size=size))
+            self._t_first = t0 if self._t_first is None else min(self._t_first, t0)
+            self._t_last = max(self._t_last, t1)
+        self._file.flush()
+
     def _run(self) -> None:
-        while not self._stop.wait(self._interval):
-            self.flush()
+        while not self._stop.wait(self._interval / 4):
+            with self._lock:
+                if not self._closed and (self._buf or self._raw or self._meta) and \
+                        time.monotonic() - self._chunk_started >= self._interval:
+                    self._feed()
+                    self._end_chunk()
 
     def flush(self) -> None:
         """Write what is buffered as one compressed chunk (and pending channel records)."""
-        with self._file_lock:
-            with self._lock:
-                data, self._buf = bytes(self._buf), bytearray()
-                meta, self._meta = bytes(self._meta), bytearray()
-                t0, t1 = self._t0, self._t1
-                self._t0, self._t1 = None, 0
-            if self._file.closed:
-                return
-            if meta:
-                self._file.write(meta)
-            if data:
-                compressed = self._zstd.compress(data)  # releases the GIL
-                start = self._file.tell()
-                rb = RecordBuilder()
-                Chunk(compression="zstd", data=compressed, message_start_time=t0 or 0, message_end_time=t1,
-                      uncompressed_crc=0, uncompressed_size=len(data)).write(rb)
-                record = rb.end()
-                self._file.write(record)
-                self._chunk_indexes.append(ChunkIndex(
-                    chunk_length=len(record), chunk_start_offset=start, compression="zstd",
-                    compressed_size=len(compressed), message_end_time=t1, message_index_length=0,
-                    message_index_offsets={}, message_start_time=t0 or 0, uncompressed_size=len(data)))
-                self._t_first = t0 if self._t_first is None else min(self._t_first, t0 or 0)
-                self._t_last = max(self._t_last, t1)
-            self._file.flush()
+        with self._lock:
+            self._feed()
+            self._end_chunk()
 
     def close(self) -> None:
         """Last chunk, then the summary section and the footer."""
@@ -220,8 +245,9 @@ class McapRecorder:
             self._closed = True
         self._stop.set()
         self._thread.join(timeout=5.0)
-        self.flush()
-        with self._file_lock:
+        with self._lock:
+            self._feed()
+            self._end_chunk()
             rb = RecordBuilder()
             DataEnd(data_section_crc=0).write(rb)
             self._file.write(rb.end())
