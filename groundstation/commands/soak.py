@@ -223,10 +223,11 @@ class EventServer:
 
     def _assign(self, fleet, t: float, free: list[int], pos: np.ndarray) -> None:
         """Oldest assignable event first: nearest free UAV. An event waits while a busy UAV
-        works within `clearance` of it; free UAVs hovering there are moved to their parking spot
+        (or one lost by radio, still in the air) works within `clearance` of it; free UAVs hovering there are moved to their parking spot
         (their start, raised) unless one of them is the one sent."""
         n = len(fleet.names)
-        up = np.array([s in AIRBORNE for s in fleet.states])
+        # up: flying, or lost (radio) while still in the air - never send another UAV where it is
+        up = np.array([s in AIRBORNE or s == State.LOST for s in fleet.states])
         spot = np.where(up[:, None], fleet.targets, pos)  # where each UAV is or is going
         reserved: list[np.ndarray] = []
         for e in list(self.queue):

@@ -16,7 +16,7 @@ from .config import BatteryConfig
 from .hooks import Failsafe, SafetyHooks
 from .landing import clear_spot, floor_free_below
 
-NONE, RETURN, LAND, DONE = 0, 1, 2, 3
+NONE, RETURN, LAND, DONE, WAIT = 0, 1, 2, 3, 4  # WAIT: low, but a higher failsafe has the drone
 ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
 
 
@@ -49,6 +49,12 @@ class LowBatteryFailsafe(Failsafe):
 
     def _fire(self, fleet, i: int) -> None:
         if not self.hooks.claim(i, self.kind):
+            # a higher-priority failsafe (mocap loss, geofence) has the drone: announce the low
+            # battery now, take no new work, and take over when it lets go (WAIT)
+            self.hooks.mark_unavailable(i, self.kind)
+            self.phase[i] = WAIT
+            self.fire(i, "battery_low", f"battery {self.filtered[i]:.2f} V: the {self.hooks.owner[i]} failsafe has "
+                      "the drone; the battery failsafe takes over if it lets go in the air", "warning")
             return
         self.hooks.mark_unavailable(i, self.kind)
         self.resumes[i] = 0
@@ -115,6 +121,14 @@ class LowBatteryFailsafe(Failsafe):
     def _advance(self, fleet, i: int) -> None:
         s = fleet.states[i]
         ph = self.phase[i]
+        if ph == WAIT:
+            if s not in AIRBORNE:
+                self.phase[i] = DONE  # the higher failsafe landed (or stopped) it
+            elif self.hooks.owner[i] is None:
+                self.phase[i] = NONE  # let go in the air: `step` fires the battery failsafe now
+                if self.filtered[i] >= self.cfg.low_v:
+                    self.hooks.mark_available(i, self.kind)
+            return
         if ph == DONE:
             if s == State.IDLE and self.filtered[i] >= self.cfg.recover_v:
                 self.phase[i] = NONE
