@@ -2,15 +2,22 @@
 
 Usage: python bus_listener.py ENDPOINT PREFIX OUT.json SECONDS
 Latency = receive wall time - the sample's Zenoh timestamp (set by the publishing session).
+Samples go through a zenoh FIFO channel that the main thread drains (zenoh's receive
+thread never waits for the GIL, as it does for a Python callback per sample); it only
+notes the receive time and keeps the timestamp (a burst of 150 samples a tick is handled
+one after another, so per-sample work adds to the later samples' latency); conversion and
+statistics happen after the run.
 """
 from __future__ import annotations
 
 import json
 import sys
-import threading
 import time
 
+import numpy as np
 import zenoh
+
+TOPICS = ("pose", "state", "setpoint")
 
 
 def main() -> None:
@@ -21,30 +28,32 @@ def main() -> None:
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
-    counts: dict[str, int] = {"pose": 0, "state": 0, "setpoint": 0}
-    lat: list[float] = []
-    lock = threading.Lock()
+    received: dict[str, list[float]] = {t: [] for t in TOPICS}
+    stamps: dict[str, list] = {t: [] for t in TOPICS}
 
-    def on_sample(s: zenoh.Sample) -> None:
-        now = time.time()
-        topic = str(s.key_expr).rsplit("/", 1)[-1]
-        ts = s.timestamp
-        with lock:
-            if topic in counts:
-                counts[topic] += 1
-            if ts is not None:
-                lat.append(now - ts.get_time().timestamp())
-
-    sub = session.declare_subscriber(f"{prefix}/drone/*/*", on_sample)
+    sub = session.declare_subscriber(f"{prefix}/drone/*/*", zenoh.handlers.FifoChannel(1 << 20))
+    rec = {t: (received[t].append, stamps[t].append) for t in TOPICS}
+    now, poll = time.time, sub.try_recv
     print("ready", flush=True)
-    time.sleep(seconds)
+    end = now() + seconds
+    while now() < end:
+        s = poll()
+        if s is None:
+            time.sleep(0.0001)  # nothing queued: poll again in 0.1 ms
+            continue
+        t = now()
+        key = str(s.key_expr)
+        r = rec.get(key[key.rfind("/") + 1:])
+        if r is not None:
+            r[0](t)
+            r[1](s.timestamp)
     sub.undeclare()
     session.close()
-    with lock:
-        lat.sort()
-        p = lambda q: lat[min(len(lat) - 1, int(q * len(lat)))] if lat else float("nan")
-        json.dump({"counts": counts, "samples": len(lat), "p50_ms": p(0.5) * 1e3, "p99_ms": p(0.99) * 1e3,
-                   "max_ms": (lat[-1] if lat else float("nan")) * 1e3}, open(out, "w"))
+    lat = np.concatenate([np.array([r - s.get_time_as_ntp64().as_secs_f64()
+                                    for r, s in zip(received[t], stamps[t]) if s is not None]) for t in TOPICS])
+    q = (lambda p: float(np.percentile(lat, p) * 1e3)) if len(lat) else (lambda p: float("nan"))
+    json.dump({"counts": {t: len(received[t]) for t in TOPICS}, "samples": int(len(lat)), "p50_ms": q(50),
+               "p99_ms": q(99), "max_ms": q(100)}, open(out, "w"))
 
 
 if __name__ == "__main__":
