@@ -77,6 +77,22 @@ class Driver(Protocol):
 
 
 @runtime_checkable
+class DriverGroup(Protocol):
+    """Optional fast path of a backend whose drones share one object (the simulator has it):
+    the fleet's per-tick commands and telemetry in one call instead of one per drone.
+    Row i is drone `names[i]`; the same semantics as the per-drone `Driver` calls."""
+
+    names: list[str]
+
+    def send_attitudes(self, rows: np.ndarray, attitude: np.ndarray) -> None:
+        """`Driver.send_attitude` for drones `rows` (k,): attitude (k, 4) roll, pitch (rad), yaw rate
+        (rad/s), thrust (N)."""
+
+    def telemetries(self) -> list[Telemetry]:
+        """`Driver.telemetry()` of every drone, in `names` order."""
+
+
+@runtime_checkable
 class PoseSource(Protocol):
     """Motion capture: latest pose of every tracked rigid body, by body name."""
 

@@ -110,6 +110,40 @@ class SimDriver:
                          onboard_state=last.onboard_state, connected=False)
 
 
+class SimDriverGroup:
+    """`drivers.base.DriverGroup` over the SimDrivers of one world: a tick's attitude setpoints
+    as one array of packets, every drone's telemetry from one status table."""
+
+    def __init__(self, world: SimWorld, drivers: list[SimDriver]) -> None:
+        self.world = world
+        self.drivers = list(drivers)
+        self.names = [d.name for d in self.drivers]
+        self._index = np.array([d.index for d in self.drivers], dtype=np.int64)
+
+    def send_attitudes(self, rows: np.ndarray, attitude: np.ndarray) -> None:
+        rows = np.asarray(rows, dtype=np.int64)
+        if not len(rows):
+            return
+        closed = [r for r in rows.tolist() if not self.drivers[r].connected]
+        if closed:
+            self.drivers[closed[0]]._check()  # DriverError naming the drone, as send_attitude raises
+        self.world.send_setpoints(self._index[rows], units.attitudes_to_cflib(attitude))
+
+    def telemetries(self) -> list[Telemetry]:
+        w = self.world
+        battery, state = w.status()
+        t, loss, down = w.t, w.packet_loss.tolist(), w._link_down
+        out = []
+        for d in self.drivers:
+            i = d.index
+            if d.connected and not down[i]:
+                d._last = Telemetry(t, battery[i], 1.0 - loss[i], state[i], True)
+                out.append(d._last)
+            else:
+                out.append(d.telemetry())
+        return out
+
+
 def make_sim_fleet(names: list[str], starts: np.ndarray, clock, config: SimConfig | None = None,
                    seed: int | None = None) -> tuple[SimWorld, dict[str, SimDriver], SimMocap]:
     """One SimWorld for `names` at `starts` (n, 3), a SimDriver per drone and a SimMocap;

@@ -54,6 +54,15 @@ def attitude_to_cflib(roll: float, pitch: float, yaw_rate: float, thrust_n: floa
     return math.degrees(roll), math.degrees(pitch), -math.degrees(yaw_rate), pwm
 
 
+def attitudes_to_cflib(attitude: np.ndarray) -> np.ndarray:
+    """`attitude_to_cflib` for many drones: (k, 4) roll, pitch (rad), yaw rate (rad/s), thrust (N)
+    -> (k, 4) roll, pitch (deg), yaw rate (deg/s, cflib's sign), PWM (whole numbers, as floats)."""
+    a = np.asarray(attitude, dtype=float).reshape(-1, 4)
+    pwm = np.round(thrust_to_pwm(a[:, 3]))
+    pwm[pwm < PWM_MIN_EFFECTIVE] = 0.0
+    return np.column_stack([np.degrees(a[:, 0]), np.degrees(a[:, 1]), -np.degrees(a[:, 2]), pwm])
+
+
 def cflib_to_attitude(roll_deg: float, pitch_deg: float, yawrate_deg: float, thrust: int) -> tuple[float, float, float, float]:
     """Inverse of `attitude_to_cflib`: what the (simulated) firmware makes of a setpoint packet."""
     return (math.radians(roll_deg), math.radians(pitch_deg), -math.radians(yawrate_deg),

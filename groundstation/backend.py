@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.base import Driver, PoseSource
+from drivers.base import Driver, DriverGroup, PoseSource
 
 from .clock import Clock, SimClock, WallClock
 from .config import StationConfig
@@ -23,6 +23,7 @@ class Backend:
     poses: PoseSource
     clock: Clock
     world: Any = None  # the SimWorld when simulated (fault injection, ground truth for tests)
+    group: DriverGroup | None = None  # the drivers' batch fast path, when the backend has one
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     @property
@@ -43,7 +44,7 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
     if len(kinds) > 1:
         raise UserError(f"{where}: drone.driver: mixing sim and crazyflie drones in one station is not supported")
     if kinds == {"sim"}:
-        from drivers.sim import make_sim_fleet
+        from drivers.sim import SimDriverGroup, make_sim_fleet
 
         sim_cfg = cfg.sim
         rt = cfg.station.clock == "realtime" if realtime is None else realtime
@@ -51,7 +52,8 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
         names = [d.name for d in cfg.drones]
         starts = np.array([d.start for d in cfg.drones], dtype=float)
         world, drivers, mocap = make_sim_fleet(names, starts, clock, sim_cfg, cfg.station.seed)
-        return Backend(drivers=drivers, poses=mocap, clock=clock, world=world, closers=[mocap.close])
+        group = SimDriverGroup(world, [drivers[n] for n in names])
+        return Backend(drivers=drivers, poses=mocap, clock=clock, world=world, group=group, closers=[mocap.close])
     from drivers.crazyflie import make_crazyflie_fleet
 
     if cfg.mocap.kind == "sim":  # SITL: simulated Crazyflies on CRTP links, started here, with the sim's mocap

@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.base import Driver, Pose, PoseArrays, PoseSource
+from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource
 
 from . import messages as msg
 from .clock import Clock
@@ -59,12 +59,14 @@ class Fleet:
 
     def __init__(self, cfg: StationConfig, drivers: dict[str, Driver], pose_source: PoseSource, clock: Clock,
                  publish: Publish, control: ControlConfig | None = None, planner: Planner = straight_line,
-                 wall_deadlines: bool = False) -> None:
+                 wall_deadlines: bool = False, group: DriverGroup | None = None) -> None:
         self.cfg = cfg
         self.names = [d.name for d in cfg.drones]
         self.index = {n: i for i, n in enumerate(self.names)}
         self.bodies = [d.mocap_body or d.name for d in cfg.drones]
         self.drivers = [drivers[n] for n in self.names]
+        # the backend's batch fast path (drivers.base.DriverGroup), if it covers this fleet in order
+        self.group = group if group is not None and list(group.names) == self.names else None
         self.pose_source = pose_source
         self.clock = clock
         self.publish = publish
@@ -261,7 +263,7 @@ class Fleet:
         meas, fresh = self._read_poses()
         yaws = np.where(fresh, yaw_from_quaternion(self.quats), np.nan)
         self.estimate = est = self.estimator.update(t, meas, yaws)
-        self.telemetry = [d.telemetry() for d in self.drivers]
+        self.telemetry = self.group.telemetries() if self.group is not None else [d.telemetry() for d in self.drivers]
         self._apply_pending()
         self._advance_states(est)
         for listener in self.listeners:
@@ -340,22 +342,26 @@ class Fleet:
                 self.tasks[i] = ""
 
     def _send(self, cmd: Any, active: np.ndarray, est: Any) -> None:
-        onboard = self.control.mode == "onboard"
-        for i, d in enumerate(self.drivers):
-            s = self.states[i]
-            if active[i]:
-                if self._unlock[i]:
-                    d.send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
-                    self._unlock[i] = False
-                    continue
-                if onboard:  # the onboard controller needs the mocap pose in its estimator
-                    if est.valid[i]:
-                        d.send_external_pose(Pose(t=self.last_pose_t[i], position=est.position[i], quaternion=self.quats[i]))
-                    d.send_velocity(cmd.velocity_setpoint[i], float(cmd.yaw_rate[i]))
-                else:
-                    d.send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]), float(cmd.thrust[i]))
-            elif s == State.EMERGENCY and self._stop_sent[i] < 10:
-                d.stop()  # repeat a few times: a lost packet must not leave motors running
+        unlock = active & self._unlock
+        for i in np.flatnonzero(unlock):
+            self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
+        self._unlock[unlock] = False
+        go = np.flatnonzero(active & ~unlock)
+        if self.control.mode == "onboard":
+            for i in go:  # the onboard controller needs the mocap pose in its estimator
+                d = self.drivers[i]
+                if est.valid[i]:
+                    d.send_external_pose(Pose(t=self.last_pose_t[i], position=est.position[i], quaternion=self.quats[i]))
+                d.send_velocity(cmd.velocity_setpoint[i], float(cmd.yaw_rate[i]))
+        elif self.group is not None:
+            self.group.send_attitudes(go, np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust])[go])
+        else:
+            for i in go:
+                self.drivers[i].send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]),
+                                              float(cmd.thrust[i]))
+        for i, s in enumerate(self.states):
+            if s == State.EMERGENCY and self._stop_sent[i] < 10:
+                self.drivers[i].stop()  # repeat a few times: a lost packet must not leave motors running
                 self._stop_sent[i] += 1
 
     def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray) -> None:

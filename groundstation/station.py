@@ -86,7 +86,7 @@ class Station:
         self.outbox = Outbox(self.bus, self.clock.now)
         self.recording: Path | None = None
         self.fleet = Fleet(cfg, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
-                           control=cfg.control, wall_deadlines=not self.backend.simulated)
+                           control=cfg.control, wall_deadlines=not self.backend.simulated, group=self.backend.group)
         from .planning import PlanningGrid, plan
 
         self.grid = PlanningGrid(cfg.arena, cfg.mission.planner)

@@ -267,6 +267,24 @@ class SimWorld:
         Returns False when the radio lost the packet (packet_loss / link_loss faults)."""
         return self._send((i, M_ATT, roll_deg, pitch_deg, yawrate_deg, thrust, 0, 0, 0))
 
+    def send_setpoints(self, rows: np.ndarray, rpyt: np.ndarray) -> np.ndarray:
+        """`send_setpoint` for drones `rows` (k,) at once: rpyt (k, 4) roll, pitch (deg), yaw rate
+        (deg/s), thrust (PWM). Returns which packets arrived (the radio faults act per packet)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        arrived = ~np.asarray(self._link_down, dtype=bool)[rows]
+        loss = self.packet_loss[rows]
+        lossy = np.flatnonzero(arrived & (loss > 0.0))
+        if len(lossy):  # one draw per lossy packet, in row order, as `_send` draws them
+            arrived[lossy] = self._rng_link.random(len(lossy)) >= loss[lossy]
+        k = int(arrived.sum())
+        if k:
+            packets = np.zeros((k, 9))
+            packets[:, 0] = rows[arrived]
+            packets[:, 1] = M_ATT
+            packets[:, 2:6] = np.asarray(rpyt, dtype=float)[arrived]
+            self._inbox.extend(packets.tolist())
+        return arrived
+
     def send_velocity_world_setpoint(self, i: int, vx: float, vy: float, vz: float, yawrate_deg: float) -> bool:
         """Generic commander velocity-world packet: world vx, vy, vz (m/s), yaw rate (deg/s, CCW)."""
         return self._send((i, M_VEL, vx, vy, vz, yawrate_deg, 0, 0, 0))

@@ -106,12 +106,12 @@ def test_station_process_serves_cli_commands(tmp_path, port):
             return r.returncode, r.stdout + r.stderr
 
         deadline = time.monotonic() + 15
-        while True:
+        while True:  # until the station's queryables are up
             rc, out = cli("cmd", "takeoff", "cf1")
-            if rc == 0 or time.monotonic() > deadline:
-                break
+            if rc == 0 or "cannot takeoff while" in out or time.monotonic() > deadline:
+                break  # (on a loaded machine an attempt may time out in the CLI yet take effect)
             time.sleep(0.3)
-        assert rc == 0 and "taking off" in out, out
+        assert (rc == 0 and "taking off" in out) or re.search(r"cannot takeoff while (taking_off|hovering)", out), out
         rc, out = cli("cmd", "takeoff", "cf1")
         assert rc == 1 and "cannot takeoff while" in out
         rc, out = cli("cmd", "goto", "cf9", "1", "1", "1")
