@@ -17,6 +17,9 @@ controller evaluates the rule on positions predicted `avoidance_predict` s ahead
 estimated velocity (so it reacts before the attitude and velocity loops' lag eats the
 margin), and `repulsion` makes drones closer than `avoidance_safe_distance` move apart
 instead of only not closer (outside that distance Algorithm 1 lets drones hover side by side).
+A third, for estimates that coast: a drone whose last mocap pose is `age` s old may be
+`avoidance_uncertainty_rate * age` (capped) from where the estimate puts it, so r and r_safe
+of its pairs grow by that much (`grow`).
 """
 from __future__ import annotations
 
@@ -39,9 +42,8 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _avoid_kernel(p, v, act, obst, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
+def _avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
     n = p.shape[0]
-    r2 = r * r
     for _ in range(passes):
         for a in range(n):
             if not act[a]:
@@ -49,14 +51,17 @@ def _avoid_kernel(p, v, act, obst, r, bias, passes, repulsion, r_safe, modified)
             for b in range(n):  # neighbours in index order, as Algorithm 1's inner loop
                 if b == a or not obst[b]:
                     continue
+                g = grow[a] + grow[b]  # position uncertainty of the pair
+                rab = r + g
                 dx, dy, dz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
                 d2 = dx * dx + dy * dy + dz * dz
-                if not (d2 < r2) or d2 < 1e-18:
+                if not (d2 < rab * rab) or d2 < 1e-18:
                     continue
                 d = np.sqrt(d2)
                 px, py, pz = dx / d, dy / d, dz / d
                 # allowed speed towards b: 0 (Algorithm 1), or moving apart inside r_safe
-                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2] + repulsion * max(r_safe - d, 0.0)
+                safe = r_safe + g if r_safe > 0.0 else 0.0
+                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2] + repulsion * max(safe - d, 0.0)
                 if vn <= 1e-12:
                     continue
                 v[a, 0] -= vn * px
@@ -77,7 +82,7 @@ def _avoid_kernel(p, v, act, obst, r, bias, passes, repulsion, r_safe, modified)
 
 def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = None, bias: float = 0.0,
           passes: int = 1, repulsion: float = 0.0, r_safe: float = 0.0,
-          obstacles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+          obstacles: np.ndarray | None = None, grow: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on world-frame velocities: p, v (n, 3) -> new v (n, 3), modified (n,) bool.
 
     Drones with `active` True avoid; drones with `obstacles` True (default: the active ones)
@@ -86,6 +91,8 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     drone are handled in index order, as in the algorithm's inner loop. `repulsion` (1/s)
     > 0 tightens the rule inside `r_safe` (< r): the speed towards a neighbour at distance d
     may be at most -repulsion * (r_safe - d), i.e. drones that got too close move apart.
+    `grow` (n,) m widens r and r_safe of every pair by grow[a] + grow[b]: the position
+    uncertainty of drones whose estimate coasts without mocap (default: none).
     Compiled (numba): the pair loop is O(n^2) scalar work, microseconds for 50 drones.
     """
     p = np.ascontiguousarray(p, dtype=np.float64)
@@ -95,9 +102,10 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     finite = np.all(np.isfinite(p), axis=1)
     act = act & finite
     obst = act if obstacles is None else np.ascontiguousarray(obstacles, dtype=np.bool_) & finite
+    g = np.zeros(n) if grow is None else np.ascontiguousarray(grow, dtype=np.float64)
     modified = np.zeros(n, dtype=np.bool_)
     if n >= 2:
-        _avoid_kernel(p, out, act, obst, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
+        _avoid_kernel(p, out, act, obst, g, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
     return out, modified
 
 

@@ -178,6 +178,10 @@ class ControlConfig:
     avoidance_predict: float = 0.3  # s, rule evaluated on positions predicted this far ahead (0 = report)
     avoidance_repulsion: float = 2.0  # 1/s, closer than safe distance: move apart at repulsion*(safe - d) (0 = report)
     avoidance_safe_distance: float = 0.42  # m, < avoidance_radius; holds closer than this are pushed apart
+    # a drone's estimate coasts (dead reckoning) once mocap stops: its pairs' radius and safe
+    # distance grow by this rate times the age of its last pose, up to the max (0 = report)
+    avoidance_uncertainty_rate: float = 0.35  # m/s (soak: a dead-reckoned estimate drifted 0.27 m in 0.84 s)
+    avoidance_uncertainty_max: float = 0.3  # m
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def validate(self) -> None:
@@ -193,7 +197,8 @@ class ControlConfig:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
         if self.max_tilt >= 0.8:
             raise ValueError(f"max_tilt: the small-angle model needs < 0.8 rad, got {self.max_tilt}")
-        for name in ("marker_mass", "lengthen_k", "avoidance_bias", "avoidance_predict", "avoidance_repulsion"):
+        for name in ("marker_mass", "lengthen_k", "avoidance_bias", "avoidance_predict", "avoidance_repulsion",
+                     "avoidance_uncertainty_rate", "avoidance_uncertainty_max"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0")
         if not 0 <= self.avoidance_safe_distance < self.avoidance_radius:

@@ -211,6 +211,8 @@ class FleetController:
         # stopped, lost): a flying drone must not descend onto a drone on the floor
         seen = fly | (est.valid & np.all(np.isfinite(x_raw), axis=1) & np.all(np.isfinite(v), axis=1))
         x_seen = np.where(seen[:, None], x_raw, 0.0)
+        age = np.where(seen & np.isfinite(est.pose_age), np.maximum(est.pose_age, 0.0), 0.0)
+        grow = np.minimum(c.avoidance_uncertainty_rate * age, c.avoidance_uncertainty_max)  # coasting estimates
         yaw = np.ascontiguousarray(est.yaw, dtype=float)
         unset = np.isnan(self.yaw_ref) & fly
         self.yaw_ref[unset] = yaw[unset]
@@ -229,7 +231,7 @@ class FleetController:
                 alt_done = sel[fin]
         out = self._out
         kernel.control_tick(
-            x, v, yaw, fly, blind, seen, x_seen, self.kind, self.hold_pos, self._W, self._T, self._S, self._nseg, self.idx,
+            x, v, yaw, fly, blind, seen, x_seen, grow, self.kind, self.hold_pos, self._W, self._T, self._S, self._nseg, self.idx,
             use_path, c.c_error, c.profile.decel, ext_err, ext_sp, ext_ect,
             g["pos_kp"], g["pos_ki"], g["pos_kd"], g["pos_ilim"], g["vel_kp"], g["vel_ki"], g["vel_ilim"],
             g["yaw_kp"], g["mass"], self.i_pos, self.i_vel, self._sat_v, self._sat_a, self.yaw_ref, float(dt),

@@ -86,7 +86,7 @@ def _kf_reset(x, P, z, i, R, seen, last_accept, reject_count, t):  # pragma: no 
 
 
 @njit(cache=True)
-def control_tick(x, v, yaw, fly, blind, seen, x_seen, kind, hold_pos, W, T, S, nseg, idx, use_path, c_error, decel,
+def control_tick(x, v, yaw, fly, blind, seen, x_seen, grow, kind, hold_pos, W, T, S, nseg, idx, use_path, c_error, decel,
                  ext_err, ext_sp, ext_ect, kp, ki, kd, ilim, vkp, vki, vilim, yaw_kp, mass, i_pos, i_vel,
                  sat_v, sat_a, yaw_ref, dt, max_speed, max_speed_z, avoid_on, r, bias, passes, repulsion, r_safe,
                  predict, tilt_mode, tau,
@@ -157,7 +157,7 @@ def control_tick(x, v, yaw, fly, blind, seen, x_seen, kind, hold_pos, W, T, S, n
         _clip_v(vcmd, sat_v, i, max_speed, max_speed_z)
     if avoid_on:  # flying drones avoid every drone the estimator sees (flying, landed, lost)
         pa = x_seen + predict * v  # positions `predict` s ahead (lag compensation)
-        _avoid_kernel(pa, vcmd, fly, seen, r, bias, passes, repulsion, r_safe, avoiding)
+        _avoid_kernel(pa, vcmd, fly, seen, grow, r, bias, passes, repulsion, r_safe, avoiding)
         scratch = np.zeros((n, 3), dtype=np.bool_)  # re-clip; saturation flags stay from the first clip
         for i in range(n):
             if avoiding[i]:

@@ -59,8 +59,11 @@ def reference_step(self, dt: float, est, active: np.ndarray):
     if c.avoidance and fly.any() and seen.sum() > 1:
         f = np.flatnonzero(seen)  # every seen drone is an obstacle; only flying ones avoid
         xs = np.where(fly[:, None], x, x_raw)[f]
+        age = np.where(np.isfinite(est.pose_age), np.maximum(est.pose_age, 0.0), 0.0)[f]
+        grow = np.minimum(c.avoidance_uncertainty_rate * age, c.avoidance_uncertainty_max)
         vf, mod = avoid(xs + c.avoidance_predict * v[f], v_cmd[f], c.avoidance_radius, fly[f], c.avoidance_bias,
-                        c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, obstacles=np.ones(len(f), bool))
+                        c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, obstacles=np.ones(len(f), bool),
+                        grow=grow)
         v_cmd[f] = np.where(fly[f][:, None], vf, v_cmd[f])
         avoiding[f] = mod
         v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)

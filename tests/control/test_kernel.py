@@ -50,7 +50,8 @@ def test_kernel_equals_numpy_laws(mode, method):
         p = pos.copy()
         if k == 30:
             p[0] = np.nan
-        est = Estimate(0.01 * k, p, vel.copy(), yaw.copy(), valid, np.zeros(n))
+        ages = np.where(np.arange(n) % 5 == 4, 0.05 * k, 0.0)  # some estimates coast: wider avoidance
+        est = Estimate(0.01 * k, p, vel.copy(), yaw.copy(), valid, ages)
         ca = a.step(0.01, est, active)
         cb = reference_step(b, 0.01, est, active)
         for f in ("roll", "pitch", "yaw_rate", "thrust", "velocity_setpoint", "position_setpoint",
