@@ -19,16 +19,19 @@ import time
 from pathlib import Path
 from typing import BinaryIO
 
+import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics
 
 from . import messages
+from .foxglove_schemas import translate
 from .keys import Keys
 
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
 _NO_VIEW, _POSE_VIEW, _VIEW = 0, 1, 2  # Foxglove view of a key: none, throttled, every message
 
 
@@ -53,8 +56,12 @@ class McapRecorder:
         self._schema_of_type: dict[type | None, int] = {}
         self._channels: dict[str, int] = {}
         self._channel_records: list[Channel] = []
-        self._counts: dict[int, int] = {}
-        self._route: dict[str, tuple[int, int]] = {}  # key -> (channel id, view kind)
+        self._route: dict[str, int] = {}  # bus key -> channel id
+        # per channel id (grown with the channels): messages, Foxglove view kind, next pose view (s)
+        self._per_channel = np.zeros(64, dtype=np.int64)
+        self._view = np.zeros(64, dtype=np.int8)
+        self._due = np.full(64, np.nan)
+        self._posed = 0  # pose channels seen so far (their view slots)
         self._chunk_indexes: list[ChunkIndex] = []
         self._seq = 0
         self.count = 0
@@ -63,7 +70,6 @@ class McapRecorder:
         self._closed = False
         self._fox_offset = foxglove_offset
         self._fox_period = 1.0 / foxglove_pose_rate
-        self._fox_due: dict[str, float] = {}  # pose key -> next time (s) its view is written
         self._zstd = zstandard.ZstdCompressor(level=3)
         self._zc = self._zstd.compressobj()  # the current chunk's zstd frame
         self._zbuf = bytearray()  # its compressed bytes so far
@@ -94,6 +100,11 @@ class McapRecorder:
                      metadata={})
         self._channel_records.append(ch)
         self._channels[topic] = ch.id
+        if ch.id >= len(self._per_channel):
+            grow = len(self._per_channel)
+            self._per_channel = np.concatenate([self._per_channel, np.zeros(grow, dtype=np.int64)])
+            self._view = np.concatenate([self._view, np.zeros(grow, dtype=np.int8)])
+            self._due = np.concatenate([self._due, np.full(grow, np.nan)])
         rb = RecordBuilder()
         ch.write(rb)
         self._meta += rb.end()
@@ -112,41 +123,78 @@ class McapRecorder:
         self.write_many([key], [payload], log_time_ns)
 
     def write_many(self, keys: list[str], payloads: list[bytes], log_time_ns: int | None = None) -> None:
-        """Messages that share one log time (a tick's), packed under one lock."""
+        """Messages that share one log time (a tick's), packed under one lock: the record headers
+        of all of them in one numpy array, the buffer grown by one join."""
         t_ns = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        n = len(keys)
+        if not n:
+            return
         with self._lock:
             if self._closed:
                 return
-            route, head, buf, counts, seq = self._route, _MSG_HEAD.pack, self._buf, self._counts, self._seq
-            views = []
-            for key, data in zip(keys, payloads):
-                r = route.get(key)
-                if r is None:
-                    r = route[key] = (self._channel(key), self._view_kind(key))
-                ch = r[0]
-                seq += 1
-                buf += head(Opcode.MESSAGE, 22 + len(data), ch, seq & 0xFFFFFFFF, t_ns, t_ns)
-                buf += data
-                counts[ch] = counts.get(ch, 0) + 1
-                if r[1] and (r[1] == _VIEW or self._pose_view_due(key, t_ns)):
-                    views.append((key, data))
-            self.count += seq - self._seq
-            self._seq = seq
+            route = self._route
+            chs = [route.get(k) for k in keys]
+            if None in chs:
+                chs = [c if c is not None else self._route_key(k) for k, c in zip(keys, chs)]
+            ch = np.array(chs, dtype=np.int64)
+            head = np.empty(n, _HEAD)
+            head["op"] = Opcode.MESSAGE
+            head["len"] = np.fromiter(map(len, payloads), np.int64, n) + 22
+            head["ch"] = ch
+            head["seq"] = np.arange(self._seq + 1, self._seq + n + 1) & 0xFFFFFFFF
+            head["log"] = t_ns
+            head["pub"] = t_ns
+            hb = head.tobytes()
+            w = _HEAD.itemsize
+            parts = [b""] * (2 * n)
+            parts[0::2] = [hb[j:j + w] for j in range(0, n * w, w)]
+            parts[1::2] = payloads
+            self._buf += b"".join(parts)
+            self._seq += n
+            self.count += n
+            np.add.at(self._per_channel, ch, 1)
             if self._t0 is None or t_ns < self._t0:
                 self._t0 = t_ns
             if t_ns > self._t1:
                 self._t1 = t_ns
-            for key, data in views:
-                self._write_foxglove(key, data, t_ns)
+            if self._fox_offset is not None:
+                self._write_views(keys, payloads, ch, t_ns)
             self._feed()
             if time.monotonic() - self._chunk_started >= self._interval:
                 self._end_chunk()
+
+    def _route_key(self, key: str) -> int:
+        ch = self._route[key] = self._channel(key)
+        self._view[ch] = self._view_kind(key)
+        return ch
+
+    def _write_views(self, keys: list[str], payloads: list[bytes], ch: np.ndarray, t_ns: int) -> None:
+        """Foxglove views: every message of the keys that have one, poses at most `foxglove_pose_rate`
+        per drone with the drones staggered over the period (a few views per tick, not all in one)."""
+        kind = self._view[ch]
+        if not kind.any():
+            return
+        t, period = t_ns / 1e9, self._fox_period
+        due = self._due[ch]
+        new = (kind == _POSE_VIEW) & np.isnan(due)
+        if new.any():  # first pose of a drone: its slot in the period
+            slots = (np.arange(new.sum()) + self._posed) % 10
+            self._posed += int(new.sum())
+            due[new] = t + slots * period / 10
+            self._due[ch[new]] = due[new]
+        fire = (kind == _VIEW) | ((kind == _POSE_VIEW) & (t + 1e-6 >= due))
+        for j in np.flatnonzero(fire):
+            c = ch[j]
+            if kind[j] == _POSE_VIEW:
+                nxt = self._due[c] + period
+                self._due[c] = nxt if nxt > t else t + period
+            self._write_foxglove(keys[j], payloads[j], t_ns)
 
     def _add(self, ch: int, data: bytes, t_ns: int) -> None:
         self._seq += 1
         self._buf += _MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(data), ch, self._seq & 0xFFFFFFFF, t_ns, t_ns)
         self._buf += data
-        self._counts[ch] = self._counts.get(ch, 0) + 1
+        self._per_channel[ch] += 1
         self.count += 1
 
     def _view_kind(self, key: str) -> int:
@@ -159,22 +207,7 @@ class McapRecorder:
             return _NO_VIEW
         return _POSE_VIEW if tail == "pose" else _VIEW
 
-    def _pose_view_due(self, key: str, t_ns: int) -> bool:
-        """Poses at most `foxglove_pose_rate` per drone, the drones staggered over the period
-        (a few views per tick instead of all of them in one)."""
-        t, period = t_ns / 1e9, self._fox_period
-        due = self._fox_due.get(key)
-        if due is None:
-            due = t + (len(self._fox_due) % 10) * period / 10
-        if t + 1e-6 < due:
-            self._fox_due[key] = due
-            return False
-        self._fox_due[key] = due + period if due + period > t else t + period
-        return True
-
     def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
-        from .foxglove_schemas import translate
-
         try:
             derived = translate(key, payload, self._fox_offset)
         except Exception:  # a view that cannot be drawn must never cost the raw recording
@@ -257,7 +290,8 @@ class McapRecorder:
                 s.write(rb)
             for ch in self._channel_records:
                 ch.write(rb)
-            Statistics(attachment_count=0, channel_count=len(self._channel_records), channel_message_counts=self._counts,
+            Statistics(attachment_count=0, channel_count=len(self._channel_records), channel_message_counts={
+                           c.id: int(self._per_channel[c.id]) for c in self._channel_records if self._per_channel[c.id]},
                        chunk_count=len(self._chunk_indexes), message_count=self.count, metadata_count=0,
                        message_start_time=self._t_first or 0, message_end_time=self._t_last,
                        schema_count=len(self._schemas)).write(rb)
