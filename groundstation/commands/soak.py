@@ -425,6 +425,8 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
             station.run(until, max_time=max_time)
         except UserError:
             pass  # out of station time: the unresolved events are reported (and fail the soak)
+        for listener in (server, faults):  # the end: no more relaunches or faults while everyone lands
+            fleet.listeners.remove(listener)
     finally:
         rss_end = rss_mb()
         station.shutdown(land_timeout=20.0)

@@ -182,6 +182,10 @@ class ControlConfig:
     # distance grow by this rate times the age of its last pose, up to the max (0 = report)
     avoidance_uncertainty_rate: float = 0.35  # m/s (soak: a dead-reckoned estimate drifted 0.27 m in 0.84 s)
     avoidance_uncertainty_max: float = 0.3  # m
+    # drones not flown by the station but seen by mocap in the air (lost by radio, drifting) are
+    # obstacles too; below this height they lie on the floor and are none (drones land beside
+    # them: where to land clear of them is the failsafes' choice, safety/landing.py)
+    avoidance_floor_height: float = 0.15  # m
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def validate(self) -> None:
@@ -201,6 +205,8 @@ class ControlConfig:
                      "avoidance_uncertainty_rate", "avoidance_uncertainty_max"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0")
+        if self.avoidance_floor_height < 0:
+            raise ValueError("avoidance_floor_height: must be >= 0")
         if not 0 <= self.avoidance_safe_distance < self.avoidance_radius:
             raise ValueError("avoidance_safe_distance: must be within 0..avoidance_radius")
         if self.avoidance_passes < 1:

@@ -6,7 +6,8 @@ an Appendix C alternative). Each tick, for every active drone with a valid estim
 1. outer loop: PID on the position / cross-track error (+ the path's tangent speed) ->
    world velocity command, clipped to max_speed;
 2. collision avoidance (Algorithm 1 in 3-D, with the tangential bias): active drones avoid every
-   drone with a valid estimate, active or not (on the floor, stopped, lost and drifting);
+   drone with a valid estimate in the air, flown or not (lost by radio and drifting), with a
+   wider radius around estimates that coast without mocap;
 3. inner loop by mode: `velocity` (recommendation VIII) PI on the velocity error -> accel;
    `position` (IV-C1 as printed) tilt = velocity command / (g tau); `onboard`: the velocity
    command is the output (`velocity_setpoint`), for the Crazyflie's own controller;
@@ -207,12 +208,13 @@ class FleetController:
         blind = active & (self.kind != IDLE) & ~fly
         x = np.where(fly[:, None], x_raw, 0.0)
         v = np.ascontiguousarray(est.velocity, dtype=float)
-        # obstacles for avoidance: every drone with a valid estimate, flown or not (landed,
-        # stopped, lost): a flying drone must not descend onto a drone on the floor
+        # obstacles for avoidance: every drone with a valid estimate, flown or not (a drone lost
+        # by radio still flies for a while), except unflown ones lying on the floor
         seen = fly | (est.valid & np.all(np.isfinite(x_raw), axis=1) & np.all(np.isfinite(v), axis=1))
         x_seen = np.where(seen[:, None], x_raw, 0.0)
         age = np.where(seen & np.isfinite(est.pose_age), np.maximum(est.pose_age, 0.0), 0.0)
         grow = np.minimum(c.avoidance_uncertainty_rate * age, c.avoidance_uncertainty_max)  # coasting estimates
+        seen &= fly | (x_seen[:, 2] >= c.avoidance_floor_height)  # not flown and on the floor: no obstacle
         yaw = np.ascontiguousarray(est.yaw, dtype=float)
         unset = np.isnan(self.yaw_ref) & fly
         self.yaw_ref[unset] = yaw[unset]

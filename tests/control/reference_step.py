@@ -56,6 +56,7 @@ def reference_step(self, dt: float, est, active: np.ndarray):
     v_cmd, sat_v = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)
     avoiding = np.zeros(n, dtype=bool)
     seen = fly | (est.valid & np.all(np.isfinite(x_raw), axis=1) & np.all(np.isfinite(v), axis=1))
+    seen &= fly | (np.where(seen, x_raw[:, 2], 0.0) >= c.avoidance_floor_height)
     if c.avoidance and fly.any() and seen.sum() > 1:
         f = np.flatnonzero(seen)  # every seen drone is an obstacle; only flying ones avoid
         xs = np.where(fly[:, None], x, x_raw)[f]

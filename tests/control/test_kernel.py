@@ -39,6 +39,7 @@ def test_kernel_equals_numpy_laws(mode, method):
     a = _fleet(cfg, n, rng)
     b = copy.deepcopy(a)
     pos = np.array([2.0, 2.0, 1.0]) + rng.normal(0, 0.4, (n, 3))
+    pos[3::8, 2] = 0.05  # some idle drones lie on the floor: no obstacles
     vel = rng.normal(0, 0.3, (n, 3))
     yaw = rng.uniform(-3, 3, n)
     active = rng.random(n) < 0.9
