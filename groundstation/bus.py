@@ -61,12 +61,21 @@ class Bus:
     def put_bytes(self, key: str, payload: bytes) -> None:
         pub = self._publishers.get(key)
         if pub is None:
-            with self._lock:
-                pub = self._publishers.get(key)
-                if pub is None:
-                    pub = self.session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON)
-                    self._publishers[key] = pub
+            pub = self._declare(key)
         pub.put(payload)
+
+    def declare_publishers(self, keys: list[str]) -> None:
+        """Declare publishers ahead of their first message (declaring one takes a fraction of a ms)."""
+        for key in keys:
+            self._declare(key)
+
+    def _declare(self, key: str) -> Any:
+        with self._lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self.session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON)
+                self._publishers[key] = pub
+        return pub
 
     # ---- subscribing ----------------------------------------------------------------------
     def subscribe(self, keyexpr: str, callback: Callable[[str, bytes], None]) -> Any:

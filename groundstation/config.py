@@ -37,6 +37,7 @@ class StationSection:
 
     rate: float = 100.0  # Hz, fleet control loop
     clock: Literal["lockstep", "realtime"] = "lockstep"  # sim only; real drivers always use the wall clock
+    priority: Literal["normal", "realtime"] = "normal"  # loop thread scheduling when wall-paced (priority.py)
     seed: int = 1
     takeoff_height: float = 0.5  # m
     takeoff_speed: float = 0.3  # m/s

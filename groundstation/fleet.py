@@ -28,6 +28,7 @@ from .control.config import ControlConfig
 from .control.controller import FleetController
 from .control.estimator import FleetEstimator, yaw_from_quaternion
 from .errors import UserError
+from .priority import loop_priority
 from .statemachine import AIRBORNE, State, TransitionError, next_state
 from .tick_encoder import SETPOINT_KINDS, TickEncoder
 
@@ -392,15 +393,22 @@ class Fleet:
             self.clock.resync()
         t_next = self.clock.now()
         t_end = None if max_time is None else t_next + max_time
-        while not until(self):
-            self.tick()
-            t_next += self.dt
-            if self.wall_deadlines and self.clock.now() > t_next + self.dt:
-                t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
-            self.clock.sleep_until(t_next)
-            self.stats.missed = getattr(self.clock, "missed", 0)
-            if t_end is not None and self.clock.now() >= t_end:
-                raise UserError(f"fleet did not finish within {max_time:g} s of station time")
+        paced = getattr(self.clock, "realtime", True)  # lockstep sim runs flat out: never real-time priority
+        with loop_priority(self.cfg.station.priority if paced else "normal"):
+            while not until(self):
+                self.tick()
+                t_next += self.dt
+                if self.wall_deadlines and self.clock.now() > t_next + self.dt:
+                    t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
+                self.clock.sleep_until(t_next)
+                self.stats.missed = getattr(self.clock, "missed", 0)
+                if t_end is not None and self.clock.now() >= t_end:
+                    raise UserError(f"fleet did not finish within {max_time:g} s of station time")
+
+    @property
+    def tick_keys(self) -> list[str]:
+        """The bus keys every tick publishes on (pose, state, setpoint of every drone)."""
+        return self._pose_keys + self._state_keys + self._setpoint_keys
 
     @property
     def airborne(self) -> np.ndarray:

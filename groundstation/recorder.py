@@ -163,6 +163,13 @@ class McapRecorder:
             if time.monotonic() - self._chunk_started >= self._interval:
                 self._end_chunk()
 
+    def prepare(self, keys: list[str]) -> None:
+        """Channels (and their schemas) for keys that will be written, ahead of the first message."""
+        with self._lock:
+            for key in keys:
+                if key not in self._route:
+                    self._route_key(key)
+
     def _route_key(self, key: str) -> int:
         ch = self._route[key] = self._channel(key)
         self._view[ch] = self._view_kind(key)

@@ -111,6 +111,7 @@ class Station:
         path = recording_path(folder)
         rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
                            foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None)
+        rec.prepare(self._known_keys())  # channels and schemas before the first tick
         self.outbox.recorder = rec
         self.recording = path
         log.info("recording to %s", path)
@@ -140,7 +141,13 @@ class Station:
             self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
             self.bus.serve(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
             self.bus.serve(keys.event_new, msg.EventRequest, self._on_event_new)
+            self.bus.declare_publishers(self._known_keys())  # not in the loop (~0.2 ms each)
             self.bus.alive_token()
+        self.fleet.tick()  # the first tick: compiled kernels loaded, the connected fleet on the bus
+
+    def _known_keys(self) -> list[str]:
+        k = self.fleet.keys
+        return self.fleet.tick_keys + [k.alerts, k.clock, k.coverage]
 
     def _preflight(self, i: int) -> list[str]:
         """The pre-flight checklist of a real drone (battery, link, mocap body, estimator)."""
@@ -194,10 +201,13 @@ class Station:
 
     def _publish_sim_events(self, fleet: Fleet) -> None:
         """What the simulated firmware and mocap report (crash, watchdog, dropout, faults) -> alerts."""
-        for ev in self.backend.world.drain_events():
-            severity = "critical" if ev.kind in ("crash", "watchdog_cut", "motor_failure") else "warning"
-            self.outbox(fleet.keys.alerts, msg.Alert(t=float(ev.t), drone=ev.drone, kind=f"sim.{ev.kind}",
-                                                     text=ev.text, severity=severity))
+        events = self.backend.world.drain_events()
+        if not events:
+            return
+        payloads = [msg.encode(msg.Alert(t=float(ev.t), drone=ev.drone, kind=f"sim.{ev.kind}", text=ev.text,
+                                         severity="critical" if ev.kind in ("crash", "watchdog_cut", "motor_failure")
+                                         else "warning")) for ev in events]
+        self.outbox.put_many([fleet.keys.alerts] * len(payloads), payloads)  # e.g. 50 thrust unlocks at take-off
 
     def _record_command(self, key: str, request: Any, reply: msg.Reply) -> None:
         self.outbox.put_bytes(key, msg.encode(request))

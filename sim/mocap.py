@@ -75,6 +75,9 @@ class SimMocap:
         self._poses: dict[str, Pose] = {}
         self._stale = False
         self.closed = False
+        # load the compiled kernel now, not at the first frame inside the fleet loop (~4 ms)
+        _measure(self.world.ring, 0, self._idx[:0], np.zeros((0, 6)), 0.0, self._all[:0], 0.0,
+                 np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=bool))
 
     def _process(self) -> None:
         w = self.world

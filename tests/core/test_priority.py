@@ -1,0 +1,59 @@
+"""The loop thread's scheduling priority: SCHED_FIFO while a wall-paced loop runs, if permitted."""
+from __future__ import annotations
+
+import logging
+import os
+
+import pytest
+
+from groundstation.priority import loop_priority
+
+linux = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="POSIX scheduling only")
+
+
+@linux
+def test_realtime_priority_applies_inside_and_is_restored(caplog):
+    before = os.sched_getscheduler(0)
+    with caplog.at_level(logging.WARNING), loop_priority("realtime") as rt:
+        inside = os.sched_getscheduler(0)
+    assert os.sched_getscheduler(0) == before
+    if rt:
+        assert inside == os.SCHED_FIFO
+    else:  # not permitted here: one warning naming the setting, normal priority
+        assert inside == before
+        assert 'station.priority = "realtime": not permitted' in caplog.text
+
+
+@linux
+def test_normal_priority_changes_nothing():
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    with loop_priority("normal") as rt:
+        assert not rt
+        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
+@linux
+def test_lockstep_sim_never_runs_at_realtime_priority(tmp_path):
+    from groundstation.config import load_config
+    from groundstation.station import Station
+
+    p = tmp_path / "rt.toml"
+    p.write_text('[station]\npriority = "realtime"\n[arena]\nsize = [3.0, 3.0]\nresolution = 0.1\n[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n')
+    st = Station(load_config(p), "rt", bus=False, record=False)  # lockstep: runs flat out
+    seen = []
+    try:
+        st.start()
+        st.fleet.listeners.append(lambda fl: seen.append(os.sched_getscheduler(0)))
+        st.run(lambda fl: fl.tick_count > 5)
+    finally:
+        st.shutdown()
+    assert seen and all(s != os.SCHED_FIFO for s in seen)
+
+
+def test_priority_setting_is_validated(tmp_path, capsys):
+    from groundstation.cli import main
+
+    p = tmp_path / "bad.toml"
+    p.write_text('[station]\npriority = "high"\n[arena]\nsize = [3.0, 3.0]\nresolution = 0.1\n[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n')
+    assert main(["check", str(p)]) == 2
+    assert "station.priority: must be one of 'normal', 'realtime', got 'high'" in capsys.readouterr().err
