@@ -62,9 +62,7 @@ class SimClock:
     def sleep_until(self, t: float) -> None:
         if t <= self._t:
             return
-        for advance in self._listeners:
-            advance(t)
-        if self.realtime:
+        if self.realtime:  # sleep first: the tick's messages leave while the loop sleeps, physics after
             wall_target = self._wall0 + (t - self._sim0) / self.speed
             dt = wall_target - time.monotonic()
             if dt > 0:
@@ -73,4 +71,6 @@ class SimClock:
                 self.missed += 1
                 if dt < -0.1:  # far behind (a pause, a slow start): re-anchor, never race to catch up
                     self._wall0, self._sim0 = time.monotonic(), t
+        for advance in self._listeners:
+            advance(t)
         self._t = t

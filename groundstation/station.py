@@ -61,18 +61,19 @@ class Outbox:
             tap(key, payload)
 
     def put_many(self, keys: list[str], payloads: list[bytes]) -> None:
-        """A tick's messages: the same as `put_bytes` of each, with one recorder call."""
+        """A tick's messages: the same as `put_bytes` of each, with one recorder call. The bus
+        comes last, so zenoh sends them while the loop sleeps rather than behind its other work."""
         self.count += len(keys)
-        if self.bus is not None:
-            put = self.bus.put_bytes
-            for k, p in zip(keys, payloads):
-                put(k, p)
         rec = self.recorder
         if rec is not None:
             rec.write_many(keys, payloads, self.log_time_ns())
         for tap in self.taps:
             for k, p in zip(keys, payloads):
                 tap(k, p)
+        if self.bus is not None:
+            put = self.bus.put_bytes
+            for k, p in zip(keys, payloads):
+                put(k, p)
 
 
 class Station:

@@ -2,7 +2,7 @@
 
 Usage: python bus_listener.py ENDPOINT PREFIX OUT.json SECONDS
 Latency = receive wall time - the sample's Zenoh timestamp (set by the publishing session).
-Samples go through a zenoh FIFO channel that the main thread drains (zenoh's receive
+Samples go through zenoh FIFO channels (one per topic) that the main thread drains (zenoh's receive
 thread never waits for the GIL, as it does for a Python callback per sample); it only
 notes the receive time and keeps the timestamp (a burst of 150 samples a tick is handled
 one after another, so per-sample work adds to the later samples' latency); conversion and
@@ -31,23 +31,25 @@ def main() -> None:
     received: dict[str, list[float]] = {t: [] for t in TOPICS}
     stamps: dict[str, list] = {t: [] for t in TOPICS}
 
-    sub = session.declare_subscriber(f"{prefix}/drone/*/*", zenoh.handlers.FifoChannel(1 << 20))
-    rec = {t: (received[t].append, stamps[t].append) for t in TOPICS}
-    now, poll = time.time, sub.try_recv
+    fifo = zenoh.handlers.FifoChannel
+    subs = [(session.declare_subscriber(f"{prefix}/drone/*/{t}", fifo(1 << 20)), received[t].append, stamps[t].append)
+            for t in TOPICS]  # one per topic: no key parsing per sample
+    now = time.time
     print("ready", flush=True)
     end = now() + seconds
     while now() < end:
-        s = poll()
-        if s is None:
+        idle = True
+        for sub, rec, stamp in subs:
+            s = sub.try_recv()
+            while s is not None:
+                rec(now())
+                stamp(s.timestamp)
+                idle = False
+                s = sub.try_recv()
+        if idle:
             time.sleep(0.0001)  # nothing queued: poll again in 0.1 ms
-            continue
-        t = now()
-        key = str(s.key_expr)
-        r = rec.get(key[key.rfind("/") + 1:])
-        if r is not None:
-            r[0](t)
-            r[1](s.timestamp)
-    sub.undeclare()
+    for sub, _, _ in subs:
+        sub.undeclare()
     session.close()
     lat = np.concatenate([np.array([r - s.get_time_as_ntp64().as_secs_f64()
                                     for r, s in zip(received[t], stamps[t]) if s is not None]) for t in TOPICS])
