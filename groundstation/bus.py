@@ -32,6 +32,9 @@ def zenoh_config(bus: BusSection, mode: str | None = None, listen: list[str] | N
     conf.insert_json5("scouting/multicast/enabled", "true" if bus.multicast_scouting else "false")
     if bus.timestamping:
         conf.insert_json5("timestamping/enabled", "true")
+    # a tick's 150 messages come as one burst: zenoh's default keeps messages up to 1 ms for
+    # batching while the link is busy, which was a third of the tick-to-subscriber latency tail
+    conf.insert_json5("transport/link/tx/queue/batching/time_limit", "0")
     for key, value in bus.zenoh.items():
         try:
             conf.insert_json5(key, value)

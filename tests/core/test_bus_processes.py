@@ -109,3 +109,17 @@ def test_recorder_survives_kill_9(tmp_path):
     assert (killed_ns - max(times)) / 1e9 < 1.0
     # every message present is in order and complete
     assert times == sorted(times)
+
+
+def test_zenoh_config_defaults_and_overrides():
+    import json as _json
+
+    from groundstation.bus import zenoh_config
+    from groundstation.config import BusSection
+
+    conf = zenoh_config(BusSection())
+    assert _json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert _json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert _json.loads(conf.get_json("transport/link/tx/queue/batching/time_limit")) == 0  # bursts not held back
+    conf = zenoh_config(BusSection(zenoh={"transport/link/tx/queue/batching/time_limit": "2"}))
+    assert _json.loads(conf.get_json("transport/link/tx/queue/batching/time_limit")) == 2  # the user's word wins
