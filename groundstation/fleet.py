@@ -28,7 +28,7 @@ from .control.config import ControlConfig
 from .control.controller import FleetController
 from .control.estimator import FleetEstimator, yaw_from_quaternion
 from .errors import UserError
-from .priority import loop_priority
+from .priority import LoopPriority
 from .statemachine import AIRBORNE, State, TransitionError, next_state
 from .tick_encoder import SETPOINT_KINDS, TickEncoder
 
@@ -90,6 +90,7 @@ class Fleet:
         self.stats = TickStats(durations=deque(maxlen=6000))
         self.wall_deadlines = wall_deadlines
         self.tick_count = 0
+        self.priority = LoopPriority()  # the running loop's (groundstation.priority)
         self.listeners: list[Callable[["Fleet"], None]] = []  # e.g. the group system, failsafes
         self.preflight: Callable[[int], list[str]] | None = None  # real drones: problems that forbid take-off
         self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
@@ -394,8 +395,9 @@ class Fleet:
         t_next = self.clock.now()
         t_end = None if max_time is None else t_next + max_time
         paced = getattr(self.clock, "realtime", True)  # lockstep sim runs flat out: never real-time priority
-        with loop_priority(self.cfg.station.priority if paced else "normal"):
+        with LoopPriority(self.cfg.station.priority if paced else "normal") as self.priority:
             while not until(self):
+                self.priority.compute()
                 self.tick()
                 t_next += self.dt
                 if self.wall_deadlines and self.clock.now() > t_next + self.dt:

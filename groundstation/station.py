@@ -37,6 +37,7 @@ class Outbox:
         self._epoch_ns = time.time_ns() - int(clock_now() * 1e9)
         self.count = 0
         self.taps: list[Callable[[str, bytes], None]] = []  # in-process listeners (console, foxglove)
+        self.before_bus: Callable[[], None] = lambda: None  # the loop lowers its priority here
 
     @property
     def epoch_s(self) -> float:
@@ -71,6 +72,7 @@ class Outbox:
             for k, p in zip(keys, payloads):
                 tap(k, p)
         if self.bus is not None:
+            self.before_bus()
             put = self.bus.put_bytes
             for k, p in zip(keys, payloads):
                 put(k, p)
@@ -90,6 +92,7 @@ class Station:
                            control=cfg.control, wall_deadlines=not self.backend.simulated, group=self.backend.group)
         from .planning import PlanningGrid, plan
 
+        self.outbox.before_bus = lambda: self.fleet.priority.share()
         self.grid = PlanningGrid(cfg.arena, cfg.mission.planner)
         self.fleet.planner = lambda start, goal: plan(self.grid, start, goal, snap=self.grid.res * 2).waypoints
         self.group = None  # the GroupSystem, once `enable_group_system` ran

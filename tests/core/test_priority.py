@@ -57,3 +57,22 @@ def test_priority_setting_is_validated(tmp_path, capsys):
     p.write_text('[station]\npriority = "high"\n[arena]\nsize = [3.0, 3.0]\nresolution = 0.1\n[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n')
     assert main(["check", str(p)]) == 2
     assert "station.priority: must be one of 'normal', 'realtime', got 'high'" in capsys.readouterr().err
+
+
+@linux
+def test_share_drops_to_normal_and_compute_raises_again():
+    from groundstation.priority import LoopPriority
+
+    before = os.sched_getscheduler(0)
+    with LoopPriority("realtime") as p:
+        if not p:
+            pytest.skip("real-time priority not permitted here")
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        p.share()  # the tick's messages go to the bus at normal priority
+        assert os.sched_getscheduler(0) == before
+        p.compute()
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        p.share()
+    assert os.sched_getscheduler(0) == before
+    p.compute()  # outside the loop: no effect
+    assert os.sched_getscheduler(0) == before
