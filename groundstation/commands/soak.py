@@ -12,6 +12,7 @@ faults injected and handled, min separation, memory growth, crashes, collisions.
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import re
 import os
@@ -27,6 +28,8 @@ from ..config import StationConfig
 from ..errors import UserError
 from ..safety import SafetyConfig, hooks_of, install_failsafes
 from ..statemachine import AIRBORNE, State, TransitionError
+
+log = logging.getLogger(__name__)
 
 NAME = "soak"
 HELP = "long simulated run with random faults: every event served or failed with a reason"
@@ -423,8 +426,8 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
             fleet.takeoff(i)
         try:
             station.run(until, max_time=max_time)
-        except UserError:
-            pass  # out of station time: the unresolved events are reported (and fail the soak)
+        except UserError:  # out of station time: the unresolved events are counted and fail the soak
+            log.warning("soak: station time ran out after %g s; the events still open count as unresolved", max_time)
         for listener in (server, faults):  # the end: no more relaunches or faults while everyone lands
             fleet.listeners.remove(listener)
     finally:
