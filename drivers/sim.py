@@ -112,7 +112,7 @@ class SimDriver:
 
 class SimDriverGroup:
     """`drivers.base.DriverGroup` over the SimDrivers of one world: a tick's attitude setpoints
-    as one array of packets, every drone's telemetry from one status table."""
+    as one array of packets (telemetry reads the world's status table, made once per step)."""
 
     def __init__(self, world: SimWorld, drivers: list[SimDriver]) -> None:
         self.world = world
@@ -130,18 +130,7 @@ class SimDriverGroup:
         self.world.send_setpoints(self._index[rows], units.attitudes_to_cflib(attitude))
 
     def telemetries(self) -> list[Telemetry]:
-        w = self.world
-        battery, state = w.status()
-        t, loss, down = w.t, w.packet_loss.tolist(), w._link_down
-        out = []
-        for d in self.drivers:
-            i = d.index
-            if d.connected and not down[i]:
-                d._last = Telemetry(t, battery[i], 1.0 - loss[i], state[i], True)
-                out.append(d._last)
-            else:
-                out.append(d.telemetry())
-        return out
+        return [d.telemetry() for d in self.drivers]  # one status table per physics step behind them
 
 
 def make_sim_fleet(names: list[str], starts: np.ndarray, clock, config: SimConfig | None = None,

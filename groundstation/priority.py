@@ -65,8 +65,3 @@ class LoopPriority:
         if self.active and self._high and self._before is not None:
             os.sched_setscheduler(0, self._before[0], self._before[1])
             self._high = False
-
-
-def loop_priority(kind: str) -> LoopPriority:
-    """`with loop_priority("realtime") as rt:` (see LoopPriority)."""
-    return LoopPriority(kind)

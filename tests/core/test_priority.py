@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from groundstation.priority import loop_priority
+from groundstation.priority import LoopPriority
 
 linux = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="POSIX scheduling only")
 
@@ -14,7 +14,7 @@ linux = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="POSIX 
 @linux
 def test_realtime_priority_applies_inside_and_is_restored(caplog):
     before = os.sched_getscheduler(0)
-    with caplog.at_level(logging.WARNING), loop_priority("realtime") as rt:
+    with caplog.at_level(logging.WARNING), LoopPriority("realtime") as rt:
         inside = os.sched_getscheduler(0)
     assert os.sched_getscheduler(0) == before
     if rt:
@@ -27,7 +27,7 @@ def test_realtime_priority_applies_inside_and_is_restored(caplog):
 @linux
 def test_normal_priority_changes_nothing():
     before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
-    with loop_priority("normal") as rt:
+    with LoopPriority("normal") as rt:
         assert not rt
         assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
 
@@ -61,8 +61,6 @@ def test_priority_setting_is_validated(tmp_path, capsys):
 
 @linux
 def test_share_drops_to_normal_and_compute_raises_again():
-    from groundstation.priority import LoopPriority
-
     before = os.sched_getscheduler(0)
     with LoopPriority("realtime") as p:
         if not p:
