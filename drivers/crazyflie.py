@@ -21,9 +21,9 @@ from typing import Callable
 
 import numpy as np
 
-from . import units
-from .base import DriverError, Pose, Telemetry
-from .radio import RadioConfig
+from drivers import units
+from drivers.base import DriverError, Pose, Telemetry
+from drivers.radio import RadioConfig
 
 log = logging.getLogger(__name__)
 
@@ -432,8 +432,7 @@ class PoseForwarder(threading.Thread):
 
 
 def _radio_config(cfg, where: str) -> RadioConfig:
-    from groundstation import schema
-
+    from groundstation.core import schema
     return cfg.radio if isinstance(cfg.radio, RadioConfig) else schema.load(RadioConfig, cfg.radio, where, "radio")
 
 
@@ -443,7 +442,7 @@ def make_crazyflie_fleet(cfg, where: str = "config", poses=None, sim_ids: dict[s
     after checking the radio budget. Packed poses go through one broadcaster per radio
     channel; with `poses` (the station's PoseSource) a `PoseForwarder` streams them to the
     estimators at `radio.pose_hz` from the moment the links are up."""
-    from .radio import broadcasters_for, check_radio_budget
+    from drivers.radio import broadcasters_for, check_radio_budget
 
     radio = _radio_config(cfg, where)
     check_radio_budget(cfg, where)

@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from .base import Pose
+from drivers.base import Pose
 
 log = logging.getLogger(__name__)
 
@@ -158,7 +158,7 @@ def make_pose_source(cfg):
     `kind = "sim"` with every drone a Crazyflie on a udp:// link (config/sitl.toml) starts
     those simulated Crazyflies in this process (`sim.crtp.sitl`) and returns their mocap;
     closing it stops them."""
-    from groundstation.errors import UserError
+    from groundstation.core.errors import UserError
 
     m = cfg.mocap
     if m.kind == "sim":

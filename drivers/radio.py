@@ -25,9 +25,9 @@ from typing import Literal
 
 import numpy as np
 
-from groundstation.errors import ConfigError
+from groundstation.core.errors import ConfigError
 
-from .base import DriverError, Pose
+from drivers.base import DriverError, Pose
 
 PING_HZ = 10.0  # cflib link_statistics latency ping, started on every connection
 BROADCAST_ADDRESS = (0xFF, 0xE7, 0xE7, 0xE7, 0xE7)  # Crazyflie nRF firmware broadcast pipe
@@ -374,8 +374,7 @@ def broadcasters_for(drones: list[tuple[str, str]], cfg: RadioConfig, sim_ids: d
 def check_radio_budget(cfg, where: str = "config") -> list[str]:
     """`groundstation check` / start-up: per-radio load lines for a station config; raises
     ConfigError with the numbers when a radio is overloaded or packed ids collide."""
-    from groundstation import schema
-
+    from groundstation.core import schema
     radio = cfg.radio if isinstance(cfg.radio, RadioConfig) else schema.load(RadioConfig, cfg.radio, where, "radio")
     drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
     if radio.pack_poses:

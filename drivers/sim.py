@@ -136,7 +136,7 @@ class SimDriverGroup:
 def make_sim_fleet(names: list[str], starts: np.ndarray, clock, config: SimConfig | None = None,
                    seed: int | None = None) -> tuple[SimWorld, dict[str, SimDriver], SimMocap]:
     """One SimWorld for `names` at `starts` (n, 3), a SimDriver per drone and a SimMocap;
-    `world.advance` is registered on `clock` (a groundstation.clock.SimClock)."""
+    `world.advance` is registered on `clock` (a groundstation.loop.clock.SimClock)."""
     config = config or SimConfig()
     world = SimWorld(list(names), np.asarray(starts, dtype=float), config, seed)
     drivers = {name: SimDriver(world, i, name) for i, name in enumerate(world.names)}

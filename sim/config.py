@@ -1,6 +1,6 @@
 """Simulator configuration: the station config's `[sim]` table and fault specs.
 
-Load with `groundstation.schema.load(SimConfig, data.get("sim", {}), filename)`; every field
+Load with `groundstation.core.schema.load(SimConfig, data.get("sim", {}), filename)`; every field
 has a default, so `[sim]` may be absent. Faults come from `[[sim.faults]]` tables or at run
 time through `SimWorld.inject`.
 """

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import FaultSpec
+from sim.config import FaultSpec
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ import math
 
 from numba import njit
 
-from .dynamics import rotor_force
-from .params import P_CAP_AS, P_G, P_I_IDLE, P_I_PER_G, P_RINT
+from sim.dynamics import rotor_force
+from sim.params import P_CAP_AS, P_G, P_I_IDLE, P_I_PER_G, P_RINT
 
 # firmware float state columns (fw[i, F_*])
 (F_ROLL_I, F_PITCH_I, F_YAW_I, F_YAW_PREV, F_RR_I, F_RR_PREV, F_PR_I, F_PR_PREV, F_YR_I,

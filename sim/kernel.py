@@ -12,15 +12,15 @@ import math
 import numpy as np
 from numba import njit
 
-from .dynamics import NX, rk4_step, rotor_target
-from .firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_NOTIFY_STOP, E_WD_CUT, E_WD_LEVEL, F_EXT, F_M,
+from sim.dynamics import NX, rk4_step, rotor_target
+from sim.firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_NOTIFY_STOP, E_WD_CUT, E_WD_LEVEL, F_EXT, F_M,
                        F_NOTIFY_REMAIN, F_PITCH_D, F_ROLL_D, F_THR_D, F_VBAT, FW_RATE, I_CRASHED,
                        I_CUTLOCK, I_EXT_FED, I_EXT_NEW, I_LEVEL_SENT, I_LOCKED, I_MODE, I_NOTIFIED,
                        I_NOTIFY_STEP, I_POS_FORCE, I_SP_STEP, I_STATE, M_ATT, M_HOVER, M_NONE, M_POS,
                        M_STOP, M_VEL, POS_DIV, S_CRASHED, S_CUT, S_FLYING, S_LEVEL, S_LOCKED, S_READY,
                        WD_CUT_S, WD_LEVEL_S, attitude_rate_control, battery_update, estimator_update,
                        position_controller, reset_pids)
-from .params import P_COLL_D, P_CRASH_V
+from sim.params import P_COLL_D, P_CRASH_V
 
 C_RING, C_EV, C_NOISE = 0, 1, 2  # counters[...]
 

@@ -15,9 +15,9 @@ from numba import njit
 
 from drivers.base import Pose
 
-from . import kernel
-from .config import SimConfig
-from .world import SimWorld
+from sim import kernel
+from sim.config import SimConfig
+from sim.world import SimWorld
 
 DROPOUT_EVENT_S = 0.1
 

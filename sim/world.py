@@ -24,17 +24,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from groundstation.errors import UserError
+from groundstation.core.errors import UserError
 
-from . import kernel
-from .config import FaultSpec, SimConfig
-from .dynamics import NX, quat_to_euler
-from .faults import FaultSchedule, to_steps
-from .firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_WD_CUT, E_WD_LEVEL, E_NOTIFY_STOP, F_BIAS, F_EP, F_M,
+from sim import kernel
+from sim.config import FaultSpec, SimConfig
+from sim.dynamics import NX, quat_to_euler
+from sim.faults import FaultSchedule, to_steps
+from sim.firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_WD_CUT, E_WD_LEVEL, E_NOTIFY_STOP, F_BIAS, F_EP, F_M,
                        F_SOC, F_VBAT, I_CRASHED, I_EXT_FED, I_LOCKED, I_MODE, I_STATE, M_ATT, M_HOVER,
                        M_NONE, M_POS, M_VEL, NF, NI, P_EXTPOSE, P_NOTIFY, P_STOP, R_REFUSED, R_UNLOCKED,
                        S_LOCKED, STATE_NAMES, inbox_flush, ocv)
-from .params import QuadParams
+from sim.params import QuadParams
 
 _KERNEL_EVENTS = {E_CRASH_FLOOR: "crash", E_CRASH_DRONE: "crash", E_WD_LEVEL: "watchdog_level",
                   E_WD_CUT: "watchdog_cut", E_NOTIFY_STOP: "setpoint_stop"}

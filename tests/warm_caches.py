@@ -13,7 +13,7 @@ import sys
 import tempfile
 import time
 
-from groundstation.cli import main
+from groundstation.app.cli import main
 
 
 def free_port() -> int:

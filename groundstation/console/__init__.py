@@ -2,6 +2,6 @@
 
 `start_console(bus, host="127.0.0.1", port=0) -> ConsoleServer` (`.url`, `.close()`).
 """
-from .server import ConsoleOptions, ConsoleServer, build_request, start_console
+from groundstation.console.server import ConsoleOptions, ConsoleServer, build_request, start_console
 
 __all__ = ["ConsoleOptions", "ConsoleServer", "build_request", "start_console"]

@@ -27,9 +27,9 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
-from .. import messages as msg
-from ..errors import UserError
-from .relay import Relay, frame
+from groundstation.bus import messages as msg
+from groundstation.core.errors import UserError
+from groundstation.console.relay import Relay, frame
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ class ConsoleOptions:
 
 def _gain_fields() -> list[str]:
     try:
-        from ..control.config import GAIN_FIELDS
+        from groundstation.control.config import GAIN_FIELDS
         return list(GAIN_FIELDS)
     except Exception:  # the control package is optional for a console-only install
         return []

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import G
+from groundstation.control.config import G
 
 
 def rot2(xy: np.ndarray, angle: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
 """`[control]` table: the individual system's controller, estimator, profile and avoidance.
 
 All SI (m, s, rad, N). Loaded with `load_control_config(data, where)` (the station config's
-`[control]` table, validated by `groundstation.schema.load`). Per-drone overrides are a
+`[control]` table, validated by `groundstation.core.schema.load`). Per-drone overrides are a
 `DroneGains` (every field optional; `None` inherits the `[control]` value), built from the
 station config's `drone.gains` table with `load_drone_gains`.
 
@@ -26,8 +26,7 @@ from typing import Literal
 
 from drivers.units import PWM_MAX, pwm_to_thrust
 
-from .. import schema
-
+from groundstation.core import schema
 G = 9.81  # m/s^2
 TILT_SPEED_TAU = 4.0  # s, m / C of a Crazyflie 2.1 at hover (see module docstring)
 PROFILE_TAU = 1.0  # s, scale of the Fig. 9 tilt profile in m/s (see module docstring)

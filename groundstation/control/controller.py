@@ -25,12 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import alternatives as alt
-from . import kernel
-from .config import GAIN_FIELDS, ControlConfig, DroneGains
-from .estimator import Estimate
-from .pathfollow import dedupe_waypoints, pack_paths
-from .profile import segment_speeds, waypoint_radii
+from groundstation.control.reference import alternatives as alt
+from groundstation.control import kernel
+from groundstation.control.config import GAIN_FIELDS, ControlConfig, DroneGains
+from groundstation.control.estimator import Estimate
+from groundstation.control.pathfollow import dedupe_waypoints, pack_paths
+from groundstation.control.profile import segment_speeds, waypoint_radii
 
 IDLE, HOLD, PATH = 0, 1, 2
 

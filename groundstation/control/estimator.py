@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 
-from . import kernel
-from .config import ControlConfig, EstimatorConfig
+from groundstation.control import kernel
+from groundstation.control.config import ControlConfig, EstimatorConfig
 
 log = logging.getLogger(__name__)
 

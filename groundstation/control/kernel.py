@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .avoidance import _avoid_kernel
+from groundstation.control.avoidance import _avoid_kernel
 
 G = 9.81
 ST_NONE, ST_ACCEPT, ST_REJECT, ST_REACQUIRE, ST_INIT = 0, 1, 2, 3, 4

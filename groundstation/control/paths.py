@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ProfileConfig
-from .profile import segment_speeds
+from groundstation.control.config import ProfileConfig
+from groundstation.control.profile import segment_speeds
 
 
 @dataclass(frozen=True)

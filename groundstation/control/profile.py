@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import ProfileConfig
+from groundstation.control.config import ProfileConfig
 
 
 def _det3(m: np.ndarray) -> np.ndarray:

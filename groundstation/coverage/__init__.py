@@ -1,9 +1,9 @@
 """Group system, coverage: optimal placement of idle UAVs for events needing m UAVs
 (report section III, Appendix A and B; ../shared/scenarios/FORMAT.md)."""
-from .cost import CoverageProblem, Evaluation, cost, evaluate, gradient, ranks
-from .optimise import CoverageResult, optimise
-from .scenario import EventClass, Fleet, Scenario, load_scenario
-from .table import CoverageTable
+from groundstation.coverage.cost import CoverageProblem, Evaluation, cost, evaluate, gradient, ranks
+from groundstation.coverage.optimise import CoverageResult, optimise
+from groundstation.coverage.scenario import EventClass, Fleet, Scenario, load_scenario
+from groundstation.coverage.table import CoverageTable
 
 __all__ = ["CoverageProblem", "CoverageResult", "CoverageTable", "Evaluation", "EventClass",
            "Fleet", "Scenario", "cost", "evaluate", "gradient", "load_scenario", "optimise", "ranks"]

@@ -24,9 +24,9 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .cost import CoverageProblem, evaluate
-from .optimise import CoverageResult, random_starts
-from .tessellation import ranks_from_times
+from groundstation.coverage.cost import CoverageProblem, evaluate
+from groundstation.coverage.optimise import CoverageResult, random_starts
+from groundstation.coverage.tessellation import ranks_from_times
 
 
 class GridGraph:

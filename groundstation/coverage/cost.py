@@ -12,11 +12,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..arena import Arena
-from .density import free_points, level_weights
-from .geodesic import Geometry
-from .kernels import _fused
-from .scenario import Scenario
+from groundstation.core.arena import Arena
+from groundstation.coverage.density import free_points, level_weights
+from groundstation.coverage.geodesic import Geometry
+from groundstation.coverage.kernels import _fused
+from groundstation.coverage.scenario import Scenario
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arena import Arena
-from .scenario import EventClass
+from groundstation.core.arena import Arena
+from groundstation.coverage.scenario import EventClass
 
 
 def free_points(arena: Arena) -> np.ndarray:

@@ -27,8 +27,8 @@ from itertools import product
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
-from ..arena import Arena
-from .kernels import _distances, _visibility
+from groundstation.core.arena import Arena
+from groundstation.coverage.kernels import _distances, _visibility
 
 
 def _box_nodes(lo: np.ndarray, hi: np.ndarray, push: float, spacing: float) -> np.ndarray:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cost import CoverageProblem, Evaluation, evaluate
+from groundstation.coverage.cost import CoverageProblem, Evaluation, evaluate
 
 COARSE_CELLS = 1500      # screening grid size target
 POLISH = 3               # distinct coarse optima polished on the full grid
@@ -149,6 +149,6 @@ def optimise(problem: CoverageProblem, speeds, start=None, method: str = "fast",
     if method == "fast":
         return optimise_fast(problem, speeds, start, 32 if restarts is None else restarts, seed, **kw)
     if method == "algorithm3":
-        from .algorithm3 import optimise_algorithm3
+        from groundstation.coverage.algorithm3 import optimise_algorithm3
         return optimise_algorithm3(problem, speeds, start, 1 if restarts is None else restarts, seed, **kw)
     raise ValueError(f"method: must be 'fast' or 'algorithm3', got {method!r}")

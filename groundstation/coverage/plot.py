@@ -14,9 +14,9 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from ..errors import UserError  # noqa: E402
-from .cost import CoverageProblem, ranks  # noqa: E402
-from .optimise import CoverageResult  # noqa: E402
+from groundstation.core.errors import UserError  # noqa: E402
+from groundstation.coverage.cost import CoverageProblem, ranks  # noqa: E402
+from groundstation.coverage.optimise import CoverageResult  # noqa: E402
 
 
 def check_plot_path(path: str | Path) -> None:

@@ -11,8 +11,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..arena import Arena
-from ..schema import load, read_toml
+from groundstation.core.arena import Arena
+from groundstation.core.schema import load, read_toml
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ class Scenario:
 
     def content(self) -> dict:
         """Canonical content that determines the coverage problem (for cache keys)."""
-        from ..schema import to_dict
+        from groundstation.core.schema import to_dict
         return {"arena": to_dict(self.arena), "events": to_dict(self.events),
                 "speed": [float(s) for s in self.fleet.speeds]}
 

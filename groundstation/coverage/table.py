@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..errors import UserError
-from .cost import CoverageProblem
-from .optimise import optimise
-from .scenario import Scenario
+from groundstation.core.errors import UserError
+from groundstation.coverage.cost import CoverageProblem
+from groundstation.coverage.optimise import optimise
+from groundstation.coverage.scenario import Scenario
 
 METHOD_VERSION = "coverage-1"
 DEFAULT_CACHE = Path("~/.cache/groundstation/coverage")

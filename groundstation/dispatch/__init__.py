@@ -8,11 +8,11 @@
 - `recover(...)`: Hungarian re-coverage with coincident-point separation.
 - `poisson_events(...)`: seeded Poisson event stream following the scenario densities.
 """
-from .dispatcher import Action, DispatchConfig, Dispatcher, GoTo, Notice, StatusChange
-from .events import FINAL, Event, EventError, EventStatus, validate_event
-from .geometry import SeparationConfig, crossings, polylines_cross, spread
-from .poisson import poisson_events, sample_positions
-from .recoverage import Recoverage, assign, length_matrix, recover, separate
+from groundstation.dispatch.dispatcher import Action, DispatchConfig, Dispatcher, GoTo, Notice, StatusChange
+from groundstation.dispatch.events import FINAL, Event, EventError, EventStatus, validate_event
+from groundstation.dispatch.geometry import SeparationConfig, crossings, polylines_cross, spread
+from groundstation.dispatch.poisson import poisson_events, sample_positions
+from groundstation.dispatch.recoverage import Recoverage, assign, length_matrix, recover, separate
 
 __all__ = ["Action", "DispatchConfig", "Dispatcher", "GoTo", "Notice", "StatusChange", "FINAL", "Event",
            "EventError", "EventStatus", "validate_event", "SeparationConfig", "crossings", "polylines_cross",

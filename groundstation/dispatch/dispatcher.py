@@ -29,13 +29,13 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from ..planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
-from ..planning.path import SpeedsFn
-from .events import FINAL, Event, EventError, EventStatus, validate_event
-from .geometry import SeparationConfig, _to3
-from .recoverage import CoverageFn, recover
-from .selection import choose
-from .slots import event_slots, path_to_slot
+from groundstation.planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
+from groundstation.planning.path import SpeedsFn
+from groundstation.dispatch.events import FINAL, Event, EventError, EventStatus, validate_event
+from groundstation.dispatch.geometry import SeparationConfig, _to3
+from groundstation.dispatch.recoverage import CoverageFn, recover
+from groundstation.dispatch.selection import choose
+from groundstation.dispatch.slots import event_slots, path_to_slot
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from enum import Enum
 
 import numpy as np
 
-from ..arena import Arena
-from ..errors import UserError
+from groundstation.core.arena import Arena
+from groundstation.core.errors import UserError
 
 
 class EventError(UserError):

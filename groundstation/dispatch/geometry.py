@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..planning import PlanningGrid
+from groundstation.planning import PlanningGrid
 
 
 @dataclass(frozen=True)

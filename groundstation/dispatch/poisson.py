@@ -13,9 +13,9 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from ..arena import Arena
-from ..coverage.density import class_mass
-from .events import Event
+from groundstation.core.arena import Arena
+from groundstation.coverage.density import class_mass
+from groundstation.dispatch.events import Event
 
 
 def sample_positions(arena: Arena, event_class, count: int, rng: np.random.Generator) -> np.ndarray:

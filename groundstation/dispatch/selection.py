@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .geometry import crossings
+from groundstation.dispatch.geometry import crossings
 
 
 def choose(etas: np.ndarray, m: int, tol: float, path_of: Callable[[int], np.ndarray],

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..planning import PlannedPath, PlanningError, PlanningGrid, plan
-from ..planning import _geom
-from ..planning.path import SpeedsFn
-from .geometry import SeparationConfig, spread
+from groundstation.planning import PlannedPath, PlanningError, PlanningGrid, plan
+from groundstation.planning import _geom
+from groundstation.planning.path import SpeedsFn
+from groundstation.dispatch.geometry import SeparationConfig, spread
 
 
 def event_slots(grid: PlanningGrid, sep: SeparationConfig, goal: np.ndarray, paths: list[PlannedPath],

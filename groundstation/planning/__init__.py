@@ -6,9 +6,9 @@
 - `DistanceField(grid, source)`: one Dijkstra search giving every cell's path length
   to `source` and the path from any point, for dispatch and re-coverage.
 """
-from .field import DistanceField
-from .grid import PlannerConfig, PlanningError, PlanningGrid
-from .path import PlannedPath, curvature_profile, path_clear, plan, polyline_length, shortest_cells
+from groundstation.planning.field import DistanceField
+from groundstation.planning.grid import PlannerConfig, PlanningError, PlanningGrid
+from groundstation.planning.path import PlannedPath, curvature_profile, path_clear, plan, polyline_length, shortest_cells
 
 __all__ = ["DistanceField", "PlannerConfig", "PlanningError", "PlanningGrid", "PlannedPath", "curvature_profile",
            "path_clear", "plan", "polyline_length", "shortest_cells"]

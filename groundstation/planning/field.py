@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _search
-from .grid import PlanningError, PlanningGrid
-from .path import PlannedPath, SpeedsFn, cells_to_path
+from groundstation.planning import _search
+from groundstation.planning.grid import PlanningError, PlanningGrid
+from groundstation.planning.path import PlannedPath, SpeedsFn, cells_to_path
 
 
 class DistanceField:

@@ -18,9 +18,9 @@ from functools import cached_property
 
 import numpy as np
 
-from ..arena import Arena
-from ..errors import UserError
-from . import _geom, _search
+from groundstation.core.arena import Arena
+from groundstation.core.errors import UserError
+from groundstation.planning import _geom, _search
 
 
 class PlanningError(UserError):

@@ -14,8 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from . import _geom, _search
-from .grid import PlanningError, PlanningGrid
+from groundstation.planning import _geom, _search
+from groundstation.planning.grid import PlanningError, PlanningGrid
 
 SpeedsFn = Callable[[np.ndarray], np.ndarray]
 
@@ -37,8 +37,8 @@ class PlannedPath:
 def curvature_profile(profile=None) -> SpeedsFn:
     """The curvature velocity profile of eq. 16 (groundstation.control.profile) as a
     `speeds_fn`: one desired speed per segment, slower where the path bends."""
-    from ..control.config import ProfileConfig
-    from ..control.profile import segment_speeds
+    from groundstation.control.config import ProfileConfig
+    from groundstation.control.profile import segment_speeds
 
     cfg = profile or ProfileConfig()
     return lambda waypoints: segment_speeds(waypoints, cfg)

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import UserError
-from ..statemachine import AIRBORNE, State, TransitionError
-from .config import BatteryConfig
-from .hooks import Failsafe, SafetyHooks
-from .landing import clear_spot, floor_free_below
+from groundstation.core.errors import UserError
+from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.safety.config import BatteryConfig
+from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.landing import clear_spot, floor_free_below
 
 NONE, RETURN, LAND, DONE, WAIT = 0, 1, 2, 3, 4  # WAIT: low, but a higher failsafe has the drone
 ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived

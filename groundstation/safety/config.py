@@ -14,9 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .. import schema
-
-
+from groundstation.core import schema
 def _positive(obj: object, *names: str) -> None:
     for name in names:
         v = getattr(obj, name)

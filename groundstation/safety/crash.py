@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..statemachine import AIRBORNE, State
-from .config import CrashConfig
-from .hooks import Failsafe, SafetyHooks
+from groundstation.loop.statemachine import AIRBORNE, State
+from groundstation.safety.config import CrashConfig
+from groundstation.safety.hooks import Failsafe, SafetyHooks
 
 
 def tilt_of(quaternions: np.ndarray) -> np.ndarray:

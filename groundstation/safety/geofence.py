@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import messages as msg
-from ..errors import UserError
-from ..statemachine import AIRBORNE, State, TransitionError
-from .config import GeofenceConfig
-from .hooks import Failsafe, SafetyHooks
+from groundstation.bus import messages as msg
+from groundstation.core.errors import UserError
+from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.safety.config import GeofenceConfig
+from groundstation.safety.hooks import Failsafe, SafetyHooks
 
 NONE, HOLD, RETURN = 0, 1, 2
 ARRIVED = 0.10  # m

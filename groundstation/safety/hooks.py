@@ -120,7 +120,7 @@ class Failsafe(ABC):
     @staticmethod
     def land(fleet, i: int) -> bool:
         """Land drone i if it may (taking off, hovering or flying); True if it lands now."""
-        from ..statemachine import State
+        from groundstation.loop.statemachine import State
 
         if fleet.states[i] in (State.TAKING_OFF, State.HOVERING, State.FLYING):
             fleet.land(i)
@@ -129,7 +129,7 @@ class Failsafe(ABC):
 
     @staticmethod
     def hover(fleet, i: int) -> bool:
-        from ..statemachine import State
+        from groundstation.loop.statemachine import State
 
         if fleet.states[i] in (State.HOVERING, State.FLYING):
             fleet.hover(i)

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from .battery import LowBatteryFailsafe
-from .config import SafetyConfig, load_safety_config
-from .crash import CrashFailsafe
-from .geofence import GeofenceFailsafe
-from .hooks import Failsafe, SafetyHooks
-from .link import LinkFailsafe
-from .mocap_loss import MocapLossFailsafe
+from groundstation.safety.battery import LowBatteryFailsafe
+from groundstation.safety.config import SafetyConfig, load_safety_config
+from groundstation.safety.crash import CrashFailsafe
+from groundstation.safety.geofence import GeofenceFailsafe
+from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.link import LinkFailsafe
+from groundstation.safety.mocap_loss import MocapLossFailsafe
 
 
 def safety_config_of(station_cfg: Any, where: str = "config") -> SafetyConfig:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..statemachine import AIRBORNE
+from groundstation.loop.statemachine import AIRBORNE
 
 
 def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,

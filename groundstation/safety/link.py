@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import UserError
-from ..statemachine import AIRBORNE, State, TransitionError
-from .config import LinkConfig
-from .hooks import Failsafe, SafetyHooks
-from .landing import clear_spot, floor_free_below
+from groundstation.core.errors import UserError
+from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.safety.config import LinkConfig
+from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.landing import clear_spot, floor_free_below
 
 ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived
 

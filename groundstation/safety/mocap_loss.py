@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.attitude import body_to_world
-from ..control.config import G
-from ..errors import UserError
-from ..statemachine import AIRBORNE, State, TransitionError
-from .config import MocapLossConfig
-from .hooks import Failsafe, SafetyHooks
-from .landing import clear_spot, floor_free_below
+from groundstation.control.attitude import body_to_world
+from groundstation.control.config import G
+from groundstation.core.errors import UserError
+from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.safety.config import MocapLossConfig
+from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.landing import clear_spot, floor_free_below
 
 NONE, HOVER, LAND, MOVE = 0, 1, 2, 3  # MOVE: flying to a landing point clear of drones on the floor
 ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import protocol as p
+from sim.crtp import protocol as p
 
 INITIAL_VAR = np.array([100.0 ** 2, 100.0 ** 2, 1.0])  # firmware kalman stdDevInitialPosition_{xy,z}^2
 PROCESS_NOISE = 0.01  # m^2/s position variance growth without measurements

@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from .firmware import LOGS, SimFirmware
-from .protocol import LOC_EXT_POSE_PACKED, PORT_LOCALIZATION, iter_pose_packed
+from sim.crtp.firmware import LOGS, SimFirmware
+from sim.crtp.protocol import LOC_EXT_POSE_PACKED, PORT_LOCALIZATION, iter_pose_packed
 
 log = logging.getLogger(__name__)
 

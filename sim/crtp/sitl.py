@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .server import CrtpServer, free_udp_ports
+from sim.crtp.server import CrtpServer, free_udp_ports
 
 DEFAULT_PORT = 19850  # cflib's UDP scan probes 19850..19859
 

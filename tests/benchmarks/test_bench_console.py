@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from groundstation import messages as m
-from groundstation.bus import Bus
-from groundstation.config import BusSection, load_config
+from groundstation.bus import messages as m
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection, load_config
 from groundstation.console import start_console
-from groundstation.foxglove_schemas import POSE_IN_FRAME, stamp, translate
+from groundstation.interop.foxglove_schemas import POSE_IN_FRAME, stamp, translate
 from tests.conftest import free_port
 
 pytestmark = pytest.mark.benchmark
@@ -59,7 +59,7 @@ event_count = 0
 
 @pytest.fixture
 def running_station(tmp_path):
-    from groundstation.station import Station
+    from groundstation.app.station import Station
 
     p = tmp_path / "bench.toml"
     p.write_text(textwrap.dedent(CONFIG))

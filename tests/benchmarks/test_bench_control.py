@@ -14,7 +14,7 @@ from scipy.linalg import block_diag
 from groundstation.control.config import ControlConfig
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import FleetEstimator
-from groundstation.control.lissajous import lissajous_paths
+from groundstation.mission.lissajous import lissajous_paths
 from tests.control.reference_step import reference_step
 
 N = 50
@@ -118,9 +118,9 @@ def test_bench_lissajous_modes_and_methods():
     Appendix C comparison table around four obstacles, as recorded in BENCHMARKS.md."""
     import dataclasses
 
-    from groundstation.commands.pathfollow_compare import format_table
+    from groundstation.app.commands.pathfollow_compare import format_table
     from groundstation.control.config import METHODS
-    from groundstation.control.lissajous import compare_methods, run_lissajous
+    from groundstation.mission.lissajous import compare_methods, run_lissajous
 
     t0 = time.perf_counter()
     rows = {}
@@ -152,7 +152,7 @@ def test_bench_avoidance_scenarios():
     """Head-on and n-way crossings: report's Algorithm 1 (baseline) vs bias + prediction + repulsion."""
     import dataclasses
 
-    from groundstation.control.lissajous import run_crossing
+    from groundstation.mission.lissajous import run_crossing
 
     report = dataclasses.replace(ControlConfig(), avoidance_bias=0.0, avoidance_predict=0.0,
                                  avoidance_repulsion=0.0, avoidance_passes=1)

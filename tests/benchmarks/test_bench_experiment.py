@@ -12,11 +12,11 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.commands.experiment import format_table
+from groundstation.app.commands.experiment import format_table
 from groundstation.coverage import load_scenario
-from groundstation.experiment import ExperimentConfig, run_experiment
+from groundstation.mission.experiment import ExperimentConfig, run_experiment
 
-from ..experiment.helpers import SCENARIOS
+from tests.experiment.helpers import SCENARIOS
 
 pytestmark = [pytest.mark.benchmark, pytest.mark.timeout(1800)]
 NAMES = ("square-3-uavs-pairs.toml", "lab-with-wall.toml")

@@ -12,7 +12,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.dispatch import Dispatcher, Event
 from groundstation.planning import DistanceField, PlanningGrid, plan, shortest_cells
 

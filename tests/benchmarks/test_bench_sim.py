@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from drivers.sim import make_sim_fleet
-from groundstation.clock import SimClock
+from groundstation.loop.clock import SimClock
 from sim.config import SimConfig
 from sim.dynamics import rk4_step_np
 from sim.params import QuadParams

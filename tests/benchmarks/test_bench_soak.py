@@ -11,7 +11,7 @@ import os
 
 import pytest
 
-from groundstation.commands.soak import SoakConfig, run_soak
+from groundstation.app.commands.soak import SoakConfig, run_soak
 
 EVENTS = int(os.environ.get("SOAK_EVENTS", "10000"))
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.config import load_config
-from groundstation.station import Station
-from groundstation.statemachine import State
+from groundstation.app.config import load_config
+from groundstation.app.station import Station
+from groundstation.loop.statemachine import State
 from tests.conftest import free_port
 
 DURATION = float(os.environ.get("BENCH_STATION_SECONDS", "60"))

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.bus import Bus
-from groundstation.config import BusSection
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection
 from groundstation.console import start_console
 from tests.conftest import free_port
 
-from .fake_station import FakeStation
+from tests.console.fake_station import FakeStation
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",

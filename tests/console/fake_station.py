@@ -13,11 +13,11 @@ import time
 
 import numpy as np
 
-from groundstation import messages as m
-from groundstation.bus import Bus
-from groundstation.config import BusSection
-from groundstation.console.regions import Arena, Regions, arena_key, regions_key
-from groundstation.errors import UserError
+from groundstation.bus import messages as m
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection
+from groundstation.bus.regions import Arena, Regions, arena_key, regions_key
+from groundstation.core.errors import UserError
 
 
 class FakeStation:

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.bus import Bus
-from groundstation.config import BusSection, load_config
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection, load_config
 from groundstation.console import start_console
-from groundstation.console.regions import ArenaPublisher
+from groundstation.bus.regions import ArenaPublisher
 from tests.conftest import free_port
 
-from .test_browser import click_world, row, wait_reply, wait_state
+from tests.console.test_browser import click_world, row, wait_reply, wait_state
 
 pytestmark = pytest.mark.browser
 
@@ -68,8 +68,8 @@ def warm_up(cfg, where: str) -> None:
     """Fly one take-off and landing in a lockstep station without a bus first: numba compiles the
     path-following code on first use (seconds on a loaded machine, more than the station's 2 s
     command timeout), and the real-time station in the test must answer its first take-off at once."""
-    from groundstation.station import Station
-    from groundstation.statemachine import State
+    from groundstation.app.station import Station
+    from groundstation.loop.statemachine import State
 
     s = Station(cfg, where, bus=False, record=False, realtime=False)
     try:
@@ -84,7 +84,7 @@ def warm_up(cfg, where: str) -> None:
 
 @pytest.fixture
 def sim_station(tmp_path):
-    from groundstation.station import Station
+    from groundstation.app.station import Station
 
     path = tmp_path / "station.toml"
     path.write_text(textwrap.dedent(CONFIG.format(cache=tmp_path / "coverage", rec=tmp_path / "rec")))

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 import websockets
 
-from groundstation import messages as m
-from groundstation.bus import Bus
-from groundstation.config import BusSection
-from groundstation.console.regions import Arena, Regions
-from groundstation.foxglove_live import FoxgloveLive, export_mcap
-from groundstation.foxglove_schemas import SCHEMAS, region_runs, translate
-from groundstation.recorder import McapRecorder
-from groundstation.keys import Keys
-from groundstation.recording_reader import read_messages, summarize
+from groundstation.bus import messages as m
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection
+from groundstation.bus.regions import Arena, Regions
+from groundstation.interop.foxglove_live import FoxgloveLive, export_mcap
+from groundstation.interop.foxglove_schemas import SCHEMAS, region_runs, translate
+from groundstation.recording.recorder import McapRecorder
+from groundstation.bus.keys import Keys
+from groundstation.recording.reader import read_messages, summarize
 
 
 def pose(name="cf1", t=1.25, p=(1.0, 2.0, 0.5), yaw=0.0, q=(0.0, 0.0, 0.0, 1.0)):

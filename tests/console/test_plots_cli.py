@@ -11,12 +11,12 @@ import urllib.request
 import numpy as np
 from websockets.sync.client import connect
 
-from groundstation import messages as m
-from groundstation.cli import main
-from groundstation.console.regions import Arena, Regions
-from groundstation.keys import Keys
-from groundstation.plots import load_run, waiting_times
-from groundstation.recorder import McapRecorder
+from groundstation.bus import messages as m
+from groundstation.app.cli import main
+from groundstation.bus.regions import Arena, Regions
+from groundstation.bus.keys import Keys
+from groundstation.recording.plots import load_run, waiting_times
+from groundstation.recording.recorder import McapRecorder
 from tests.conftest import free_port
 
 
@@ -113,8 +113,8 @@ def test_foxglove_command_export(tmp_path, capsys):
 def test_shipped_foxglove_layout_matches_the_demo_fleet(tmp_path):
     from pathlib import Path
 
-    from groundstation.config import load_config
-    from groundstation.foxglove_live import layout_json
+    from groundstation.app.config import load_config
+    from groundstation.interop.foxglove_live import layout_json
 
     root = Path(__file__).resolve().parents[2]
     shipped = (root / "config" / "foxglove-layout.json").read_text()

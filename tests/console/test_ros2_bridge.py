@@ -11,10 +11,10 @@ import pytest
 import zenoh
 import zenoh.ext as ze
 
-from groundstation.bus import Bus
-from groundstation.config import BusSection
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection
 from tests.conftest import free_port
-from groundstation.ros2_bridge import (POSE_STAMPED_HASH, Ros2Bridge, Ros2Options, attachment, decode_pose_stamped,
+from groundstation.interop.ros2_bridge import (POSE_STAMPED_HASH, Ros2Bridge, Ros2Options, attachment, decode_pose_stamped,
                                        encode_pose_stamped, parse_attachment, publisher_token, topic_keyexpr)
 
 KEY = re.compile(r"^(\d+)/((?:[A-Za-z][A-Za-z0-9_]*/)*[A-Za-z][A-Za-z0-9_]*)/geometry_msgs::msg::dds_::PoseStamped_/"

@@ -6,8 +6,8 @@ from groundstation.control.avoidance import avoid
 from groundstation.control.config import G
 from groundstation.control.controller import HOLD, IDLE, PATH, Command
 from groundstation.control.pathfollow import follow
-from groundstation.control.position import clip_velocity, position_loop
-from groundstation.control.velocity import tilt_as_velocity, velocity_loop
+from groundstation.control.reference.position import clip_velocity, position_loop
+from groundstation.control.reference.velocity import tilt_as_velocity, velocity_loop
 
 
 def reference_step(self, dt: float, est, active: np.ndarray):

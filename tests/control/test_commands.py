@@ -1,7 +1,7 @@
 """CLI: `groundstation lissajous` and `groundstation pathfollow-compare`."""
 import pytest
 
-from groundstation.cli import main
+from groundstation.app.cli import main
 
 
 def test_lissajous_command_prints_errors_and_writes_plots(tmp_path, capsys):

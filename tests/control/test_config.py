@@ -1,9 +1,9 @@
-"""ControlConfig / DroneGains loading through groundstation.schema."""
+"""ControlConfig / DroneGains loading through groundstation.core.schema."""
 import pytest
 
 from groundstation.control.config import (ControlConfig, DroneGains, load_control_config,
                                           load_drone_gains)
-from groundstation.errors import ConfigError
+from groundstation.core.errors import ConfigError
 
 
 def test_defaults_and_nested_tables():

@@ -11,7 +11,7 @@ from groundstation.control.controller import FleetController
 from groundstation.control.estimator import Estimate
 from groundstation.control.paths import lissajous_points, straight_path
 
-from .reference_step import reference_step
+from tests.control.reference_step import reference_step
 
 
 def _fleet(cfg, n, rng):

@@ -10,18 +10,18 @@ import time
 
 import pytest
 
-from groundstation import messages as m
-from groundstation.bus import Bus
-from groundstation.config import BusSection
-from groundstation.errors import UserError
-from groundstation.recording_reader import read_messages, summarize
+from groundstation.bus import messages as m
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection
+from groundstation.core.errors import UserError
+from groundstation.recording.reader import read_messages, summarize
 
 SERVER = textwrap.dedent("""
     import sys, time
-    from groundstation.bus import Bus
-    from groundstation.config import BusSection
-    from groundstation import messages as m
-    from groundstation.errors import UserError
+    from groundstation.bus.session import Bus
+    from groundstation.app.config import BusSection
+    from groundstation.bus import messages as m
+    from groundstation.core.errors import UserError
     port = int(sys.argv[1])
     bus = Bus(BusSection(listen=[f"tcp/127.0.0.1:{port}"], prefix="t"))
     def handle(cmd, key):
@@ -79,9 +79,9 @@ def test_request_without_station_times_out_cleanly(port):
 
 RECORDER = textwrap.dedent("""
     import sys, time
-    from groundstation.recorder import McapRecorder
-    from groundstation.keys import Keys
-    from groundstation import messages as m
+    from groundstation.recording.recorder import McapRecorder
+    from groundstation.bus.keys import Keys
+    from groundstation.bus import messages as m
     rec = McapRecorder(sys.argv[1], Keys("t"), flush_interval=0.5)
     print("ready", flush=True)
     i = 0
@@ -114,8 +114,8 @@ def test_recorder_survives_kill_9(tmp_path):
 def test_zenoh_config_defaults_and_overrides():
     import json as _json
 
-    from groundstation.bus import zenoh_config
-    from groundstation.config import BusSection
+    from groundstation.bus.session import zenoh_config
+    from groundstation.app.config import BusSection
 
     conf = zenoh_config(BusSection())
     assert _json.loads(conf.get_json("scouting/multicast/enabled")) is False

@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
-from groundstation.cli import main
-from groundstation.config import load_config
-from groundstation.errors import ConfigError
+from groundstation.app.cli import main
+from groundstation.app.config import load_config
+from groundstation.core.errors import ConfigError
 
 GOOD = """
 [arena]
@@ -117,7 +117,7 @@ def test_bad_cli_argument_exit_2(capsys):
 
 
 def test_optional_field_wrong_type_is_one_line(write_toml):
-    from groundstation import schema
+    from groundstation.core import schema
     from dataclasses import dataclass
 
     @dataclass

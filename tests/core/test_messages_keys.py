@@ -5,9 +5,9 @@ import json
 
 import pytest
 
-from groundstation import messages as m
-from groundstation.errors import UserError
-from groundstation.keys import Keys
+from groundstation.bus import messages as m
+from groundstation.core.errors import UserError
+from groundstation.bus.keys import Keys
 
 
 def sample(cls):
@@ -74,7 +74,7 @@ def test_key_space():
 
 def test_fast_encoders_match_the_schema():
     import numpy as np
-    from groundstation.tick_encoder import SETPOINT_KINDS, TickEncoder, clean
+    from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder, clean
     c = clean(np.array([[1, 2, 3], [np.nan, np.inf, -np.inf]]))
     assert c == [[1.0, 2.0, 3.0], [0.0, 1e6, -1e6]]
     enc = TickEncoder(["cf1", 'c"f%s'], ["radio://0/80/2M/E7E7E7E701", "udp://x"], ["cf1", "body"])

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from groundstation.priority import LoopPriority
+from groundstation.loop.priority import LoopPriority
 
 linux = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="POSIX scheduling only")
 
@@ -34,8 +34,8 @@ def test_normal_priority_changes_nothing():
 
 @linux
 def test_lockstep_sim_never_runs_at_realtime_priority(tmp_path):
-    from groundstation.config import load_config
-    from groundstation.station import Station
+    from groundstation.app.config import load_config
+    from groundstation.app.station import Station
 
     p = tmp_path / "rt.toml"
     p.write_text('[station]\npriority = "realtime"\n[arena]\nsize = [3.0, 3.0]\nresolution = 0.1\n[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n')
@@ -51,7 +51,7 @@ def test_lockstep_sim_never_runs_at_realtime_priority(tmp_path):
 
 
 def test_priority_setting_is_validated(tmp_path, capsys):
-    from groundstation.cli import main
+    from groundstation.app.cli import main
 
     p = tmp_path / "bad.toml"
     p.write_text('[station]\npriority = "high"\n[arena]\nsize = [3.0, 3.0]\nresolution = 0.1\n[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n')

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from groundstation.config import load_config
-from groundstation.errors import UserError
-from groundstation.station import Station
-from groundstation.statemachine import State
+from groundstation.app.config import load_config
+from groundstation.core.errors import UserError
+from groundstation.app.station import Station
+from groundstation.loop.statemachine import State
 from sim.crtp.server import free_udp_ports
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from groundstation.statemachine import EVENTS, TRANSITIONS, State, TransitionError, next_state
+from groundstation.loop.statemachine import EVENTS, TRANSITIONS, State, TransitionError, next_state
 
 
 @pytest.mark.parametrize("state", list(State))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.coverage.cost import CoverageProblem
 from groundstation.coverage.scenario import EventClass
 

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.cli import main
+from groundstation.app.cli import main
 from groundstation.coverage import CoverageProblem, cost, load_scenario
 
-from .helpers import SCENARIOS
+from tests.coverage.helpers import SCENARIOS
 
 GOOD = """
 [arena]

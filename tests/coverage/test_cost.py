@@ -4,7 +4,7 @@ import pytest
 
 from groundstation.coverage.cost import cost, evaluate, gradient
 
-from .helpers import gaussian, problem, uniform
+from tests.coverage.helpers import gaussian, problem, uniform
 
 
 def test_one_uav_at_box_centre_is_the_second_moment():

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.coverage.geodesic import Geometry
 
 

@@ -6,7 +6,7 @@ from groundstation.coverage import CoverageProblem, cost, gradient, load_scenari
 from groundstation.coverage.algorithm3 import GridGraph, tessellation_computation
 from groundstation.coverage.optimise import lloyd
 
-from .helpers import SCENARIOS, problem, uniform
+from tests.coverage.helpers import SCENARIOS, problem, uniform
 
 BEST = {"square-3-uavs-pairs": 13.540, "lab-with-wall": 1.8624}
 

@@ -4,11 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena
+from groundstation.core.arena import Arena
 from groundstation.coverage import CoverageProblem, CoverageTable, cost
 from groundstation.coverage import table as table_mod
 from groundstation.coverage.scenario import EventClass, Fleet, Scenario
-from groundstation.errors import UserError
+from groundstation.core.errors import UserError
 
 
 def scenario(speeds):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.dispatch import (DispatchConfig, Dispatcher, Event, EventError, EventStatus, GoTo,
                                     SeparationConfig, StatusChange, polylines_cross)
 from groundstation.planning import PlanningGrid, path_clear

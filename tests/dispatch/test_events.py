@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.dispatch import Event, EventError, EventStatus, validate_event
-from groundstation.errors import UserError
+from groundstation.core.errors import UserError
 
 ARENA = Arena([10.0, 8.0], 0.1, [Box([3.0, 2.0], [4.0, 6.0])])
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.coverage.scenario import EventClass
 from groundstation.dispatch import poisson_events
 

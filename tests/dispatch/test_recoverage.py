@@ -4,7 +4,7 @@ from itertools import permutations
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.dispatch import SeparationConfig, polylines_cross, recover
 from groundstation.planning import PlanningGrid, path_clear, shortest_cells
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from groundstation.arena import Arena, Box
+from groundstation.core.arena import Arena, Box
 from groundstation.coverage import EventClass, Fleet, Scenario
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "shared" / "scenarios"

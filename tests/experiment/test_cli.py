@@ -3,9 +3,9 @@ import json
 
 import pytest
 
-from groundstation.cli import main
+from groundstation.app.cli import main
 
-from .helpers import SMALL
+from tests.experiment.helpers import SMALL
 
 
 def write(tmp_path, text, name="s.toml"):

@@ -4,15 +4,15 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.arena import Arena, Box
-from groundstation.commands.experiment import format_table
+from groundstation.core.arena import Arena, Box
+from groundstation.app.commands.experiment import format_table
 from groundstation.coverage import EventClass, Fleet, Scenario, load_scenario
-from groundstation.errors import UserError
-from groundstation.experiment import (STRATEGIES, ExperimentConfig, Kinematics, classic_scenario, clear_points,
+from groundstation.core.errors import UserError
+from groundstation.mission.experiment import (STRATEGIES, ExperimentConfig, Kinematics, classic_scenario, clear_points,
                                       default_start, grid_homes, lattice, run_experiment)
 from groundstation.planning import PlannerConfig, PlanningGrid
 
-from .helpers import SCENARIOS, small_scenario
+from tests.experiment.helpers import SCENARIOS, small_scenario
 
 
 def test_kinematics_interpolates_exactly_along_the_polyline():

@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from groundstation.cli import main
-from groundstation.commands.scan import probe_udp
+from groundstation.app.cli import main
+from groundstation.app.commands.scan import probe_udp
 from sim.crtp import CrtpServer, free_udp_ports
 
 pytestmark = pytest.mark.timeout(60)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from drivers.radio import RadioConfig, check_budget, check_radio_budget, radio_loads, radio_of
-from groundstation.errors import ConfigError
+from groundstation.core.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -53,8 +53,7 @@ def _lab(text: str | None = None):
     """The lab config's drones and [radio] table, read as the station reads them."""
     import tomllib
 
-    from groundstation import schema
-
+    from groundstation.core import schema
     raw = tomllib.loads(text or (ROOT / "config" / "lab.toml").read_text())
     drones = [(d["name"], d["uri"]) for d in raw["drone"] if d.get("driver") == "crazyflie"]
     return drones, schema.load(RadioConfig, raw["radio"], "lab.toml", "radio"), raw
@@ -82,7 +81,7 @@ def test_packed_ids_must_differ_per_channel():
 
 
 def test_radio_config_validation():
-    from groundstation import schema
+    from groundstation.core import schema
     with pytest.raises(ConfigError, match="radio.log_period_ms: must be within 10..2540"):
         schema.load(RadioConfig, {"log_period_ms": 5}, "x.toml", "radio")
     with pytest.raises(ConfigError, match="radio.sim_broadcast"):

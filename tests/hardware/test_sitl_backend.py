@@ -13,8 +13,8 @@ import pytest
 
 from drivers.crazyflie import make_crazyflie_fleet
 from drivers.mocap import make_pose_source
-from groundstation import schema
-from groundstation.config import DroneSection, MocapSection
+from groundstation.core import schema
+from groundstation.app.config import DroneSection, MocapSection
 from sim.config import SimConfig
 from sim.crtp import free_udp_ports
 

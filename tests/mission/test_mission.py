@@ -6,9 +6,9 @@ import re
 
 import pytest
 
-from groundstation import messages as m
-from groundstation.cli import main
-from groundstation.recording_reader import read_messages
+from groundstation.bus import messages as m
+from groundstation.app.cli import main
+from groundstation.recording.reader import read_messages
 
 
 @pytest.mark.timeout(600)

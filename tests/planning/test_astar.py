@@ -6,8 +6,8 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from groundstation.arena import Arena, Box
-from groundstation.errors import UserError
+from groundstation.core.arena import Arena, Box
+from groundstation.core.errors import UserError
 from groundstation.planning import (DistanceField, PlannerConfig, PlanningError, PlanningGrid,
                                     path_clear, plan, shortest_cells)
 

@@ -95,8 +95,7 @@ def valid_message_dict(cls: type) -> dict:
     import dataclasses
     from typing import get_type_hints
 
-    from groundstation import messages
-
+    from groundstation.bus import messages
     hints = get_type_hints(cls)
     d = {"type": messages.type_name(cls), "v": messages.SCHEMA_VERSION}
     for f in dataclasses.fields(cls):

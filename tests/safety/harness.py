@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation import messages as msg
-from groundstation import schema
-from groundstation.config import StationConfig
+from groundstation.bus import messages as msg
+from groundstation.core import schema
+from groundstation.app.config import StationConfig
 from groundstation.safety import SafetyConfig, hooks_of, install_failsafes
-from groundstation.station import Station
-from groundstation.statemachine import AIRBORNE, State
+from groundstation.app.station import Station
+from groundstation.loop.statemachine import AIRBORNE, State
 
 
 def station_config(n: int = 3, starts: list[list[float]] | None = None, obstacles: list | None = None,

@@ -12,17 +12,17 @@ import time
 
 import pytest
 
-from groundstation import messages as msg
-from groundstation import schema
-from groundstation.bus import Bus
-from groundstation.config import BusSection
-from groundstation.errors import UserError
-from groundstation.safety.access import acl_config, generate_lab, router_json5
-from groundstation.station import Station
-from groundstation.statemachine import State
+from groundstation.bus import messages as msg
+from groundstation.core import schema
+from groundstation.bus.session import Bus
+from groundstation.app.config import BusSection
+from groundstation.core.errors import UserError
+from groundstation.interop.access import acl_config, generate_lab, router_json5
+from groundstation.app.station import Station
+from groundstation.loop.statemachine import State
 
-from ..conftest import free_port
-from .harness import station_config
+from tests.conftest import free_port
+from tests.safety.harness import station_config
 
 
 def bus_of(path) -> BusSection:

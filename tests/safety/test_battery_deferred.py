@@ -3,10 +3,10 @@
 takes no new work, and it becomes available again only with a good battery."""
 from __future__ import annotations
 
-from groundstation.statemachine import State
+from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
 
-from .harness import Rig, station_config
+from tests.safety.harness import Rig, station_config
 
 
 def test_battery_low_under_mocap_loss_is_announced_and_waits():

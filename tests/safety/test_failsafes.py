@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from groundstation.safety import SafetyConfig
-from groundstation.statemachine import State
+from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
 
-from .harness import Rig, station_config
+from tests.safety.harness import Rig, station_config
 
 
 @pytest.fixture

@@ -8,13 +8,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from groundstation import messages as msg
-from groundstation.cli import main
-from groundstation.commands.fault import build_command, fault_handler
-from groundstation.errors import UserError
-from groundstation.station import Station
+from groundstation.bus import messages as msg
+from groundstation.app.cli import main
+from groundstation.app.commands.fault import build_command, fault_handler
+from groundstation.core.errors import UserError
+from groundstation.app.station import Station
 
-from .harness import station_config
+from tests.safety.harness import station_config
 
 
 def _station(**kw) -> Station:

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from groundstation import messages as msg
-from groundstation.errors import UserError
-from groundstation.station import Station
-from groundstation.statemachine import State, TransitionError
+from groundstation.bus import messages as msg
+from groundstation.core.errors import UserError
+from groundstation.app.station import Station
+from groundstation.loop.statemachine import State, TransitionError
 
-from .fuzzing import mutated, to_json
-from .harness import station_config
+from tests.safety.fuzzing import mutated, to_json
+from tests.safety.harness import station_config
 
 TEMPLATES = [
     {"action": "takeoff", "args": {"height": 0.5}},

@@ -14,11 +14,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from groundstation import messages, schema
-from groundstation.config import StationConfig, load_config
-from groundstation.errors import UserError
+from groundstation.bus import messages
 
-from .fuzzing import WEIRD, mutated, to_json, to_toml, valid_message_dict
+from groundstation.core import schema
+from groundstation.app.config import StationConfig, load_config
+from groundstation.core.errors import UserError
+
+from tests.safety.fuzzing import WEIRD, mutated, to_json, to_toml, valid_message_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 def fast(n: int) -> settings:

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation.arena import Arena
+from groundstation.core.arena import Arena
 from groundstation.safety.landing import free_landing_spot
-from groundstation.statemachine import State
+from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
 
-from .harness import Rig, station_config
+from tests.safety.harness import Rig, station_config
 
 
 def test_free_spot_is_the_candidate_when_clear_and_nearest_free_point_otherwise():

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation.statemachine import State
+from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
 
-from .harness import Rig, station_config
+from tests.safety.harness import Rig, station_config
 
 
 def test_flying_drone_avoids_a_radio_lost_one():

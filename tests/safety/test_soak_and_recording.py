@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation import messages as msg
-from groundstation.commands.soak import SoakConfig, run_soak
-from groundstation.recording_reader import read_messages
-from groundstation.statemachine import State
+from groundstation.bus import messages as msg
+from groundstation.app.commands.soak import SoakConfig, run_soak
+from groundstation.recording.reader import read_messages
+from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
 
-from .harness import Rig, station_config
+from tests.safety.harness import Rig, station_config
 
 
 def test_short_soak_with_faults():

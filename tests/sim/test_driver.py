@@ -10,7 +10,7 @@ import pytest
 from drivers import units
 from drivers.base import Driver, DriverError, PoseSource
 from drivers.sim import _pwm, make_sim_fleet
-from groundstation.clock import SimClock
+from groundstation.loop.clock import SimClock
 from sim.config import FaultSpec, SimConfig
 
 STARTS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])

@@ -8,7 +8,7 @@ import pytest
 from drivers import units
 from drivers.base import DriverError, DriverGroup
 from drivers.sim import SimDriverGroup, make_sim_fleet
-from groundstation.clock import SimClock
+from groundstation.loop.clock import SimClock
 from sim.config import FaultSpec, SimConfig
 
 NAMES = ["cf1", "cf2", "cf3"]

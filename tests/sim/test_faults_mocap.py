@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.errors import ConfigError, UserError
-from groundstation.schema import load
+from groundstation.core.errors import ConfigError, UserError
+from groundstation.core.schema import load
 from sim.config import FaultSpec, SimConfig
 from sim.mocap import SimMocap
 
-from .helpers import hold_position, kinds, make_world, run
+from tests.sim.helpers import hold_position, kinds, make_world, run
 
 
 def test_config_loads_from_a_sim_table_and_validates():

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .helpers import hold_position, kinds, make_world, run
+from tests.sim.helpers import hold_position, kinds, make_world, run
 
 
 def _hover_then_attitude(w, hover_s=3.0):

@@ -7,7 +7,7 @@ import pytest
 from sim.dynamics import NX, derivatives_np, open_loop, rk4_step_np, rotor_force_np
 from sim.params import P_DRAG_ON, QuadParams
 
-from .helpers import hold_position, make_world, run
+from tests.sim.helpers import hold_position, make_world, run
 
 
 def _state(z=1.0, rotor=0.0, omega=(0.0, 0.0, 0.0), q=(0.0, 0.0, 0.0, 1.0)):

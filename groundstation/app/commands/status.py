@@ -1,0 +1,53 @@
+"""`groundstation status`: the fleet as the bus sees it (listens for a moment)."""
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+from groundstation.bus import messages as msg
+from groundstation.bus.client import add_bus_arguments, open_client
+from groundstation.core.errors import UserError
+
+NAME = "status"
+HELP = "print the fleet's state as seen on the bus"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--wait", type=float, default=1.0, help="seconds to listen (default 1)")
+    add_bus_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    states: dict[str, msg.DroneState] = {}
+    poses: dict[str, msg.DronePose] = {}
+    lock = threading.Lock()
+    with open_client(args) as bus:
+        def on_state(key: str, payload: bytes) -> None:
+            try:
+                s = msg.decode(msg.DroneState, payload, key)
+            except UserError:
+                return
+            with lock:
+                states[s.name] = s
+
+        def on_pose(key: str, payload: bytes) -> None:
+            try:
+                p = msg.decode(msg.DronePose, payload, key)
+            except UserError:
+                return
+            with lock:
+                poses[p.name] = p
+
+        bus.subscribe(f"{bus.keys.prefix}/drone/*/state", on_state)
+        bus.subscribe(f"{bus.keys.prefix}/drone/*/pose", on_pose)
+        time.sleep(args.wait)
+    if not states:
+        raise UserError(f"no station heard on prefix {bus.keys.prefix!r} within {args.wait:g} s")
+    print(f"{'drone':<10} {'state':<11} {'onboard':<15} {'battery':>7} {'link':>5}  position (m)           task")
+    for name in sorted(states):
+        s = states[name]
+        p = poses.get(name)
+        pos = " ".join(f"{v:6.2f}" for v in p.position) if p else "   -"
+        print(f"{name:<10} {s.state:<11} {s.onboard_state:<15} {s.battery_v:6.2f}V {s.link_quality:5.2f}  {pos:<22} {s.task}")
+    return 0

@@ -1,0 +1,333 @@
+"""The ground-station process: backend + fleet loop + bus commands + recording.
+
+`Station(cfg)` opens the bus, connects the drones, serves the command queryables and
+records every message it publishes (and every command it answers) to MCAP.
+`shutdown()` never leaves a drone flying without a controller: airborne drones are
+landed under control (up to a timeout), then every motor is stopped.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from groundstation.bus import messages as msg
+from groundstation.app.backend import Backend, build_backend
+from groundstation.bus.session import Bus
+from groundstation.app.config import StationConfig
+from groundstation.core.errors import UserError
+from groundstation.loop.fleet import Fleet
+from groundstation.recording.recorder import McapRecorder, recording_path
+from groundstation.loop.statemachine import AIRBORNE, State
+
+log = logging.getLogger(__name__)
+
+
+class Outbox:
+    """Encode each message once; send it on the bus and into the recording."""
+
+    def __init__(self, bus: Bus | None, clock_now: Callable[[], float]) -> None:
+        self.bus = bus
+        self.recorder: McapRecorder | None = None
+        self._now = clock_now
+        self._epoch_ns = time.time_ns() - int(clock_now() * 1e9)
+        self.count = 0
+        self.taps: list[Callable[[str, bytes], None]] = []  # in-process listeners (console, foxglove)
+        self.before_bus: Callable[[], None] = lambda: None  # the loop lowers its priority here
+
+    @property
+    def epoch_s(self) -> float:
+        """Unix time (s) of station time 0."""
+        return self._epoch_ns / 1e9
+
+    def log_time_ns(self) -> int:
+        return self._epoch_ns + int(self._now() * 1e9)
+
+    def __call__(self, key: str, message: Any) -> None:
+        payload = msg.encode(message)
+        self.put_bytes(key, payload)
+
+    def put_bytes(self, key: str, payload: bytes) -> None:
+        self.count += 1
+        if self.bus is not None:
+            self.bus.put_bytes(key, payload)
+        rec = self.recorder
+        if rec is not None:
+            rec.write(key, payload, self.log_time_ns())
+        for tap in self.taps:
+            tap(key, payload)
+
+    def put_many(self, keys: list[str], payloads: list[bytes]) -> None:
+        """A tick's messages: the same as `put_bytes` of each, with one recorder call. The bus
+        comes last, so zenoh sends them while the loop sleeps rather than behind its other work."""
+        self.count += len(keys)
+        rec = self.recorder
+        if rec is not None:
+            rec.write_many(keys, payloads, self.log_time_ns())
+        for tap in self.taps:
+            for k, p in zip(keys, payloads):
+                tap(k, p)
+        if self.bus is not None:
+            self.before_bus()
+            put = self.bus.put_bytes
+            for k, p in zip(keys, payloads):
+                put(k, p)
+
+
+class Station:
+    def __init__(self, cfg: StationConfig, where: str = "config", *, bus: bool = True,
+                 listen: list[str] | None = None, record: bool | None = None,
+                 recording_dir: str | None = None, realtime: bool | None = None) -> None:
+        self.cfg = cfg
+        self.backend: Backend = build_backend(cfg, where, realtime=realtime)
+        self.clock = self.backend.clock
+        self.bus = Bus(cfg.bus, listen=listen) if bus else None
+        self.outbox = Outbox(self.bus, self.clock.now)
+        self.recording: Path | None = None
+        self.fleet = Fleet(cfg, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
+                           control=cfg.control, wall_deadlines=not self.backend.simulated, group=self.backend.group)
+        from groundstation.planning import PlanningGrid, plan
+
+        self.outbox.before_bus = lambda: self.fleet.priority.share()
+        self.grid = PlanningGrid(cfg.arena, cfg.mission.planner)
+        self.fleet.planner = lambda start, goal: plan(self.grid, start, goal, snap=self.grid.res * 2).waypoints
+        self.group = None  # the GroupSystem, once `enable_group_system` ran
+        from groundstation.app.commands.fault import fault_handler
+
+        self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {
+            "group": self._group_command, "fault": fault_handler(self)}
+        self.failsafes: list = []
+        if record if record is not None else cfg.recording.enabled:
+            self.start_recording(recording_dir or cfg.recording.folder)
+        self._closed = False
+        self._last_clock_pub = -np.inf
+        self._closers: list[Callable[[], None]] = []
+        self.console = None
+
+    # ---- recording ------------------------------------------------------------------------
+    def start_recording(self, folder: str) -> Path:
+        if self.outbox.recorder is not None:
+            return self.recording  # type: ignore[return-value]
+        path = recording_path(folder)
+        rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
+                           foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None)
+        rec.prepare(self._known_keys())  # channels and schemas before the first tick
+        self.outbox.recorder = rec
+        self.recording = path
+        log.info("recording to %s", path)
+        return path
+
+    def stop_recording(self) -> Path | None:
+        rec, self.outbox.recorder = self.outbox.recorder, None
+        if rec is not None:
+            rec.close()
+        return self.recording
+
+    # ---- start / serve --------------------------------------------------------------------
+    def start(self, connect_timeout: float = 10.0) -> None:
+        from groundstation.safety import install_failsafes
+
+        self.fleet.connect_all(connect_timeout)
+        if self.backend.world is not None:
+            self.fleet.listeners.append(self._publish_sim_events)
+        self.failsafes = install_failsafes(self, self.cfg.safety)
+        from groundstation.bus.regions import ArenaPublisher
+
+        self.fleet.listeners.append(ArenaPublisher(self.cfg, self.outbox))
+        if not self.backend.simulated and self.backend.world is None:
+            self.fleet.preflight = self._preflight
+        if self.bus is not None:
+            keys = self.fleet.keys
+            self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
+            self.bus.serve(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
+            self.bus.serve(keys.event_new, msg.EventRequest, self._on_event_new)
+            self.bus.declare_publishers(self._known_keys())  # not in the loop (~0.2 ms each)
+            self.bus.alive_token()
+        self.fleet.tick()  # the first tick: compiled kernels loaded, the connected fleet on the bus
+
+    def _known_keys(self) -> list[str]:
+        k = self.fleet.keys
+        return self.fleet.tick_keys + [k.alerts, k.clock, k.coverage]
+
+    def _preflight(self, i: int) -> list[str]:
+        """The pre-flight checklist of a real drone (battery, link, mocap body, estimator)."""
+        from drivers.crazyflie import preflight_problems
+
+        f = self.fleet
+        name, d = f.names[i], f.drivers[i]
+        converged = getattr(d, "estimator_converged", lambda: True)()
+        return preflight_problems({name: f.telemetry[i]}, self.backend.poses.latest(), {name: f.bodies[i]},
+                                  {name: converged}, now=self.clock.now())
+
+    def start_console(self, host: str = "127.0.0.1", port: int = 0):
+        """The operator console on this station's bus (in-process); returns the server (`.url`)."""
+        if self.bus is None:
+            raise UserError("the console needs the bus")
+        from groundstation.console import start_console
+
+        self.console = start_console(self.bus, host=host, port=port)
+        self._closers.append(self.console.close)
+        return self.console
+
+    # ---- group system ---------------------------------------------------------------------
+    def enable_group_system(self, enabled: bool = True, progress: bool = True):
+        """Attach the group system (coverage table built on first use) as a fleet listener."""
+        if self.group is None:
+            from groundstation.mission.group_system import GroupSystem
+
+            self.group = GroupSystem(self.fleet, self.cfg.mission, self.outbox, seed=self.cfg.station.seed,
+                                     progress=progress)
+            self.fleet.listeners.append(self.group)
+        self.group.set_enabled(enabled)
+        return self.group
+
+    def _group_command(self, cmd: msg.Command) -> msg.Reply:
+        on = cmd.args.get("enabled", True)
+        if not isinstance(on, bool):
+            raise UserError(f"group: 'enabled' must be true or false, got {on!r}")
+        self.enable_group_system(on)
+        return msg.Reply(True, f"group system {'enabled' if on else 'paused'}")
+
+    def add_event(self, req: msg.EventRequest) -> msg.Reply:
+        if self.group is None:
+            raise UserError("the group system is not running (enable it: fleet command 'group')")
+        eid = self.group.add_event(list(req.position), req.m, req.service)
+        return msg.Reply(True, f"event {eid} queued", {"id": eid})
+
+    def _on_event_new(self, req: msg.EventRequest, key: str) -> msg.Reply:
+        reply = self.fleet.submit(lambda: self.add_event(req))
+        self._record_command(key, req, reply)
+        return reply
+
+    def _publish_sim_events(self, fleet: Fleet) -> None:
+        """What the simulated firmware and mocap report (crash, watchdog, dropout, faults) -> alerts."""
+        events = self.backend.world.drain_events()
+        if not events:
+            return
+        payloads = [msg.encode(msg.Alert(t=float(ev.t), drone=ev.drone, kind=f"sim.{ev.kind}", text=ev.text,
+                                         severity="critical" if ev.kind in ("crash", "watchdog_cut", "motor_failure")
+                                         else "warning")) for ev in events]
+        self.outbox.put_many([fleet.keys.alerts] * len(payloads), payloads)  # e.g. 50 thrust unlocks at take-off
+
+    def _record_command(self, key: str, request: Any, reply: msg.Reply) -> None:
+        self.outbox.put_bytes(key, msg.encode(request))
+        self.outbox.put_bytes(f"{key}/reply", msg.encode(reply))
+
+    def _on_drone_cmd(self, cmd: msg.Command, key: str) -> msg.Reply:
+        name = key.split("/")[-2]
+        reply = self.fleet.submit(lambda: self.drone_command(name, cmd))
+        self._record_command(key, cmd, reply)
+        return reply
+
+    def _on_fleet_cmd(self, cmd: msg.Command, key: str) -> msg.Reply:
+        reply = self.fleet.submit(lambda: self.fleet_command(cmd))
+        self._record_command(key, cmd, reply)
+        return reply
+
+    def drone_command(self, name: str, cmd: msg.Command) -> msg.Reply:
+        """Apply one drone command (in the loop thread)."""
+        f = self.fleet
+        i = f.drone_index(name)
+        a = cmd.action
+        if a == "takeoff":
+            return f.takeoff(i, cmd.args.get("height"))
+        if a == "land":
+            return f.land(i)
+        if a == "goto":
+            return f.goto(i, np.asarray(cmd.position, dtype=float) if cmd.position else cmd.position, cmd.yaw)
+        if a == "hover":
+            return f.hover(i)
+        if a == "estop":
+            return f.estop(i)
+        if a == "reset":
+            return f.reset(i)
+        if a == "gains":
+            return self._set_gains(i, cmd.gains)
+        if a in self.handlers:
+            return self.handlers[a](cmd)
+        raise UserError(f"unknown drone command {a!r} (takeoff, land, goto, hover, estop, reset, gains)")
+
+    def fleet_command(self, cmd: msg.Command) -> msg.Reply:
+        f = self.fleet
+        a = cmd.action
+        if a == "estop":
+            for i in range(len(f.names)):
+                f.estop(i)
+            return msg.Reply(True, f"all {len(f.names)} drones stopped")
+        if a in ("takeoff", "land"):
+            done, refused = [], []
+            for i, name in enumerate(f.names):
+                try:
+                    (f.takeoff(i) if a == "takeoff" else f.land(i))
+                    done.append(name)
+                except (UserError, ValueError) as exc:
+                    refused.append(f"{name}: {exc}")
+            ok = bool(done) or not refused
+            text = f"{a}: {', '.join(done) or 'none'}" + (f"; refused {'; '.join(refused)}" if refused else "")
+            return msg.Reply(ok, text)
+        if a == "recording":
+            if cmd.args.get("on", True):
+                return msg.Reply(True, f"recording to {self.start_recording(self.cfg.recording.folder)}")
+            return msg.Reply(True, f"recording stopped: {self.stop_recording()}")
+        if a in self.handlers:
+            return self.handlers[a](cmd)
+        raise UserError(f"unknown fleet command {a!r} (takeoff, land, estop, recording{''.join(', ' + h for h in self.handlers)})")
+
+    def _set_gains(self, i: int, gains: dict[str, float]) -> msg.Reply:
+        from groundstation.control.config import DroneGains
+        from groundstation.core import schema
+        current = {k: v for k, v in schema.to_dict(self.fleet.controller.gains(i)).items() if v is not None}
+        current.update(gains)
+        new = schema.load(DroneGains, current, "gains")
+        self.fleet.controller.set_gains(i, new)
+        return msg.Reply(True, f"{self.fleet.names[i]} gains set", {"gains": schema.to_dict(new)})
+
+    # ---- run ------------------------------------------------------------------------------
+    def run(self, until: Callable[[Fleet], bool], max_time: float | None = None) -> None:
+        f = self.fleet
+
+        def stop_or_publish_clock(fleet: Fleet) -> bool:
+            t = self.clock.now()
+            if t - self._last_clock_pub >= 1.0:
+                self._last_clock_pub = t
+                self.outbox(fleet.keys.clock, msg.Clock(t=t, tick_p99_ms=round(fleet.stats.p99_ms(), 3),
+                                                        missed_deadlines=fleet.stats.missed))
+            return until(fleet)
+
+        f.run(stop_or_publish_clock, max_time=max_time)
+
+    def shutdown(self, land_timeout: float = 20.0) -> None:
+        """Land whatever flies (under control), then stop all motors, stop recording, close the bus."""
+        if self._closed:
+            return
+        self._closed = True
+        f = self.fleet
+        try:
+            for i, s in enumerate(f.states):
+                if s in (State.TAKING_OFF, State.HOVERING, State.FLYING):
+                    f.land(i)
+            if any(s in AIRBORNE for s in f.states):
+                f.run(lambda fl: not any(s in AIRBORNE for s in fl.states), max_time=land_timeout)
+        except Exception as exc:
+            log.error("controlled landing failed (%s); stopping motors", exc)
+        finally:
+            for i, d in enumerate(f.drivers):
+                try:
+                    if f.states[i] in AIRBORNE or f.states[i] == State.EMERGENCY:
+                        d.stop()
+                except Exception:
+                    pass
+            f.disconnect_all()
+            for close in self._closers:
+                try:
+                    close()
+                except Exception:
+                    pass
+            self.stop_recording()
+            self.backend.close()
+            if self.bus is not None:
+                self.bus.close()

@@ -1,0 +1,152 @@
+"""The Zenoh bus: one session per process, messages from `groundstation.bus.messages`.
+
+Default: peer mode, listening on loopback only, multicast scouting off (an embedded
+default that needs no router). Client mode connects to a router (`groundstation router`).
+Commands are queryables: the handler gets the decoded request and returns a `Reply`;
+malformed requests get an error reply naming the problem and never reach the handler.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from typing import Any, Callable
+
+import zenoh
+
+from groundstation.bus import messages
+from groundstation.app.config import BusSection
+from groundstation.core.errors import UserError
+from groundstation.bus.keys import Keys
+
+log = logging.getLogger(__name__)
+
+
+def zenoh_config(bus: BusSection, mode: str | None = None, listen: list[str] | None = None) -> zenoh.Config:
+    """Build a zenoh.Config from the `[bus]` section (optionally overriding mode/listen)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode or bus.mode))
+    eps = bus.listen if listen is None else listen
+    conf.insert_json5("listen/endpoints", json.dumps(eps))
+    conf.insert_json5("connect/endpoints", json.dumps(bus.connect))
+    conf.insert_json5("scouting/multicast/enabled", "true" if bus.multicast_scouting else "false")
+    if bus.timestamping:
+        conf.insert_json5("timestamping/enabled", "true")
+    # a tick's 150 messages come as one burst: zenoh's default keeps messages up to 1 ms for
+    # batching while the link is busy, which was a third of the tick-to-subscriber latency tail
+    conf.insert_json5("transport/link/tx/queue/batching/time_limit", "0")
+    for key, value in bus.zenoh.items():
+        try:
+            conf.insert_json5(key, value)
+        except Exception as exc:  # zenoh raises its own error type for bad json5
+            raise UserError(f"bus.zenoh.{key}: zenoh refused {value!r}: {exc}") from None
+    return conf
+
+
+class Bus:
+    """A zenoh session plus the key space; thread-safe for publishing."""
+
+    def __init__(self, bus: BusSection, listen: list[str] | None = None, mode: str | None = None) -> None:
+        self.keys = Keys(bus.prefix)
+        try:
+            self.session = zenoh.open(zenoh_config(bus, mode=mode, listen=listen))
+        except Exception as exc:
+            raise UserError(f"bus: cannot open zenoh session ({exc}); is the listen port free?") from None
+        self._publishers: dict[str, Any] = {}
+        self._declared: list[Any] = []
+        self._lock = threading.Lock()
+        self._closed = False
+
+    # ---- publishing -----------------------------------------------------------------------
+    def put(self, key: str, msg: Any) -> None:
+        self.put_bytes(key, messages.encode(msg))
+
+    def put_bytes(self, key: str, payload: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._declare(key)
+        pub.put(payload)
+
+    def declare_publishers(self, keys: list[str]) -> None:
+        """Declare publishers ahead of their first message (declaring one takes a fraction of a ms)."""
+        for key in keys:
+            self._declare(key)
+
+    def _declare(self, key: str) -> Any:
+        with self._lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self.session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON)
+                self._publishers[key] = pub
+        return pub
+
+    # ---- subscribing ----------------------------------------------------------------------
+    def subscribe(self, keyexpr: str, callback: Callable[[str, bytes], None]) -> Any:
+        """`callback(key, payload_bytes)` on every sample (runs on a zenoh thread: keep it short)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:  # a subscriber bug must not kill zenoh's thread silently
+                log.exception("subscriber for %s failed", keyexpr)
+
+        sub = self.session.declare_subscriber(keyexpr, on_sample)
+        self._declared.append(sub)
+        return sub
+
+    # ---- commands -------------------------------------------------------------------------
+    def serve(self, key: str, request_type: type, handler: Callable[[Any, str], messages.Reply]) -> Any:
+        """Declare a queryable: `handler(request, key) -> Reply`; bad payloads get an error reply."""
+
+        def on_query(query: zenoh.Query) -> None:
+            qkey = str(query.key_expr)
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b"{}"
+                request = messages.decode(request_type, payload, where=qkey)
+                reply = handler(request, qkey)
+            except UserError as exc:
+                reply = messages.Reply(ok=False, message=str(exc))
+            except Exception as exc:
+                log.exception("command handler for %s failed", qkey)
+                reply = messages.Reply(ok=False, message=f"internal error: {exc}")
+            query.reply(qkey, messages.encode(reply))
+
+        q = self.session.declare_queryable(key, on_query)
+        self._declared.append(q)
+        return q
+
+    def request(self, key: str, msg: Any, timeout: float = 2.0) -> messages.Reply:
+        """Send a command and wait for the reply; raises UserError if nobody answers."""
+        replies = self.session.get(key, payload=messages.encode(msg), timeout=timeout)
+        for reply in replies:
+            if reply.ok is not None:
+                return messages.decode(messages.Reply, reply.ok.payload.to_bytes(), where=key)
+            raise UserError(f"{key}: error reply: {reply.err.payload.to_string()}")
+        raise UserError(f"{key}: no reply within {timeout:g} s (is a station running on this bus?)")
+
+    def alive_token(self) -> Any:
+        tok = self.session.liveliness().declare_token(self.keys.alive)
+        self._declared.append(tok)
+        return tok
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        for p in self._publishers.values():
+            try:
+                p.undeclare()
+            except Exception:
+                pass
+        self.session.close()
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

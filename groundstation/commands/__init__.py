@@ -1,1 +1,0 @@
-"""One module per `groundstation` subcommand (discovered by `groundstation.cli`)."""

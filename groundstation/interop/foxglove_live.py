@@ -1,0 +1,177 @@
+"""Foxglove live view: the bus served through foxglove-sdk's WebSocket server with Foxglove schemas.
+
+`start_foxglove(bus, host="127.0.0.1", port=8765) -> FoxgloveLive` subscribes `<prefix>/**`
+and logs `foxglove_schemas.translate(...)` of every message to channels of its own
+`foxglove.Context` (so tests and several servers never share channels). Open the Foxglove
+app, "Open connection", `ws://127.0.0.1:8765`, and load `config/foxglove-layout.json`.
+The SDK queues per client (message backlog) and drops the oldest data for slow clients,
+so the zenoh callback never blocks. `export_mcap(recording, out)` writes the same
+Foxglove channels next to a recording's own, so a recording and the live view look alike.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import foxglove
+
+from groundstation.core.errors import UserError
+from groundstation.interop.foxglove_schemas import translate
+
+
+class FoxgloveSink:
+    """Channels created on first use, one per topic, in one `foxglove.Context`."""
+
+    def __init__(self, context: foxglove.Context) -> None:
+        self.context = context
+        self.channels: dict[str, foxglove.Channel] = {}
+        self._lock = threading.Lock()
+        self._offset: float | None = None
+        self.count = 0
+
+    def channel(self, topic: str, schema_name: str, schema: dict) -> foxglove.Channel:
+        ch = self.channels.get(topic)
+        if ch is None:
+            with self._lock:
+                ch = self.channels.get(topic)
+                if ch is None:
+                    ch = foxglove.Channel(topic, schema=foxglove.Schema(
+                        name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()),
+                        message_encoding="json", context=self.context)
+                    self.channels[topic] = ch
+        return ch
+
+    def feed(self, key: str, payload: bytes) -> None:
+        """Bus callback: translate and log now (station time mapped onto the wall clock)."""
+        now_ns = time.time_ns()
+        if self._offset is None:
+            try:
+                self._offset = now_ns / 1e9 - float(json.loads(payload).get("t", 0.0))
+            except (ValueError, AttributeError, TypeError):
+                return
+        for topic, name, schema, data in translate(key, payload, self._offset):
+            self.channel(topic, name, schema).log(data, log_time=now_ns)
+            self.count += 1
+
+
+class FoxgloveLive:
+    """A running Foxglove WebSocket server fed from the bus; `close()` stops both."""
+
+    def __init__(self, bus: Any, host: str = "127.0.0.1", port: int = 8765, name: str = "groundstation") -> None:
+        self.context = foxglove.Context()
+        self.sink = FoxgloveSink(self.context)
+        try:
+            self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+        except Exception as exc:
+            raise UserError(f"foxglove: cannot listen on {host}:{port} ({exc})") from None
+        self.host = host
+        self._sub = bus.subscribe(f"{bus.keys.prefix}/**", self.sink.feed) if bus is not None else None
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def close(self) -> None:
+        if self._sub is not None:
+            try:
+                self._sub.undeclare()
+            except Exception:
+                pass
+            self._sub = None
+        self.server.stop()
+
+
+def start_foxglove(bus: Any, host: str = "127.0.0.1", port: int = 8765) -> FoxgloveLive:
+    return FoxgloveLive(bus, host, port)
+
+
+def export_mcap(recording: str | Path, out: str | Path) -> int:
+    """Copy a recording and add its Foxglove channels (same schemas as the live view); returns messages added."""
+    from mcap.writer import CompressionType, Writer
+
+    from groundstation.bus import messages
+    from groundstation.bus.keys import Keys
+    from groundstation.recording.reader import read_messages
+
+    src, dst = Path(recording), Path(out)
+    if dst.exists() and src.resolve() == dst.resolve():
+        raise UserError(f"{dst}: the output must be a new file, not the recording itself")
+    keys = Keys(_prefix_of(src))
+    schemas: dict[str, int] = {}
+    channels: dict[str, int] = {}
+    added, offset = 0, None
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with open(dst, "wb") as f:
+        w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        w.start(profile="", library="groundstation foxglove export")
+
+        def channel(topic: str, name: str, schema: dict | None) -> int:
+            if topic not in channels:
+                if name not in schemas:
+                    schemas[name] = 0 if schema is None else w.register_schema(
+                        name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+                channels[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=schemas[name])
+            return channels[topic]
+
+        for topic, t_ns, payload in read_messages(src):
+            tp = keys.message_type(topic)
+            if tp is None:
+                ch = channel(topic, "", None)
+            else:
+                ch = channel(topic, messages.type_name(tp), messages.json_schema(tp))
+            w.add_message(channel_id=ch, log_time=t_ns, data=payload, publish_time=t_ns)
+            if offset is None:
+                try:
+                    offset = t_ns / 1e9 - float(json.loads(payload).get("t", 0.0))
+                except (ValueError, AttributeError, TypeError):
+                    continue
+            for ftopic, name, schema, data in translate(topic, payload, offset):
+                w.add_message(channel_id=channel(ftopic, name, schema), log_time=t_ns, data=data, publish_time=t_ns)
+                added += 1
+        w.finish()
+    return added
+
+
+def _prefix_of(path: Path) -> str:
+    from groundstation.recording.reader import read_messages
+    for topic, _, _ in read_messages(path):
+        parts = topic.split("/")
+        if "drone" in parts:
+            return "/".join(parts[: parts.index("drone")]) or "gs"
+    return "gs"
+
+
+def layout_json(drones: list[str]) -> str:
+    """A Foxglove layout for these drones: 3D view of the arena from above, plots of cross-track error
+    and battery (the Plot panel reads the /drones/<name>/state passthrough), events and alerts as raw messages."""
+    import foxglove.layouts as fl
+
+    scene_topics = ["/scene/arena", "/scene/regions", "/scene/paths", "/scene/events", "/scene/coverage"]
+    topics: dict = {t: fl.BaseRendererSceneUpdateTopicSettings(visible=True) for t in scene_topics}
+    topics.update({f"/drones/{d}/pose": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow") for d in drones})
+    three_d = fl.ThreeDeePanel(title="arena", config=fl.ThreeDeeConfig(
+        follow_tf="world", fixed_frame="world", follow_mode="follow-none", topics=topics,
+        camera_state=fl.ThreeDeeCameraState(distance=7.0, perspective=True, phi=50.0, target_offset=(2.0, 2.0, 0.0),
+                                            theta_offset=-90.0)))
+
+    def plot(field_name: str, label: str) -> Any:
+        return fl.PlotPanel(title=label, config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value=f"/drones/{d}/state.{field_name}") for d in drones],
+            show_legend=True, y_axis_label=label, time_window_mode="sliding", following_view_width=60.0))
+
+    layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=3, content=three_d),
+        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(content=plot("cross_track_error", "cross-track error (m)")),
+            fl.SplitItem(content=plot("battery_v", "battery (V)")),
+            fl.SplitItem(content=fl.RawMessagesPanel(title="alerts", config=fl.RawMessagesConfig(topic_path="/alerts"))),
+        ])),
+    ]))
+    return json.dumps(json.loads(layout.to_json()), indent=2) + "\n"

@@ -1,0 +1,417 @@
+"""The fleet control loop: one fixed-rate tick for every drone, with an injected clock.
+
+Each tick: read mocap -> estimate -> apply queued commands -> advance the state machine
+-> control (vectorised over drones) -> send setpoints through the drivers -> publish
+pose, state and setpoint of every drone. Commands from the bus are queued by other
+threads and applied at the start of the next tick, so they take effect within one tick.
+The loop knows drones only through `drivers.base.Driver` and `PoseSource`.
+"""
+from __future__ import annotations
+
+import gc
+from collections import deque
+import logging
+import queue
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource
+
+from groundstation.bus import messages as msg
+from groundstation.loop.clock import Clock
+from groundstation.app.config import StationConfig
+from groundstation.control.config import ControlConfig
+from groundstation.control.controller import FleetController
+from groundstation.control.estimator import FleetEstimator, yaw_from_quaternion
+from groundstation.core.errors import UserError
+from groundstation.loop.priority import LoopPriority
+from groundstation.loop.statemachine import AIRBORNE, State, TransitionError, next_state
+from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder
+
+log = logging.getLogger(__name__)
+
+LANDED_HEIGHT = 0.06  # m: below this at the end of a landing, the motors are cut
+NONE, STOP, ATTITUDE, VELOCITY = (SETPOINT_KINDS.index(k) for k in ("none", "stop", "attitude", "velocity"))
+Publish = Callable[[str, Any], None]  # (key, message)
+Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)) -> waypoints (k,3)
+
+
+def straight_line(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    return np.stack([start, goal])
+
+
+@dataclass
+class TickStats:
+    """Wall-clock cost of each tick's work (s), and deadlines missed in wall-clock mode."""
+
+    durations: "deque[float]"  # wall-clock cost of the last ticks (bounded: one minute at 100 Hz)
+    missed: int = 0
+
+    def p99_ms(self) -> float:
+        return float(np.percentile(self.durations, 99) * 1e3) if self.durations else 0.0
+
+
+class Fleet:
+    """All drones of one station: state machines, estimator, controller, drivers."""
+
+    def __init__(self, cfg: StationConfig, drivers: dict[str, Driver], pose_source: PoseSource, clock: Clock,
+                 publish: Publish, control: ControlConfig | None = None, planner: Planner = straight_line,
+                 wall_deadlines: bool = False, group: DriverGroup | None = None) -> None:
+        self.cfg = cfg
+        self.names = [d.name for d in cfg.drones]
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.bodies = [d.mocap_body or d.name for d in cfg.drones]
+        self.drivers = [drivers[n] for n in self.names]
+        # the backend's batch fast path (drivers.base.DriverGroup), if it covers this fleet in order
+        self.group = group if group is not None and list(group.names) == self.names else None
+        self.pose_source = pose_source
+        self.clock = clock
+        self.publish = publish
+        self.planner = planner
+        self.keys_prefix = cfg.bus.prefix
+        n = len(self.names)
+        self.dt = 1.0 / cfg.station.rate
+        self.control = control or ControlConfig()
+        self.controller = FleetController(n, self.control, [d.gains for d in cfg.drones], obstacles=cfg.arena.obstacles)
+        self.estimator = FleetEstimator(self.names, self.control, self.dt)
+        self.states = [State.DISCONNECTED] * n
+        self.targets = np.array([d.start for d in cfg.drones], dtype=float)
+        self.tasks = [""] * n
+        self.last_pose_t = np.full(n, -np.inf)
+        self.estimate = None
+        self.command = None
+        self._pending: queue.SimpleQueue[tuple[Callable[[], msg.Reply], Future]] = queue.SimpleQueue()
+        self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
+        self._stop_sent = np.zeros(n, dtype=int)
+        self.stats = TickStats(durations=deque(maxlen=6000))
+        self.wall_deadlines = wall_deadlines
+        self.tick_count = 0
+        self.priority = LoopPriority()  # the running loop's (groundstation.loop.priority)
+        self.listeners: list[Callable[["Fleet"], None]] = []  # e.g. the group system, failsafes
+        self.preflight: Callable[[int], list[str]] | None = None  # real drones: problems that forbid take-off
+        self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
+        from groundstation.bus.keys import Keys
+        self.keys = Keys(cfg.bus.prefix)
+        self._pose_keys = [self.keys.pose(nm) for nm in self.names]
+        self._state_keys = [self.keys.state(nm) for nm in self.names]
+        self._setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
+        self._encoder = TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
+        self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        self._rows_of: tuple[Any, np.ndarray | None] = (None, None)  # (pose source, its row per drone)
+        self.telemetry = [d.telemetry() for d in self.drivers]
+        # batch fast path when the sink offers one (the station's Outbox does)
+        self.publish_many = getattr(publish, "put_many", None) or (
+            lambda keys, payloads: [publish(k, p) for k, p in zip(keys, payloads)])
+
+    # ---- connection -----------------------------------------------------------------------
+    def connect_all(self, timeout: float = 10.0) -> None:
+        for i, d in enumerate(self.drivers):
+            d.connect(timeout)
+            self._transition(i, "connected")
+
+    def disconnect_all(self) -> None:
+        for i, d in enumerate(self.drivers):
+            try:
+                d.disconnect()
+            except Exception as exc:  # never let one bad link keep the others connected
+                log.warning("%s: disconnect failed: %s", self.names[i], exc)
+
+    # ---- commands (queued from any thread, applied in the loop thread) ---------------------
+    def submit(self, action: Callable[[], msg.Reply], timeout: float = 2.0) -> msg.Reply:
+        """Run `action` in the loop thread at the next tick and return its reply."""
+        fut: Future = Future()
+        self._pending.put((action, fut))
+        try:
+            return fut.result(timeout=timeout)
+        except TimeoutError:
+            return msg.Reply(ok=False, message=f"station loop did not answer within {timeout:g} s")
+
+    def _apply_pending(self) -> None:
+        while True:
+            try:
+                action, fut = self._pending.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                fut.set_result(action())
+            except (UserError, TransitionError) as exc:
+                fut.set_result(msg.Reply(ok=False, message=str(exc)))
+            except Exception as exc:  # a bug in one command must not stop the loop
+                log.exception("command failed")
+                fut.set_result(msg.Reply(ok=False, message=f"internal error: {exc}"))
+
+    def drone_index(self, name: str) -> int:
+        i = self.index.get(name)
+        if i is None:
+            raise UserError(f"unknown drone {name!r} (known: {', '.join(self.names)})")
+        return i
+
+    def takeoff(self, i: int, height: float | None = None) -> msg.Reply:
+        if height is not None and (isinstance(height, bool) or not isinstance(height, (int, float))):
+            raise UserError(f"takeoff height must be a number of metres, got {height!r}")
+        h = self.cfg.station.takeoff_height if height is None else float(height)
+        if not 0.1 <= h <= self.cfg.ceiling - 0.1:
+            raise UserError(f"takeoff height {h} m is outside 0.1..{self.cfg.ceiling - 0.1:g} m")
+        if self.states[i] == State.IDLE and self.preflight is not None:
+            problems = self.preflight(i)
+            if problems:
+                raise UserError(f"{self.names[i]}: pre-flight check failed: {'; '.join(problems)}")
+        self._transition(i, "takeoff")
+        p = self._position(i)
+        goal = np.array([p[0], p[1], h])
+        self._set_path(i, np.stack([p, goal]), self.cfg.station.takeoff_speed, "takeoff")
+        self._unlock[i] = True
+        return msg.Reply(True, f"{self.names[i]} taking off to {h:.2f} m")
+
+    def land(self, i: int) -> msg.Reply:
+        self._transition(i, "land")
+        p = self._position(i)
+        goal = np.array([p[0], p[1], 0.0])
+        self._set_path(i, np.stack([p, goal]), self.cfg.station.landing_speed, "land")
+        return msg.Reply(True, f"{self.names[i]} landing")
+
+    def goto(self, i: int, position: np.ndarray, yaw: float = 0.0, task: str = "") -> msg.Reply:
+        goal = self.check_position(position)
+        if self.states[i] not in (State.HOVERING, State.FLYING):
+            raise TransitionError(f"cannot goto while {self.states[i].value} (take off first)")
+        start = self._position(i)
+        waypoints = self.planner(start, goal)
+        self._transition(i, "goto")
+        self._set_path(i, waypoints, None, "goto")
+        self.tasks[i] = task
+        return msg.Reply(True, f"{self.names[i]} flying to {np.round(goal, 2).tolist()}",
+                         {"waypoints": np.round(waypoints, 3).tolist()})
+
+    def fly_path(self, i: int, waypoints: np.ndarray, task: str = "") -> msg.Reply:
+        """Fly a path planned elsewhere (the group system), last waypoint = goal."""
+        self.check_position(waypoints[-1])
+        self._transition(i, "goto")
+        self._set_path(i, np.asarray(waypoints, dtype=float), None, task or "path")
+        self.tasks[i] = task
+        return msg.Reply(True, f"{self.names[i]} flying a {len(waypoints)}-point path")
+
+    def hover(self, i: int) -> msg.Reply:
+        self._transition(i, "hover")
+        self._hold(i, self._position(i))
+        return msg.Reply(True, f"{self.names[i]} holding position")
+
+    def estop(self, i: int) -> msg.Reply:
+        """Emergency stop: motors off at once (this tick), state emergency."""
+        if self.states[i] in (State.DISCONNECTED, State.LOST):
+            return msg.Reply(True, f"{self.names[i]} not connected; nothing to stop")
+        if self.states[i] != State.EMERGENCY:
+            self._transition(i, "estop")
+        self.drivers[i].stop()
+        self.controller.set_idle(i)
+        self._stop_sent[i] = 0
+        self.alert(i, "estop", "emergency stop: motors off", "critical")
+        return msg.Reply(True, f"{self.names[i]} motors stopped")
+
+    def reset(self, i: int) -> msg.Reply:
+        self._transition(i, "reset")
+        return msg.Reply(True, f"{self.names[i]} reset to idle")
+
+    def check_position(self, position: Any) -> np.ndarray:
+        """A goal from outside: 3 finite numbers inside the arena and its ceiling, not in an obstacle."""
+        p = np.asarray(position, dtype=float).ravel() if msg.finite(list(np.ravel(position))) else None
+        if p is None or p.shape != (3,):
+            raise UserError(f"position must be 3 finite numbers [x, y, z], got {position!r}")
+        a = self.cfg.arena
+        size = np.array(list(a.size[:2]) + [self.cfg.ceiling])
+        if np.any(p[:2] < 0) or np.any(p > size) or p[2] < 0.1:
+            raise UserError(f"position {p.tolist()} is outside the arena (x, y within {size[:2].tolist()}, z within 0.1..{size[2]:g} m)")
+        if a.in_obstacle(p[: a.dim]):
+            raise UserError(f"position {p.tolist()} is inside an obstacle")
+        return p
+
+    # ---- internals ------------------------------------------------------------------------
+    def _transition(self, i: int, event: str) -> None:
+        new = next_state(self.states[i], event)
+        self.states[i] = new
+
+    def _position(self, i: int) -> np.ndarray:
+        if self.estimate is not None and self.estimate.valid[i]:
+            return np.array(self.estimate.position[i], dtype=float)
+        return self.targets[i].copy()
+
+    def _set_path(self, i: int, waypoints: np.ndarray, speed: float | None, purpose: str) -> None:
+        speeds = None if speed is None else np.full(len(waypoints) - 1, speed)
+        self.controller.set_path(i, waypoints, speeds)
+        self.targets[i] = waypoints[-1]
+        sp = self.controller.path_speeds(i) if hasattr(self.controller, "path_speeds") else speeds
+        self.publish(self.keys.path(self.names[i]), msg.Path(
+            t=self.clock.now(), name=self.names[i], waypoints=np.round(waypoints, 4).tolist(),
+            speeds=[] if sp is None else np.round(np.asarray(sp, dtype=float), 4).tolist(), purpose=purpose))
+
+    def _hold(self, i: int, p: np.ndarray) -> None:
+        self.controller.set_hold(i, p, 0.0)
+        self.targets[i] = p
+
+    def alert(self, i: int | None, kind: str, text: str, severity: str = "warning") -> None:
+        name = self.names[i] if i is not None else ""
+        a = msg.Alert(t=self.clock.now(), drone=name, kind=kind, text=text, severity=severity)  # type: ignore[arg-type]
+        self.alerts.append(a)
+        log.log(logging.INFO if severity == "info" else logging.WARNING, "%s %s: %s", name or "fleet", kind, text)
+        self.publish(self.keys.alerts, a)
+
+    # ---- the tick -------------------------------------------------------------------------
+    def tick(self) -> None:
+        wall0 = time.perf_counter()
+        t = self.clock.now()
+        meas, fresh = self._read_poses()
+        yaws = np.where(fresh, yaw_from_quaternion(self.quats), np.nan)
+        self.estimate = est = self.estimator.update(t, meas, yaws)
+        self.telemetry = self.group.telemetries() if self.group is not None else [d.telemetry() for d in self.drivers]
+        self._apply_pending()
+        self._advance_states(est)
+        for listener in self.listeners:
+            listener(self)
+        active = np.array([s in AIRBORNE for s in self.states])
+        self.command = cmd = self.controller.step(self.dt, est, active)
+        self._send(cmd, active, est)
+        self._publish_tick(t, est, cmd, active)
+        self.tick_count += 1
+        self.stats.durations.append(time.perf_counter() - wall0)
+
+    def _pose_rows(self) -> np.ndarray | None:
+        """Row of each drone's body in the pose source's arrays, if it offers them (and has every body)."""
+        src = self.pose_source
+        if self._rows_of[0] is not src:
+            names = list(src.names) if isinstance(src, PoseArrays) else []
+            rows = np.array([names.index(b) for b in self.bodies]) if all(b in names for b in self.bodies) else None
+            self._rows_of = (src, rows)
+        return self._rows_of[1]
+
+    def _read_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """New mocap positions (n, 3) (NaN where none) and which drones got one; quaternions and
+        pose times are kept in `quats` / `last_pose_t`."""
+        n = len(self.names)
+        meas = np.full((n, 3), np.nan)
+        rows = self._pose_rows()
+        if rows is not None:  # array fast path (drivers.base.PoseArrays)
+            t_src, pos, quat, seen = self.pose_source.arrays()
+            t = t_src[rows]
+            fresh = seen[rows] & (t > self.last_pose_t)
+            meas[fresh] = pos[rows][fresh]
+            self.quats[fresh] = quat[rows][fresh]
+            self.last_pose_t[fresh] = t[fresh]
+            return meas, fresh
+        poses = self.pose_source.latest()
+        fresh = np.zeros(n, dtype=bool)
+        for i, body in enumerate(self.bodies):
+            pose = poses.get(body)
+            if pose is not None and pose.t > self.last_pose_t[i]:
+                self.last_pose_t[i] = pose.t
+                meas[i] = pose.position
+                self.quats[i] = pose.quaternion
+                fresh[i] = True
+        return meas, fresh
+
+    def _advance_states(self, est: Any) -> None:
+        done = self.controller.path_done()
+        for i, s in enumerate(self.states):
+            tel = self.telemetry[i]
+            if s not in (State.DISCONNECTED, State.LOST) and not tel.connected:
+                self.states[i] = next_state(s, "link_lost")
+                self.controller.set_idle(i)
+                self.alert(i, "link_lost", "radio link lost: no commands are sent until it is back", "critical")
+                continue
+            if s == State.LOST and tel.connected:
+                self.states[i] = next_state(s, "reconnected")  # never resumes old commands
+                self.controller.set_idle(i)
+                self.alert(i, "reconnected", "link back; drone idle, old commands dropped", "info")
+                continue
+            if tel.onboard_state in ("crashed", "motor_fault") and s in AIRBORNE:
+                self.states[i] = next_state(s, "estop")
+                self.drivers[i].stop()
+                self.controller.set_idle(i)
+                self.alert(i, tel.onboard_state, f"drone reports {tel.onboard_state}: motors stopped", "critical")
+                continue
+            if s == State.TAKING_OFF and done[i]:
+                self.states[i] = next_state(s, "airborne")
+                self._hold(i, self.targets[i])
+            elif s == State.FLYING and done[i]:
+                self.states[i] = next_state(s, "arrived")
+                self._hold(i, self.targets[i])
+            elif s == State.LANDING and done[i] and est.position[i, 2] < LANDED_HEIGHT:
+                self.states[i] = next_state(s, "landed")
+                self.controller.set_idle(i)
+                self.drivers[i].stop()
+                self.tasks[i] = ""
+
+    def _send(self, cmd: Any, active: np.ndarray, est: Any) -> None:
+        unlock = active & self._unlock
+        for i in np.flatnonzero(unlock):
+            self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
+        self._unlock[unlock] = False
+        go = np.flatnonzero(active & ~unlock)
+        if self.control.mode == "onboard":
+            for i in go:  # the onboard controller needs the mocap pose in its estimator
+                d = self.drivers[i]
+                if est.valid[i]:
+                    d.send_external_pose(Pose(t=self.last_pose_t[i], position=est.position[i], quaternion=self.quats[i]))
+                d.send_velocity(cmd.velocity_setpoint[i], float(cmd.yaw_rate[i]))
+        elif self.group is not None:
+            self.group.send_attitudes(go, np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust])[go])
+        else:
+            for i in go:
+                self.drivers[i].send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]),
+                                              float(cmd.thrust[i]))
+        for i, s in enumerate(self.states):
+            if s == State.EMERGENCY and self._stop_sent[i] < 10:
+                self.drivers[i].stop()  # repeat a few times: a lost packet must not leave motors running
+                self._stop_sent[i] += 1
+
+    def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray) -> None:
+        """Pose, state and setpoint of every drone, encoded from the fleet's arrays in one pass."""
+        t = round(float(t), 6)
+        enc, tel, n = self._encoder, self.telemetry, len(self.names)
+        valid = est.valid.tolist()
+        poses = enc.poses(t, est.position, est.velocity, est.yaw, self.quats, est.pose_age)
+        states = enc.states(t, [s.value for s in self.states], [x.onboard_state for x in tel],
+                            [x.battery_v for x in tel], [x.link_quality for x in tel], [x.connected for x in tel],
+                            self.targets, cmd.cross_track_error, self.tasks)
+        onboard = self.control.mode == "onboard"
+        emergency = np.array([s == State.EMERGENCY for s in self.states])
+        kinds = np.where(active, VELOCITY if onboard else ATTITUDE, np.where(emergency, STOP, NONE))
+        attitude = np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust]) * (kinds == ATTITUDE)[:, None]
+        velocity = cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]
+        setpoints = enc.setpoints(t, kinds, attitude, velocity, np.zeros((n, 3)))
+        keys = [k for k, ok in zip(self._pose_keys, valid) if ok] + self._state_keys + self._setpoint_keys
+        payloads = [p for p, ok in zip(poses, valid) if ok] + states + setpoints  # no pose before a mocap fix
+        self.publish_many(keys, payloads)
+
+    # ---- running --------------------------------------------------------------------------
+    def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:
+        """Tick at the configured rate until `until(fleet)` is true (checked every tick)."""
+        gc.collect()
+        gc.freeze()  # start-up objects leave the collector's scans: shorter, rarer pauses in the loop
+        if hasattr(self.clock, "resync"):
+            self.clock.resync()
+        t_next = self.clock.now()
+        t_end = None if max_time is None else t_next + max_time
+        paced = getattr(self.clock, "realtime", True)  # lockstep sim runs flat out: never real-time priority
+        with LoopPriority(self.cfg.station.priority if paced else "normal") as self.priority:
+            while not until(self):
+                self.priority.compute()
+                self.tick()
+                t_next += self.dt
+                if self.wall_deadlines and self.clock.now() > t_next + self.dt:
+                    t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
+                self.clock.sleep_until(t_next)
+                self.stats.missed = getattr(self.clock, "missed", 0)
+                if t_end is not None and self.clock.now() >= t_end:
+                    raise UserError(f"fleet did not finish within {max_time:g} s of station time")
+
+    @property
+    def tick_keys(self) -> list[str]:
+        """The bus keys every tick publishes on (pose, state, setpoint of every drone)."""
+        return self._pose_keys + self._state_keys + self._setpoint_keys
+
+    @property
+    def airborne(self) -> np.ndarray:
+        return np.array([s in AIRBORNE for s in self.states])

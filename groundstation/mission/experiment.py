@@ -1,0 +1,423 @@
+"""The placement experiment of issue 6: one seeded event stream, four idle placements.
+
+The same Poisson stream (`poisson_events`: exponential gaps, class drawn by the
+scenario's relative rates, positions following each class' density) is served by the
+`Dispatcher` (first come first served, the m closest free UAVs by path length) while the
+idle UAVs are placed by one of four strategies:
+
+- ``multiclass``: the report's optimal coverage for events needing m UAVs (section III,
+  eq. 1), re-covered from the `CoverageTable` whenever the set of free UAVs changes;
+- ``classic``: the same optimiser and re-coverage, but every event class treated as
+  m = 1 (classic M = 1 Lloyd coverage [9]: each UAV covers its own Voronoi region);
+- ``grid``: a static uniform lattice of the arena, each UAV returning to its own point;
+- ``start``: each UAV returns to its start position (`[fleet] start`, or a default
+  launch row 0.5 m from the origin corner when the scenario has none).
+
+Fast simulation (the choice this module makes): a kinematic, event-driven group-level
+simulation. Each UAV flies its `GoTo` polyline at its constant scenario speed; there is
+no quadrotor physics, controller, take-off or avoidance. Time jumps straight to the next
+thing that can change the dispatcher's state: an event arrival, a UAV reaching the end
+of its path, or a service finishing. Positions in between are interpolated exactly, so
+waiting times carry no time-step error and a few hundred events take well under a
+second of simulation per strategy (the searches in the dispatcher dominate). The
+dispatcher's arrival tolerance is shrunk to 1 mm because UAVs land exactly on path ends.
+`ExperimentConfig.dt` switches to the time-stepped alternative (tick every dt seconds),
+the baseline the benchmark compares against: same numbers within a few dt, far slower.
+
+Every run starts with the UAVs at the fleet start positions; the stream starts once the
+slowest strategy has deployed its idle placement (`first_event`), so all strategies meet
+the same events from their steady placement. The waiting time of an event is arrival ->
+its m-th UAV arrives (the report's cost; `Event.waiting_time`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from groundstation.coverage import CoverageProblem, CoverageTable, Scenario
+from groundstation.coverage.cost import cost as coverage_cost
+from groundstation.dispatch import DispatchConfig, Dispatcher, EventError, GoTo, StatusChange, poisson_events
+from groundstation.dispatch.events import FINAL, Event, EventStatus
+from groundstation.dispatch.recoverage import assign, length_matrix
+from groundstation.core.errors import UserError
+from groundstation.planning import PlannerConfig, PlanningGrid
+
+STRATEGIES = ("multiclass", "classic", "grid", "start")
+LABELS = {"multiclass": "multi-class coverage", "classic": "classic coverage (M = 1)",
+          "grid": "static uniform grid", "start": "parked at start"}
+MAX_TABLE = 64          # speed multisets precomputed up front at most (others on first use)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Stream and simulation settings (events, s, events/s)."""
+
+    events: int
+    seed: int = 0
+    rate: float = 0.05                     # events per second
+    service: float = 3.0                   # s each event keeps its UAVs (mean if exponential)
+    service_dist: Literal["fixed", "exponential"] = "fixed"
+    strategies: tuple[str, ...] = STRATEGIES
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(arrive_tolerance=1e-3))
+    coverage_restarts: int | None = None   # coverage optimiser starts (None: its default)
+    coverage_seed: int = 0
+    dt: float | None = None                # None: event-driven; else a fixed time step (s), the baseline
+
+    def validate(self) -> None:
+        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt: must be a positive time step in s, got {self.dt!r}")
+        if isinstance(self.events, bool) or not isinstance(self.events, int) or self.events < 1:
+            raise ValueError(f"events: must be a positive integer, got {self.events!r}")
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"rate: must be a positive number of events per second, got {self.rate!r}")
+        if not (math.isfinite(self.service) and self.service >= 0):
+            raise ValueError(f"service: must be a finite number of seconds >= 0, got {self.service!r}")
+        if self.service_dist not in ("fixed", "exponential"):
+            raise ValueError(f"service_dist: must be 'fixed' or 'exponential', got {self.service_dist!r}")
+        bad = [s for s in self.strategies if s not in STRATEGIES]
+        if bad or not self.strategies:
+            raise ValueError(f"strategies: choose among {', '.join(STRATEGIES)}, got {list(self.strategies)}")
+        self.dispatch.validate()
+
+
+# ---- placements (pure) ------------------------------------------------------------------
+def lattice(size, n: int) -> np.ndarray:
+    """(n, dim) points of a uniform lattice of the box [0, size]: lines of c0 points along
+    axis 0 (the last line respaced if shorter), lines on a lattice of the other axes.
+    Counts: fewest empty slots among the lattices whose cells are at most twice as
+    elongated as the squarest one (e.g. 2 x 2 for 4 UAVs in 6 x 4 m, 2 + 1 for 3 in a square)."""
+    size = np.asarray(size, float)
+    dim = len(size)
+    cands = []
+    for c0 in range(1, n + 1):
+        lines = -(-n // c0)
+        rest = [c for c in itertools.product(range(1, lines + 1), repeat=dim - 1) if math.prod(c) == lines]
+        for r in rest:
+            counts = np.array((c0, *r))
+            edge = size / counts
+            cands.append((float(edge.max() / edge.min()), c0 * lines - n, tuple(counts)))
+    best = min(c[0] for c in cands)
+    ok = [c for c in cands if c[0] <= 2 * best + 1e-12]
+    counts = min(ok, key=lambda c: (c[1], c[0], -c[2][0]))[2]
+    c0, others = counts[0], counts[1:]
+    pts = []
+    for j, idx in enumerate(itertools.product(*[range(c) for c in others[::-1]])):
+        idx = idx[::-1]
+        r = min(c0, n - j * c0)
+        if r <= 0:
+            break
+        tail = [(i + 0.5) * size[a + 1] / others[a] for a, i in enumerate(idx)]
+        pts += [[(i + 0.5) * size[0] / r, *tail] for i in range(r)]
+    return np.array(pts[:n], float).reshape(n, dim)
+
+
+def default_start(size, n: int, spacing: float = 0.5) -> np.ndarray:
+    """A launch row from the origin corner: 0.5 m from the walls, `spacing` apart along
+    axis 0, further rows behind it when the arena is too narrow."""
+    size = np.asarray(size, float)
+    per_row = max(1, int((size[0] - 2 * spacing) // spacing) + 1)
+    i = np.arange(n)
+    p = np.full((n, len(size)), spacing)
+    p[:, 0] += spacing * (i % per_row)
+    p[:, 1] += spacing * (i // per_row)
+    return np.minimum(p, size - 1e-3)
+
+
+def clear_points(grid: PlanningGrid, points) -> np.ndarray:
+    """Points (k, 3) where a UAV can hover: each unusable point moved to the nearest free
+    planning cell centre (2-D arenas get the flight altitude)."""
+    pts = np.atleast_2d(np.asarray(points, float))[:, :grid.dim].copy()
+    ok = grid.point_clear(pts) & grid.cell_free(pts)
+    for i in np.flatnonzero(~ok):
+        cell = grid.nearest_free(pts[i], float(np.linalg.norm(grid.arena.size)))
+        if cell is None:
+            raise UserError("the arena has no free cell where a UAV can hover")
+        pts[i] = grid.centres_of_flat(cell)
+    if grid.dim == 2:
+        pts = np.column_stack([pts, np.full(len(pts), grid.config.altitude)])
+    return pts
+
+
+def classic_scenario(scenario: Scenario) -> Scenario:
+    """The scenario with every event class treated as needing one UAV (M = 1)."""
+    return dataclasses.replace(scenario, events=[dataclasses.replace(e, m=1) for e in scenario.events])
+
+
+# ---- the fast simulation ----------------------------------------------------------------
+class Kinematics:
+    """UAVs flying polylines at constant speed, positions interpolated exactly (vectorised)."""
+
+    def __init__(self, positions: np.ndarray, speeds: np.ndarray):
+        self.pos = np.array(positions, float)
+        self.speeds = np.asarray(speeds, float)
+        n = len(self.pos)
+        self.wp = np.repeat(self.pos[:, None, :], 2, axis=1)   # (n, K, 3) padded polylines
+        self.cum = np.zeros((n, 2))                              # (n, K) arc length at each vertex
+        self.t0 = np.zeros(n)
+        self.length = np.zeros(n)
+        self.done = np.zeros(n)                                  # arc length flown on the current path
+        self.moving = np.zeros(n, bool)
+        self.flown = np.zeros(n)
+
+    def fly(self, u: int, waypoints: np.ndarray, t: float) -> None:
+        """UAV u leaves its current position at time t along `waypoints`."""
+        pts = np.vstack([self.pos[u][None], np.asarray(waypoints, float)])
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        K = max(self.wp.shape[1], len(pts))
+        if K > self.wp.shape[1]:
+            extra = K - self.wp.shape[1]
+            self.wp = np.concatenate([self.wp, np.repeat(self.wp[:, -1:], extra, axis=1)], axis=1)
+            self.cum = np.concatenate([self.cum, np.repeat(self.cum[:, -1:], extra, axis=1)], axis=1)
+        self.wp[u, :len(pts)], self.wp[u, len(pts):] = pts, pts[-1]
+        self.cum[u, :len(pts)], self.cum[u, len(pts):] = cum, cum[-1]
+        self.t0[u], self.length[u], self.done[u] = t, cum[-1], 0.0
+        self.moving[u] = cum[-1] > 0
+
+    def end_times(self) -> np.ndarray:
+        return np.where(self.moving, self.t0 + self.length / self.speeds, np.inf)
+
+    def advance(self, t: float) -> None:
+        """Move every flying UAV to where it is at time t."""
+        if not self.moving.any():
+            return
+        s = np.clip(self.speeds * (t - self.t0), 0.0, self.length)
+        finished = self.moving & (t >= self.end_times() - 1e-9)
+        s[finished] = self.length[finished]
+        K = self.wp.shape[1]
+        k = np.clip((self.cum < s[:, None]).sum(axis=1) - 1, 0, K - 2)
+        r = np.arange(len(s))
+        a, b = self.cum[r, k], self.cum[r, k + 1]
+        frac = np.where(b > a, (s - a) / np.where(b > a, b - a, 1.0), 1.0)
+        p = self.wp[r, k] + frac[:, None] * (self.wp[r, k + 1] - self.wp[r, k])
+        p[finished] = self.wp[finished, -1]
+        mv = self.moving
+        self.pos[mv] = p[mv]
+        self.flown[mv] += s[mv] - self.done[mv]
+        self.done[mv] = s[mv]
+        self.moving &= ~finished
+
+
+@dataclass
+class StrategyResult:
+    """One strategy's outcome. Times in s, distances in m, `idle_cost` J (s^2) of its
+    placement with all n UAVs idle, under the scenario's multi-class cost (FORMAT.md)."""
+
+    name: str
+    label: str
+    served: int
+    failed: int
+    queued: int                  # events that had to wait in the queue for free UAVs
+    waiting: np.ndarray          # waiting time of each served event, stream order
+    by_m: dict[int, float]       # mean waiting time per class m
+    flown: float
+    idle_cost: float
+    deploy_time: float
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def mean(self) -> float:
+        return float(self.waiting.mean()) if len(self.waiting) else math.nan
+
+    @property
+    def p95(self) -> float:
+        return float(np.percentile(self.waiting, 95)) if len(self.waiting) else math.nan
+
+    def to_dict(self) -> dict:
+        fin = lambda x: x if math.isfinite(x) else None  # noqa: E731  (JSON has no NaN)
+        return {"name": self.name, "label": self.label, "served": self.served, "failed": self.failed,
+                "queued": self.queued, "mean_wait": fin(self.mean), "p95_wait": fin(self.p95),
+                "max_wait": float(self.waiting.max()) if len(self.waiting) else None,
+                "mean_wait_by_m": {str(m): v for m, v in sorted(self.by_m.items())},
+                "flown": self.flown, "idle_cost": self.idle_cost, "deploy_time": self.deploy_time,
+                "failures": self.reasons}
+
+
+class _Run:
+    """One strategy: dispatcher + kinematics, deployed at t = 0."""
+
+    def __init__(self, name, grid, speeds, cfg: ExperimentConfig, start3, coverage=None, home=None):
+        self.name = name
+        self.d = Dispatcher(grid, speeds, cfg.dispatch, coverage=coverage, home=home)
+        self.kin = Kinematics(start3, speeds)
+        self.avail = np.ones(len(speeds), bool)
+        self.ends: dict[str, float] = {}
+        self.refused: list[str] = []
+        self._apply(self.d.tick(0.0, self.kin.pos, self.avail), 0.0)
+        self.deploy_time = float(np.max(np.where(self.kin.moving, self.kin.end_times(), 0.0)))
+
+    def _apply(self, actions, t: float) -> None:
+        for a in actions:
+            if isinstance(a, GoTo):
+                self.kin.fly(a.uav, a.path.waypoints, t)
+            elif isinstance(a, StatusChange):
+                ev = a.event
+                if ev.status is EventStatus.IN_SERVICE:
+                    self.ends[ev.id] = ev.service_start + ev.service_time
+                elif ev.status in FINAL:
+                    self.ends.pop(ev.id, None)
+
+    def serve(self, stream: list[Event], dt: float | None = None) -> None:
+        """Event-driven loop (or steps of `dt`) until nothing is left to happen."""
+        i, t, k = 0, 0.0, 0
+        limit = 100 * (len(stream) + 1) * (self.d.n + 1)
+        if dt is not None:
+            horizon = (stream[-1].arrival_time if stream else 0.0) + sum(e.service_time for e in stream) + 1e4
+            limit += int(horizon / dt)
+        for _ in range(limit):
+            nxt = min(stream[i].arrival_time if i < len(stream) else math.inf,
+                      float(self.kin.end_times().min()), min(self.ends.values(), default=math.inf))
+            if not math.isfinite(nxt):
+                return
+            if dt is None:
+                t = max(t, nxt)
+            else:
+                k += 1
+                t = k * dt
+            self.kin.advance(t)
+            while i < len(stream) and stream[i].arrival_time <= t:
+                try:
+                    self.d.submit(stream[i])
+                except EventError as exc:
+                    self.refused.append(str(exc))
+                i += 1
+            self._apply(self.d.tick(t, self.kin.pos, self.avail), t)
+        raise RuntimeError(f"experiment {self.name}: the simulation did not settle after {limit} steps")
+
+    def result(self, stream: list[Event], idle_cost: float, dt: float | None = None) -> StrategyResult:
+        evs = self.d.events
+        done = [evs[e.id] for e in stream if e.id in evs and evs[e.id].status is EventStatus.DONE]
+        wait = np.array([e.waiting_time for e in done], float)
+        by_m = {m: float(np.mean([e.waiting_time for e in done if e.m == m]))
+                for m in sorted({e.m for e in done})}
+        reasons = self.refused + [f"{e.id}: {evs[e.id].reason or evs[e.id].status.value}" for e in stream
+                                  if e.id in evs and evs[e.id].status is not EventStatus.DONE]
+        queued = sum(1 for e in done if e.assigned_time > e.arrival_time + (dt or 1e-9))   # dt: next step
+        return StrategyResult(self.name, LABELS[self.name], len(done), len(stream) - len(done), queued, wait,
+                              by_m, float(self.kin.flown.sum()), idle_cost, self.deploy_time, reasons)
+
+
+@dataclass
+class ExperimentResult:
+    """All strategies on one stream; `notes` explain the outcome (winner, failures, setup)."""
+
+    scenario: str
+    config: ExperimentConfig
+    first_event: float
+    results: list[StrategyResult]
+    notes: list[str]
+    stream: list[Event] = field(default_factory=list)     # the events as generated (not in to_dict)
+
+    def best(self) -> StrategyResult:
+        """Lowest mean waiting time (first listed wins a tie)."""
+        return min(self.results, key=lambda r: (np.nan_to_num(r.mean, nan=math.inf), STRATEGIES.index(r.name)))
+
+    def to_dict(self) -> dict:
+        c = self.config
+        return {"scenario": self.scenario, "events": c.events, "seed": c.seed, "rate": c.rate,
+                "service": c.service, "service_dist": c.service_dist, "first_event": self.first_event,
+                "strategies": [r.to_dict() for r in self.results], "best": self.best().name, "notes": self.notes}
+
+
+def _table(scenario: Scenario, cfg: ExperimentConfig, cache_dir, progress: bool) -> CoverageTable:
+    table = CoverageTable(scenario, restarts=cfg.coverage_restarts, seed=cfg.coverage_seed,
+                          cache_dir=cache_dir, progress=progress)
+    keys = table.sub_multisets()
+    table.build(keys if len(keys) <= MAX_TABLE else [k for k in keys if len(k) == scenario.fleet.n])
+    return table
+
+
+def grid_homes(grid: PlanningGrid, start3: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """The uniform lattice points (cleared of obstacles), one per UAV, assigned to the UAVs
+    by minimum total travel time from their starts (Hungarian, path lengths / speed)."""
+    pts = clear_points(grid, lattice(grid.arena.size, len(start3)))
+    C, _, _ = length_matrix(grid, start3, pts, grid.inflation + grid.res)
+    return pts[assign(C / speeds[:, None])]
+
+
+def run_experiment(scenario: Scenario, config: ExperimentConfig, *, name: str = "scenario",
+                   cache_dir=None, progress: bool = False) -> ExperimentResult:
+    """Serve one seeded Poisson stream under each placement strategy (module docstring).
+    Deterministic for a given scenario and config. Bad settings -> UserError."""
+    try:
+        config.validate()
+    except ValueError as exc:
+        raise UserError(f"experiment: {exc}") from None
+    grid = PlanningGrid(scenario.arena, config.planner)      # PlanningError (a UserError) for 1-D arenas
+    speeds = scenario.fleet.speeds
+    n, dim = len(speeds), scenario.arena.dim
+    notes = [f"planner: obstacles inflated by {grid.inflation:.2f} m, {grid.config.wall_clearance:.2f} m from the "
+             f"walls; separation of UAVs sharing a point {config.dispatch.separation.distance:.2f} m"]
+    if scenario.fleet.start is None:
+        raw = default_start(scenario.arena.size, n)
+        notes.append("the scenario has no [fleet] start: UAVs start on a launch row at "
+                     + ", ".join("(" + ", ".join(f"{v:.2f}" for v in p) + ")" for p in raw))
+    else:
+        raw = np.asarray(scenario.fleet.start, float)
+    start3 = clear_points(grid, raw)
+    tables = {}
+    if "multiclass" in config.strategies:
+        tables["multiclass"] = _table(scenario, config, cache_dir, progress)
+    if "classic" in config.strategies:
+        tables["classic"] = _table(classic_scenario(scenario), config, cache_dir, progress)
+    problem = tables["multiclass"].problem if "multiclass" in tables else CoverageProblem.from_scenario(scenario)
+    runs, idle = [], {}
+    for s in config.strategies:
+        if s in tables:
+            runs.append(_Run(s, grid, speeds, config, start3, coverage=tables[s].positions_for))
+            idle[s] = tables[s].positions_for(speeds)
+        else:
+            home = grid_homes(grid, start3, speeds) if s == "grid" else start3
+            runs.append(_Run(s, grid, speeds, config, start3, home=home))
+            idle[s] = home[:, :dim]
+    first = math.ceil(10 * max(r.deploy_time for r in runs)) / 10
+    stream = poisson_events(scenario.arena, scenario.events, config.rate, seed=config.seed, count=config.events,
+                            start=first, service_time=config.service, service=config.service_dist)
+    results = []
+    for r in runs:
+        r.serve(stream, config.dt)
+        results.append(r.result(stream, coverage_cost(problem, idle[r.name], speeds), config.dt))
+    out = ExperimentResult(name, config, first, results, notes, stream)
+    notes.extend(explain(out))
+    return out
+
+
+def explain(res: ExperimentResult) -> list[str]:
+    """Notes on the outcome: who won, and, when multi-class coverage did not, why."""
+    notes = [f"stream: {res.config.events} events, Poisson rate {res.config.rate:g}/s, service "
+             f"{res.config.service:g} s ({res.config.service_dist}), seed {res.config.seed}; first event at "
+             f"t = {res.first_event:g} s, after every placement was deployed"]
+    for r in res.results:
+        if r.failed:
+            notes.append(f"{r.label}: {r.failed} events not served ({'; '.join(r.reasons[:3])})")
+    by = {r.name: r for r in res.results}
+    if "multiclass" not in by or len(by) < 2:
+        return notes
+    mc, best = by["multiclass"], res.best()
+    others = [r for r in res.results if r.name != "multiclass"]
+    runner = min(others, key=lambda r: np.nan_to_num(r.mean, nan=math.inf))
+    if best.name == "multiclass":
+        gain = 100 * (1 - mc.mean / runner.mean) if runner.mean > 0 else 0.0
+        notes.append(f"multi-class coverage has the lowest mean waiting time: {mc.mean:.3f} s, "
+                     f"{gain:.1f} % below the next best ({runner.label}, {runner.mean:.3f} s)")
+        return notes
+    why = [f"{best.label} waited {best.mean:.3f} s on average against {mc.mean:.3f} s"]
+    if best.idle_cost < mc.idle_cost:
+        why.append(f"its idle placement has the lower expected cost J ({best.idle_cost:.4g} vs "
+                   f"{mc.idle_cost:.4g} s^2): the coverage optimiser missed a better optimum")
+    else:
+        why.append(f"although J of its idle placement is higher ({best.idle_cost:.4g} vs {mc.idle_cost:.4g} "
+                   "s^2): J is the expected squared wait with all UAVs idle at their places, while the mean "
+                   "wait is linear in time and also counts events met by a partly busy or moving fleet")
+    if best.queued != mc.queued:
+        why.append(f"events that queued for UAVs: {best.queued} vs {mc.queued}")
+    for m in sorted(set(mc.by_m) & set(best.by_m)):
+        why.append(f"m = {m}: {best.by_m[m]:.3f} vs {mc.by_m[m]:.3f} s")
+    notes.append("multi-class coverage did NOT win: " + "; ".join(why))
+    return notes
+
