@@ -116,3 +116,7 @@ class PoseArrays(Protocol):
 
 class DriverError(Exception):
     """A link could not be opened or broke; the message says which drone and why."""
+
+
+class DriverConfigError(DriverError, ValueError):
+    """A driver setting is wrong (radio budget, URI, packed-pose ids); the message names it."""

@@ -431,30 +431,6 @@ class PoseForwarder(threading.Thread):
                     self.forwarded += 1
 
 
-def _radio_config(cfg, where: str) -> RadioConfig:
-    from groundstation.core import schema
-    return cfg.radio if isinstance(cfg.radio, RadioConfig) else schema.load(RadioConfig, cfg.radio, where, "radio")
-
-
-def make_crazyflie_fleet(cfg, where: str = "config", poses=None, sim_ids: dict[str, int] | None = None
-                         ) -> dict[str, CrazyflieDriver]:
-    """Drivers (not yet connected) for every `driver = "crazyflie"` drone of a station config,
-    after checking the radio budget. Packed poses go through one broadcaster per radio
-    channel; with `poses` (the station's PoseSource) a `PoseForwarder` streams them to the
-    estimators at `radio.pose_hz` from the moment the links are up."""
-    from drivers.radio import broadcasters_for, check_radio_budget
-
-    radio = _radio_config(cfg, where)
-    check_radio_budget(cfg, where)
-    drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
-    sinks = broadcasters_for(drones, radio, sim_ids)
-    drivers = {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
-    if poses is not None:
-        bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
-        PoseForwarder(poses, drivers, bodies, radio.pose_hz).start()
-    return drivers
-
-
 def preflight_problems(telemetry: dict[str, Telemetry], poses: dict[str, Pose], bodies: dict[str, str],
                        converged: dict[str, bool], now: float, min_battery_v: float = 3.8,
                        min_link_quality: float = 0.8, max_pose_age: float = 0.2) -> list[str]:

@@ -150,26 +150,3 @@ class MocapPoseSource:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=0.5)  # waitForNextFrame may block until the next frame
-
-
-def make_pose_source(cfg):
-    """The station config's `[mocap]` as a PoseSource for its drones (`mocap_body or name`).
-
-    `kind = "sim"` with every drone a Crazyflie on a udp:// link (config/sitl.toml) starts
-    those simulated Crazyflies in this process (`sim.crtp.sitl`) and returns their mocap;
-    closing it stops them."""
-    from groundstation.core.errors import UserError
-
-    m = cfg.mocap
-    if m.kind == "sim":
-        from sim.crtp.sitl import sitl_for_config
-
-        try:
-            return sitl_for_config(cfg)[1]
-        except (ValueError, OSError) as exc:
-            raise UserError(f"mocap.kind = 'sim': {exc}") from None
-    bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
-    try:
-        return MocapPoseSource(m.kind, m.host, bodies, dict(m.options))
-    except (ConnectionError, ValueError) as exc:
-        raise UserError(str(exc)) from None

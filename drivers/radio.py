@@ -25,9 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-from groundstation.core.errors import ConfigError
-
-from drivers.base import DriverError, Pose
+from drivers.base import DriverConfigError, DriverError, Pose
 
 PING_HZ = 10.0  # cflib link_statistics latency ping, started on every connection
 BROADCAST_ADDRESS = (0xFF, 0xE7, 0xE7, 0xE7, 0xE7)  # Crazyflie nRF firmware broadcast pipe
@@ -149,14 +147,14 @@ def radio_loads(drones: list[tuple[str, str]], cfg: RadioConfig) -> list[RadioLo
 
 
 def check_budget(drones: list[tuple[str, str]], cfg: RadioConfig, where: str = "config") -> list[RadioLoad]:
-    """Raise ConfigError, with the numbers, if any radio is overloaded; else return the loads."""
+    """Raise DriverConfigError, with the numbers, if any radio is overloaded; else return the loads."""
     loads = radio_loads(drones, cfg)
     bad = [ld for ld in loads if ld.overloaded]
     if bad:
         hint = ("lower radio.setpoint_hz / radio.pose_hz, raise radio.log_period_ms, "
                 + ("" if cfg.pack_poses else "set radio.pack_poses = true, ")
                 + "or move drones to another Crazyradio")
-        raise ConfigError(f"{where}: radio: " + "; ".join(ld.describe() for ld in bad) + f" -- {hint}")
+        raise DriverConfigError(f"{where}: radio: " + "; ".join(ld.describe() for ld in bad) + f" -- {hint}")
     return loads
 
 
@@ -200,7 +198,7 @@ class UdpBroadcast:
     def __init__(self, uri: str) -> None:
         m = re.match(r"^udp://([^:/]+):(\d+)$", uri)
         if not m:
-            raise ConfigError(f"radio.sim_broadcast: {uri!r} must look like udp://127.0.0.1:19849")
+            raise DriverConfigError(f"radio.sim_broadcast: {uri!r} must look like udp://127.0.0.1:19849")
         self._addr = (m.group(1), int(m.group(2)))
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
@@ -373,16 +371,15 @@ def broadcasters_for(drones: list[tuple[str, str]], cfg: RadioConfig, sim_ids: d
 
 def check_radio_budget(cfg, where: str = "config") -> list[str]:
     """`groundstation check` / start-up: per-radio load lines for a station config; raises
-    ConfigError with the numbers when a radio is overloaded or packed ids collide."""
-    from groundstation.core import schema
-    radio = cfg.radio if isinstance(cfg.radio, RadioConfig) else schema.load(RadioConfig, cfg.radio, where, "radio")
+    DriverConfigError with the numbers when a radio is overloaded or packed ids collide."""
+    radio: RadioConfig = cfg.radio
     drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
     if radio.pack_poses:
-        for key, ids in packed_ids(drones).items():
+        for ids in packed_ids(drones).values():
             seen: dict[int, str] = {}
             for n, i in ids.items():
                 if i in seen:
-                    raise ConfigError(f"{where}: drone {n}: packed poses need distinct last address bytes per "
+                    raise DriverConfigError(f"{where}: drone {n}: packed poses need distinct last address bytes per "
                                       f"radio channel; {n} and {seen[i]} both end in {i:02X}")
                 seen[i] = n
     loads = check_budget(drones, radio, where)

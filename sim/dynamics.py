@@ -30,9 +30,32 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from sim.params import (P_ARM, P_DRAG_ON, P_G, P_INV_IXX, P_INV_IYY, P_INV_IZZ, P_INV_M, P_INV_TAU, P_INV_WO,
-                     P_INV_WS, P_IR, P_IXX, P_IYY, P_IZZ, P_KAPPA, P_KDXY, P_KDZ, P_MASS, P_TA, P_TAU, P_TB,
-                     P_TC, P_WO, P_WS)
+from sim.params import (
+    P_ARM,
+    P_DRAG_ON,
+    P_G,
+    P_INV_IXX,
+    P_INV_IYY,
+    P_INV_IZZ,
+    P_INV_M,
+    P_INV_TAU,
+    P_INV_WO,
+    P_INV_WS,
+    P_IR,
+    P_IXX,
+    P_IYY,
+    P_IZZ,
+    P_KAPPA,
+    P_KDXY,
+    P_KDZ,
+    P_MASS,
+    P_TA,
+    P_TAU,
+    P_TB,
+    P_TC,
+    P_WO,
+    P_WS,
+)
 
 X_POS, X_VEL, X_Q, X_W, X_ROT, NX = 0, 3, 6, 10, 13, 17
 

@@ -14,7 +14,6 @@ import numpy as np
 from numba import njit
 
 from drivers.base import Pose
-
 from sim import kernel
 from sim.config import SimConfig
 from sim.world import SimWorld

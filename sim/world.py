@@ -24,16 +24,44 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from groundstation.core.errors import UserError
-
 from sim import kernel
 from sim.config import FaultSpec, SimConfig
 from sim.dynamics import NX, quat_to_euler
+from sim.errors import SimError
 from sim.faults import FaultSchedule, to_steps
-from sim.firmware import (E_CRASH_DRONE, E_CRASH_FLOOR, E_WD_CUT, E_WD_LEVEL, E_NOTIFY_STOP, F_BIAS, F_EP, F_M,
-                       F_SOC, F_VBAT, I_CRASHED, I_EXT_FED, I_LOCKED, I_MODE, I_STATE, M_ATT, M_HOVER,
-                       M_NONE, M_POS, M_VEL, NF, NI, P_EXTPOSE, P_NOTIFY, P_STOP, R_REFUSED, R_UNLOCKED,
-                       S_LOCKED, STATE_NAMES, inbox_flush, ocv)
+from sim.firmware import (
+    E_CRASH_DRONE,
+    E_CRASH_FLOOR,
+    E_NOTIFY_STOP,
+    E_WD_CUT,
+    E_WD_LEVEL,
+    F_BIAS,
+    F_EP,
+    F_M,
+    F_SOC,
+    F_VBAT,
+    I_CRASHED,
+    I_EXT_FED,
+    I_LOCKED,
+    I_MODE,
+    I_STATE,
+    M_ATT,
+    M_HOVER,
+    M_NONE,
+    M_POS,
+    M_VEL,
+    NF,
+    NI,
+    P_EXTPOSE,
+    P_NOTIFY,
+    P_STOP,
+    R_REFUSED,
+    R_UNLOCKED,
+    S_LOCKED,
+    STATE_NAMES,
+    inbox_flush,
+    ocv,
+)
 from sim.params import QuadParams
 
 _KERNEL_EVENTS = {E_CRASH_FLOOR: "crash", E_CRASH_DRONE: "crash", E_WD_LEVEL: "watchdog_level",
@@ -65,18 +93,18 @@ class SimWorld:
         self.names = list(names)
         n = len(self.names)
         if n == 0 or len(set(self.names)) != n:
-            raise UserError("sim: drone names must be non-empty and unique")
+            raise SimError("sim: drone names must be non-empty and unique")
         starts = np.asarray(starts, dtype=float)
         if starts.shape != (n, 3):
-            raise UserError(f"sim: starts must be {n} x 3 positions, got shape {starts.shape}")
+            raise SimError(f"sim: starts must be {n} x 3 positions, got shape {starts.shape}")
         if not np.all(np.isfinite(starts)) or np.any(starts[:, 2] < 0):
-            raise UserError("sim: start positions must be finite and not below the floor (z >= 0)")
+            raise SimError("sim: start positions must be finite and not below the floor (z >= 0)")
         self.params = params or params_from_config(config)
         self.params.validate()
         if n > 1:
             d = np.linalg.norm(starts[:, None] - starts[None], axis=-1) + np.eye(n) * 1e9
             if d.min() < self.params.collision_distance:
-                raise UserError(f"sim: two drones start closer than {self.params.collision_distance} m")
+                raise SimError(f"sim: two drones start closer than {self.params.collision_distance} m")
         self.config = config
         self.n = n
         self._index = {name: i for i, name in enumerate(self.names)}
@@ -135,7 +163,7 @@ class SimWorld:
         try:
             return self._index[name]
         except KeyError:
-            raise UserError(f"sim: no drone named {name!r} (have: {', '.join(self.names)})") from None
+            raise SimError(f"sim: no drone named {name!r} (have: {', '.join(self.names)})") from None
 
     def advance(self, t: float) -> None:
         """Integrate physics and firmware up to sim time t (SimClock listener)."""

@@ -43,8 +43,8 @@ def package_of(module: str) -> str:
     return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in ALLOWED) else "root"
 
 
-def module_name(path: Path) -> str:
-    rel = path.relative_to(ROOT).with_suffix("")
+def module_name(path: Path, root: Path = ROOT) -> str:
+    rel = path.relative_to(root).with_suffix("")
     parts = list(rel.parts)
     if parts[-1] == "__init__":
         parts = parts[:-1]
@@ -52,7 +52,7 @@ def module_name(path: Path) -> str:
 
 
 def project_modules(root: Path = ROOT) -> dict[str, Path]:
-    return {module_name(p): p for top in TOP for p in (root / top).rglob("*.py")}
+    return {module_name(p, root): p for top in TOP for p in (root / top).rglob("*.py")}
 
 
 def imports_of(path: Path, module: str, known: set[str]) -> list[tuple[int, str]]:

@@ -10,11 +10,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.base import Driver, DriverGroup, PoseSource
-
-from groundstation.loop.clock import Clock, SimClock, WallClock
+from drivers.base import Driver, DriverConfigError, DriverGroup, PoseSource
 from groundstation.app.config import StationConfig
-from groundstation.core.errors import UserError
+from groundstation.core.errors import ConfigError, UserError
+from groundstation.loop.clock import Clock, SimClock, WallClock
 
 
 @dataclass
@@ -54,8 +53,6 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
         world, drivers, mocap = make_sim_fleet(names, starts, clock, sim_cfg, cfg.station.seed)
         group = SimDriverGroup(world, [drivers[n] for n in names])
         return Backend(drivers=drivers, poses=mocap, clock=clock, world=world, group=group, closers=[mocap.close])
-    from drivers.crazyflie import make_crazyflie_fleet
-
     if cfg.mocap.kind == "sim":  # SITL: simulated Crazyflies on CRTP links, started here, with the sim's mocap
         from sim.crtp.sitl import sitl_for_config
 
@@ -65,8 +62,52 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
             raise UserError(f"{where}: mocap.kind = 'sim' (SITL): {exc}") from None
         drivers = make_crazyflie_fleet(cfg, where, poses=poses, sim_ids=sitl.address_ids)
         return Backend(drivers=drivers, poses=poses, clock=WallClock(), world=None, closers=[poses.close])
-    from drivers.mocap import make_pose_source
-
     poses = make_pose_source(cfg)
     drivers = make_crazyflie_fleet(cfg, where, poses=poses)
     return Backend(drivers=drivers, poses=poses, clock=WallClock(), closers=[poses.close])
+
+
+def make_crazyflie_fleet(cfg: StationConfig, where: str = "config", poses: PoseSource | None = None,
+                         sim_ids: dict[str, int] | None = None) -> dict[str, Driver]:
+    """Drivers (not yet connected) for every `driver = "crazyflie"` drone of a station config,
+    after checking the radio budget. Packed poses go through one broadcaster per radio
+    channel; with `poses` (the station's PoseSource) a `PoseForwarder` streams them to the
+    estimators at `radio.pose_hz` from the moment the links are up."""
+    from drivers.crazyflie import CrazyflieDriver, PoseForwarder
+    from drivers.radio import broadcasters_for, check_radio_budget
+
+    radio = cfg.radio
+    try:
+        check_radio_budget(cfg, where)
+    except DriverConfigError as exc:
+        raise ConfigError(str(exc)) from None
+    drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
+    sinks = broadcasters_for(drones, radio, sim_ids)
+    drivers = {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
+    if poses is not None:
+        bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
+        PoseForwarder(poses, drivers, bodies, radio.pose_hz).start()
+    return drivers
+
+
+def make_pose_source(cfg: StationConfig) -> PoseSource:
+    """The station config's `[mocap]` as a PoseSource for its drones (`mocap_body or name`).
+
+    `kind = "sim"` with every drone a Crazyflie on a udp:// link (config/sitl.toml) starts
+    those simulated Crazyflies in this process (`sim.crtp.sitl`) and returns their mocap;
+    closing it stops them."""
+    from drivers.mocap import MocapPoseSource
+
+    m = cfg.mocap
+    if m.kind == "sim":
+        from sim.crtp.sitl import sitl_for_config
+
+        try:
+            return sitl_for_config(cfg)[1]
+        except (ValueError, OSError) as exc:
+            raise UserError(f"mocap.kind = 'sim': {exc}") from None
+    bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
+    try:
+        return MocapPoseSource(m.kind, m.host, bodies, dict(m.options))
+    except (ConnectionError, ValueError) as exc:
+        raise UserError(str(exc)) from None

@@ -11,8 +11,10 @@ import logging
 import pkgutil
 import sys
 
+from drivers.base import DriverError
 from groundstation.app import commands
 from groundstation.core.errors import UserError
+from sim.errors import SimError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args._run(args) or 0)
-    except UserError as exc:
+    except (UserError, DriverError, SimError) as exc:
         print(f"groundstation {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -7,79 +7,23 @@ drivers.radio.RadioConfig); this module composes them. `load_config(path)` raise
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from groundstation.core import schema
 from drivers.radio import RadioConfig
-from sim.config import SimConfig
-
+from groundstation.bus.config import BusSection
+from groundstation.control.config import ControlConfig
+from groundstation.core import schema
 from groundstation.core.arena import Arena
-from groundstation.control.config import ControlConfig, DroneGains
-from groundstation.coverage.scenario import EventClass
-from groundstation.dispatch.dispatcher import DispatchConfig
-from groundstation.dispatch.geometry import SeparationConfig
-from groundstation.planning.grid import PlannerConfig
-from groundstation.safety.config import SafetyConfig
 from groundstation.core.errors import ConfigError
-
-_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
-_URI = re.compile(r"^(radio|usb|udp|tcp|serial|sim)://\S*$")
-
-
-@dataclass(frozen=True)
-class StationSection:
-    """`[station]`: the fleet loop."""
-
-    rate: float = 100.0  # Hz, fleet control loop
-    clock: Literal["lockstep", "realtime"] = "lockstep"  # sim only; real drivers always use the wall clock
-    priority: Literal["normal", "realtime"] = "normal"  # loop thread scheduling when wall-paced (priority.py)
-    seed: int = 1
-    takeoff_height: float = 0.5  # m
-    takeoff_speed: float = 0.3  # m/s
-    landing_speed: float = 0.25  # m/s
-    max_duration: float = 600.0  # s, `run` stops (lands) after this much flight time; 0 = forever
-
-    def validate(self) -> None:
-        if not 10.0 <= self.rate <= 500.0:
-            raise ValueError(f"rate: must be within 10..500 Hz, got {self.rate}")
-        if not 0.1 <= self.takeoff_height <= 3.0:
-            raise ValueError(f"takeoff_height: must be within 0.1..3 m, got {self.takeoff_height}")
-        for name in ("takeoff_speed", "landing_speed"):
-            v = getattr(self, name)
-            if not 0.05 <= v <= 2.0:
-                raise ValueError(f"{name}: must be within 0.05..2 m/s, got {v}")
-        if self.max_duration < 0:
-            raise ValueError("max_duration: must be >= 0")
-
-
-@dataclass(frozen=True)
-class DroneSection:
-    """`[[drone]]`: one Crazyflie, real or simulated."""
-
-    name: str
-    driver: Literal["sim", "crazyflie"] = "sim"
-    uri: str = ""
-    mocap_body: str = ""  # rigid-body name in the mocap system (the report's "Trackable ID")
-    start: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, where it rests on the floor
-    speed: float = 1.0  # m/s, nominal cruise speed (coverage f_i)
-    gains: DroneGains = field(default_factory=DroneGains)  # per-drone controller gain overrides
-
-    def validate(self) -> None:
-        if not _NAME.match(self.name):
-            raise ValueError(f"name: {self.name!r} must start with a letter and use only letters, digits, _ and - (max 32)")
-        if self.driver == "crazyflie" and not self.uri:
-            raise ValueError("uri: a crazyflie drone needs a cflib URI such as radio://0/80/2M/E7E7E7E701")
-        if self.uri and not _URI.match(self.uri):
-            raise ValueError(f"uri: {self.uri!r} is not a cflib URI (radio://, usb://, udp://, ...)")
-        if len(self.start) != 3:
-            raise ValueError(f"start: needs 3 entries [x, y, z], got {len(self.start)}")
-        if not 0.05 <= self.speed <= 3.0:
-            raise ValueError(f"speed: must be within 0.05..3 m/s, got {self.speed}")
+from groundstation.loop.config import DroneSection, LoopConfig, StationSection
+from groundstation.mission.config import MissionSection
+from groundstation.recording.config import RecordingSection
+from groundstation.safety.config import SafetyConfig
+from sim.config import SimConfig
 
 
 @dataclass(frozen=True)
@@ -93,75 +37,6 @@ class MocapSection:
     def validate(self) -> None:
         if self.kind not in ("sim", "mock") and not self.host:
             raise ValueError(f"host: mocap kind {self.kind!r} needs the host name or address of the mocap server")
-
-
-@dataclass(frozen=True)
-class BusSection:
-    """`[bus]`: the Zenoh session. Defaults: peer, loopback only, no multicast scouting."""
-
-    mode: Literal["peer", "client"] = "peer"
-    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
-    connect: list[str] = field(default_factory=list)
-    prefix: str = "gs"
-    multicast_scouting: bool = False
-    timestamping: bool = True  # stamp every sample with the publisher's clock (latency, ordering)
-    zenoh: dict[str, str] = field(default_factory=dict)  # extra zenoh config: json5 key -> json5 value
-
-    def validate(self) -> None:
-        if not re.match(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$", self.prefix):
-            raise ValueError(f"prefix: {self.prefix!r} must be key chunks of letters, digits, _ or - separated by /")
-        if self.mode == "client" and not self.connect:
-            raise ValueError("connect: client mode needs at least one router endpoint, e.g. tcp/192.0.2.1:7447")
-        for ep in [*self.listen, *self.connect]:
-            if not re.match(r"^(tcp|udp|tls|quic|unixsock-stream|ws)/\S+$", ep):
-                raise ValueError(f"listen: endpoint {ep!r} must look like tcp/127.0.0.1:7447")
-
-
-@dataclass(frozen=True)
-class RecordingSection:
-    """`[recording]`: every bus topic to one MCAP file per run."""
-
-    enabled: bool = True
-    folder: str = "recordings"
-    flush_interval: float = 0.5  # s; a killed process loses at most this much (plus one tick)
-    foxglove: bool = True  # also record the Foxglove-schema view (poses at 10 Hz, scene updates)
-
-    def validate(self) -> None:
-        if not 0.05 <= self.flush_interval <= 1.0:
-            raise ValueError("flush_interval: must be within 0.05..1 s")
-
-
-@dataclass(frozen=True)
-class MissionSection:
-    """`[mission]`: the group system and the demo's event stream."""
-
-    enabled: bool = True
-    events: list[EventClass] = field(default_factory=lambda: [EventClass(m=1, rate=1.0, density="uniform")])
-    event_rate: float = 0.2  # events per second of the Poisson stream
-    event_count: int = 0  # events the stream generates (0: only events from the bus / CLI)
-    first_event: float = 5.0  # s after the group system starts
-    service_time: float = 3.0  # s each event keeps its UAVs
-    service: Literal["fixed", "exponential"] = "fixed"
-    coverage_method: Literal["fast", "algorithm3"] = "fast"
-    coverage_restarts: int = 4
-    coverage_cache: str = ""  # folder; "" = ~/.cache/groundstation/coverage
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    # UAVs sharing a point stand 0.6 m apart: beyond the default avoidance radius (0.5 m)
-    dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(separation=SeparationConfig(distance=0.6)))
-
-    def validate(self) -> None:
-        if not self.events:
-            raise ValueError("events: at least one [[mission.events]] class is needed")
-        if not 0 < self.event_rate <= 100:
-            raise ValueError(f"event_rate: must be within (0, 100] events/s, got {self.event_rate}")
-        if self.event_count < 0:
-            raise ValueError("event_count: must be >= 0")
-        if self.service_time < 0:
-            raise ValueError("service_time: must be >= 0 s")
-        if self.first_event < 0:
-            raise ValueError("first_event: must be >= 0 s")
-        if self.coverage_restarts < 1:
-            raise ValueError("coverage_restarts: must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -220,12 +95,13 @@ class StationConfig:
             for what, clearance in (("margin", plan.drone_radius + plan.margin), ("wall_clearance", plan.wall_clearance)):
                 if clearance < fence.margin + 0.05:
                     raise ValueError(f"mission.planner.{what}: planned paths keep {clearance:g} m clear, less than the "
-                                     f"geofence margin {fence.margin:g} m + 0.05 m tracking tolerance; paths would trip the fence")
-        from groundstation.coverage.scenario import Fleet as CoverageFleet, Scenario
+                                     f"geofence margin {fence.margin:g} m + 0.05 m tracking tolerance; "
+                                     "paths would trip the fence")
+        from groundstation.coverage.scenario import FleetSpec, Scenario
 
         try:
             Scenario(arena=self.arena, events=list(self.mission.events),
-                     fleet=CoverageFleet(n=len(self.drones))).validate()
+                     fleet=FleetSpec(n=len(self.drones))).validate()
         except ValueError as exc:
             raise ValueError(f"mission.{exc}") from None
         bodies = [d.mocap_body or d.name for d in self.drones]
@@ -236,6 +112,12 @@ class StationConfig:
     @property
     def all_sim(self) -> bool:
         return all(d.driver == "sim" for d in self.drones)
+
+    @property
+    def loop(self) -> LoopConfig:
+        """The part of this config the fleet loop reads."""
+        return LoopConfig(arena=self.arena, drones=self.drones, station=self.station, control=self.control,
+                          prefix=self.bus.prefix, separation=self.mission.dispatch.separation.distance)
 
     @property
     def ceiling(self) -> float:

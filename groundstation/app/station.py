@@ -8,21 +8,21 @@ landed under control (up to a timeout), then every motor is stopped.
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from groundstation.bus import messages as msg
 from groundstation.app.backend import Backend, build_backend
-from groundstation.bus.session import Bus
 from groundstation.app.config import StationConfig
+from groundstation.bus import messages as msg
+from groundstation.bus.session import Bus
 from groundstation.core.errors import UserError
+from groundstation.interop.foxglove_schemas import translate
 from groundstation.loop.fleet import Fleet
-from groundstation.recording.recorder import McapRecorder, recording_path
 from groundstation.loop.statemachine import AIRBORNE, State
+from groundstation.recording.recorder import McapRecorder, recording_path
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +88,7 @@ class Station:
         self.bus = Bus(cfg.bus, listen=listen) if bus else None
         self.outbox = Outbox(self.bus, self.clock.now)
         self.recording: Path | None = None
-        self.fleet = Fleet(cfg, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
+        self.fleet = Fleet(cfg.loop, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
                            control=cfg.control, wall_deadlines=not self.backend.simulated, group=self.backend.group)
         from groundstation.planning import PlanningGrid, plan
 
@@ -114,7 +114,7 @@ class Station:
             return self.recording  # type: ignore[return-value]
         path = recording_path(folder)
         rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
-                           foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None)
+                           foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None, view=translate)
         rec.prepare(self._known_keys())  # channels and schemas before the first tick
         self.outbox.recorder = rec
         self.recording = path
@@ -168,8 +168,10 @@ class Station:
         if self.bus is None:
             raise UserError("the console needs the bus")
         from groundstation.console import start_console
+        from groundstation.console.server import ConsoleOptions
+        from groundstation.control.config import GAIN_FIELDS
 
-        self.console = start_console(self.bus, host=host, port=port)
+        self.console = start_console(self.bus, host=host, port=port, options=ConsoleOptions(gain_fields=GAIN_FIELDS))
         self._closers.append(self.console.close)
         return self.console
 
@@ -275,7 +277,8 @@ class Station:
             return msg.Reply(True, f"recording stopped: {self.stop_recording()}")
         if a in self.handlers:
             return self.handlers[a](cmd)
-        raise UserError(f"unknown fleet command {a!r} (takeoff, land, estop, recording{''.join(', ' + h for h in self.handlers)})")
+        known = "".join(", " + h for h in self.handlers)
+        raise UserError(f"unknown fleet command {a!r} (takeoff, land, estop, recording{known})")
 
     def _set_gains(self, i: int, gains: dict[str, float]) -> msg.Reply:
         from groundstation.control.config import DroneGains
@@ -294,7 +297,7 @@ class Station:
             t = self.clock.now()
             if t - self._last_clock_pub >= 1.0:
                 self._last_clock_pub = t
-                self.outbox(fleet.keys.clock, msg.Clock(t=t, tick_p99_ms=round(fleet.stats.p99_ms(), 3),
+                self.outbox(fleet.keys.clock, msg.ClockStatus(t=t, tick_p99_ms=round(fleet.stats.p99_ms(), 3),
                                                         missed_deadlines=fleet.stats.missed))
             return until(fleet)
 

@@ -10,7 +10,7 @@
     <prefix>/events/<id>             EventStatus    on every change
     <prefix>/group/coverage          Coverage       on every re-coverage
     <prefix>/group/regions           Regions        on every re-coverage (Z^1, Z^2 owners per cell)
-    <prefix>/group/arena             Arena          once per second (size, resolution, obstacles)
+    <prefix>/group/arena             ArenaMap          once per second (size, resolution, obstacles)
     <prefix>/clock                   Clock          once per second
     <prefix>/alerts                  Alert          failsafes, crashes, link loss
     <prefix>/station/alive           liveliness token of a running station
@@ -20,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from groundstation.bus import messages as m
+
+
 @dataclass(frozen=True)
 class Keys:
     prefix: str = "gs"
@@ -85,7 +87,7 @@ class Keys:
         if len(rest) == 2 and rest[0] == "events" and rest[1] != "new":
             return m.EventStatus
         if rest[:1] == ["group"] and rest[1:] in (["arena"], ["regions"]):
-            from groundstation.bus.regions import Arena, Regions  # the console's map messages
+            from groundstation.bus.regions import ArenaMap, Regions  # the console's map messages
 
-            return Arena if rest[1] == "arena" else Regions
-        return {("group", "coverage"): m.Coverage, ("clock",): m.Clock, ("alerts",): m.Alert}.get(tuple(rest))
+            return ArenaMap if rest[1] == "arena" else Regions
+        return {("group", "coverage"): m.Coverage, ("clock",): m.ClockStatus, ("alerts",): m.Alert}.get(tuple(rest))

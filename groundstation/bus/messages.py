@@ -12,9 +12,8 @@ import dataclasses
 import json
 import math
 import types
-
 from dataclasses import dataclass, field
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any, ClassVar, Literal, Union, get_args, get_origin, get_type_hints
 
 from groundstation.core import schema
 from groundstation.core.errors import UserError
@@ -140,8 +139,10 @@ class Coverage:
 
 
 @dataclass(frozen=True)
-class Clock:
+class ClockStatus:
     """`<prefix>/clock`: station time (s) once per second, and the tick statistics."""
+
+    WIRE_NAME: ClassVar[str] = "Clock"
 
     t: float
     tick_p99_ms: float = 0.0
@@ -159,14 +160,15 @@ class Alert:
     severity: Literal["info", "warning", "critical"] = "warning"
 
 
-MESSAGE_TYPES: dict[str, type] = {
-    f"gs.{cls.__name__}": cls
-    for cls in (DronePose, DroneState, Setpoint, Path, Command, Reply, EventRequest, EventStatus, Coverage, Clock, Alert)
-}
-
-
 def type_name(cls: type) -> str:
-    return f"gs.{cls.__name__}"
+    """The wire name of a message class: `gs.<WIRE_NAME or class name>` (fixed by the schema, not the code)."""
+    return f"gs.{getattr(cls, 'WIRE_NAME', cls.__name__)}"
+
+
+MESSAGE_TYPES: dict[str, type] = {
+    type_name(cls): cls
+    for cls in (DronePose, DroneState, Setpoint, Path, Command, Reply, EventRequest, EventStatus, Coverage, ClockStatus, Alert)
+}
 
 
 def encode(msg: Any) -> bytes:

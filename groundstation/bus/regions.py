@@ -1,6 +1,6 @@
 """Console-side messages the station publishes for the map: the arena and the regions Z^1, Z^2.
 
-    <prefix>/group/arena     Arena     once per second (size, grid resolution, box obstacles)
+    <prefix>/group/arena     ArenaMap     once per second (size, grid resolution, box obstacles)
     <prefix>/group/regions   Regions   on every re-coverage: owner of each grid cell
 
 `Regions` carries, for every cell of the arena grid (C order, x index slowest, as
@@ -15,7 +15,7 @@ Both are ordinary bus messages: `groundstation.bus.messages.encode/decode` handl
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -24,8 +24,10 @@ from groundstation.core.arena import Arena as ArenaGeometry
 
 
 @dataclass(frozen=True)
-class Arena:
+class ArenaMap:
     """`<prefix>/group/arena`: arena size (m), grid resolution (m) and obstacles."""
+
+    WIRE_NAME: ClassVar[str] = "Arena"
 
     t: float
     size: list[float]
@@ -34,8 +36,8 @@ class Arena:
     ceiling: float = 3.0  # m, top of the flying volume
 
     @staticmethod
-    def from_geometry(t: float, arena: ArenaGeometry, ceiling: float = 3.0) -> "Arena":
-        return Arena(t=t, size=[float(s) for s in arena.size], resolution=float(arena.resolution),
+    def from_geometry(t: float, arena: ArenaGeometry, ceiling: float = 3.0) -> "ArenaMap":
+        return ArenaMap(t=t, size=[float(s) for s in arena.size], resolution=float(arena.resolution),
                      obstacles=[[[float(v) for v in b.min], [float(v) for v in b.max]] for b in arena.obstacles],
                      ceiling=float(ceiling))
 
@@ -136,12 +138,12 @@ def regions_key(prefix: str) -> str:
     return f"{prefix}/group/regions"
 
 
-def encode(msg: Arena | Regions) -> bytes:
+def encode(msg: ArenaMap | Regions) -> bytes:
     return messages.encode(msg)
 
 
-def decode_arena(payload: bytes, where: str = "arena") -> Arena:
-    return messages.decode(Arena, payload, where)
+def decode_arena(payload: bytes, where: str = "arena") -> ArenaMap:
+    return messages.decode(ArenaMap, payload, where)
 
 
 def decode_regions(payload: bytes, where: str = "regions") -> Regions:
@@ -163,4 +165,4 @@ class ArenaPublisher:
         t = fleet.clock.now()
         if t - self._last >= self.period:
             self._last = t
-            self.publish(arena_key(fleet.keys.prefix), Arena.from_geometry(t, self.cfg.arena, self.cfg.ceiling))
+            self.publish(arena_key(fleet.keys.prefix), ArenaMap.from_geometry(t, self.cfg.arena, self.cfg.ceiling))

@@ -15,9 +15,9 @@ from typing import Any, Callable
 import zenoh
 
 from groundstation.bus import messages
-from groundstation.app.config import BusSection
-from groundstation.core.errors import UserError
+from groundstation.bus.config import BusSection
 from groundstation.bus.keys import Keys
+from groundstation.core.errors import UserError
 
 log = logging.getLogger(__name__)
 

@@ -11,6 +11,7 @@ import numpy as np
 import orjson
 
 from groundstation.bus import messages as msg  # Setpoint kinds the loop publishes, by code (`kinds` argument of `setpoints`)
+
 SETPOINT_KINDS = ("none", "stop", "attitude", "velocity", "position")
 
 

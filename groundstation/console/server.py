@@ -28,8 +28,8 @@ from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from groundstation.bus import messages as msg
-from groundstation.core.errors import UserError
 from groundstation.console.relay import Relay, frame
+from groundstation.core.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -47,14 +47,7 @@ class ConsoleOptions:
     rate: float = 20.0  # Hz: browser update rate (pose/state per drone at most this often)
     ring_size: int = 2000  # events buffered per browser before the oldest are dropped
     request_timeout: float = 3.0  # s, bus request timeout for every action
-
-
-def _gain_fields() -> list[str]:
-    try:
-        from groundstation.control.config import GAIN_FIELDS
-        return list(GAIN_FIELDS)
-    except Exception:  # the control package is optional for a console-only install
-        return []
+    gain_fields: tuple[str, ...] = ()  # the gains the Gains form offers (control.config.GAIN_FIELDS)
 
 
 def build_request(data: dict[str, Any], prefix: str) -> tuple[str, Any]:
@@ -96,7 +89,8 @@ class ConsoleServer:
         self._thread = threading.Thread(target=self._run, name="console", daemon=True)
         self._closed = False
         self._sub = bus.subscribe(f"{self.prefix}/**", self.relay.feed) if subscribe else None
-        self.info = json.dumps({"prefix": self.prefix, "gains": _gain_fields(), "rate": self.options.rate}).encode()
+        self.info = json.dumps({"prefix": self.prefix, "gains": list(self.options.gain_fields),
+                                "rate": self.options.rate}).encode()
 
     # ---- public -------------------------------------------------------------------------------
     @property
@@ -173,7 +167,7 @@ class ConsoleServer:
         entry = STATIC.get(path)
         if entry is None:
             return connection.respond(404, "not found\n")
-        body = resources.files("groundstation.console").joinpath(entry[0]).read_bytes()  # package data (pyproject: "*.html", "*.js", "*.css")
+        body = resources.files("groundstation.console").joinpath(entry[0]).read_bytes()  # package data (pyproject)
         return _response(200, entry[1], body)
 
     # ---- WebSocket ----------------------------------------------------------------------------

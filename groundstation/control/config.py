@@ -24,11 +24,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
-from drivers.units import PWM_MAX, pwm_to_thrust
-
 from groundstation.core import schema
+
 G = 9.81  # m/s^2
 TILT_SPEED_TAU = 4.0  # s, m / C of a Crazyflie 2.1 at hover (see module docstring)
+# N, collective thrust of four motors at the firmware's PWM cap (60000): drivers.units'
+# pwm_to_thrust(PWM_MAX), the Crazyflie 2.1 thrust curve (tests/control/test_config.py ties the two)
+THRUST_MAX = 0.556788224
 PROFILE_TAU = 1.0  # s, scale of the Fig. 9 tilt profile in m/s (see module docstring)
 FIG9_TILT = (0.065, 0.015, 0.15)  # report Fig. 9: v_max (rad), v_min (rad), c (rad*m)
 
@@ -155,7 +157,7 @@ class ControlConfig:
     max_speed: float = 1.0  # m/s horizontal velocity command
     max_speed_z: float = 0.5  # m/s
     max_yaw_rate: float = 1.5  # rad/s
-    thrust_max: float = float(pwm_to_thrust(PWM_MAX))  # N, collective at the firmware's PWM cap
+    thrust_max: float = THRUST_MAX  # N, collective at the firmware's PWM cap
     # vehicle
     mass: float = 0.029  # kg, Crazyflie 2.1 (firmware default)
     marker_mass: float = 0.003  # kg, mocap markers and mount

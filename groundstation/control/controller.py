@@ -25,18 +25,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.reference import alternatives as alt
 from groundstation.control import kernel
 from groundstation.control.config import GAIN_FIELDS, ControlConfig, DroneGains
 from groundstation.control.estimator import Estimate
 from groundstation.control.pathfollow import dedupe_waypoints, pack_paths
 from groundstation.control.profile import segment_speeds, waypoint_radii
+from groundstation.control.reference import alternatives as alt
 
 IDLE, HOLD, PATH = 0, 1, 2
 
 
 @dataclass
-class Command:
+class AttitudeCommand:
     """One tick's output for the fleet; arrays over drones, SI units."""
 
     roll: np.ndarray  # (n,) rad
@@ -199,7 +199,7 @@ class FleetController:
         return sp, ect, finished
 
     # ---- the tick -------------------------------------------------------------------------
-    def step(self, dt: float, est: Estimate, active: np.ndarray) -> Command:
+    def step(self, dt: float, est: Estimate, active: np.ndarray) -> AttitudeCommand:
         """Compute this tick's command for every drone from the fleet estimate."""
         c, g, n = self.cfg, self._g, self.n
         active = np.asarray(active, dtype=bool)
@@ -249,5 +249,5 @@ class FleetController:
             self.arriving[done] = True
         settle = self.arriving & fly & (np.linalg.norm(self.hold_pos - x, axis=1) < c.arrive_radius)
         self.arriving[settle] = False
-        return Command(out["roll"].copy(), out["pitch"].copy(), out["yaw_rate"].copy(), out["thrust"].copy(),
+        return AttitudeCommand(out["roll"].copy(), out["pitch"].copy(), out["yaw_rate"].copy(), out["thrust"].copy(),
                        out["vcmd"].copy(), out["sp"].copy(), out["ect"].copy(), out["avoiding"].copy(), c.mode)

@@ -1,6 +1,6 @@
 """Paths for the individual system: waypoints with a desired speed per segment (report IV-C2).
 
-A `Path` is P = (x_i, v_i): N waypoints (N, 3) and N-1 segment speeds (m/s). The report's
+A `ReferencePath` is P = (x_i, v_i): N waypoints (N, 3) and N-1 segment speeds (m/s). The report's
 test path is a Lissajous figure eight (`lissajous_path`), 150 points (section V-B),
 starting at the top (x = 0, y = b) and moving clockwise (Fig. 11).
 """
@@ -15,7 +15,7 @@ from groundstation.control.profile import segment_speeds
 
 
 @dataclass(frozen=True)
-class Path:
+class ReferencePath:
     """Waypoints (k, 3) m and segment speeds (k-1,) m/s."""
 
     waypoints: np.ndarray
@@ -34,7 +34,7 @@ class Path:
         object.__setattr__(self, "speeds", s)
 
     @classmethod
-    def with_profile(cls, waypoints: np.ndarray, profile: ProfileConfig) -> "Path":
+    def with_profile(cls, waypoints: np.ndarray, profile: ProfileConfig) -> "ReferencePath":
         """Speeds from the curvature profile (eq. 16)."""
         w = np.asarray(waypoints, dtype=float)
         return cls(w, segment_speeds(w, profile))
@@ -60,17 +60,17 @@ def lissajous_points(n_points: int = 150, a: float = 1.0, b: float = 1.0,
 
 
 def lissajous_path(profile: ProfileConfig, n_points: int = 150, a: float = 1.0, b: float = 1.0,
-                   centre: tuple[float, float, float] = (0.0, 0.0, 1.0), laps: int = 1) -> Path:
+                   centre: tuple[float, float, float] = (0.0, 0.0, 1.0), laps: int = 1) -> ReferencePath:
     """Lissajous figure eight with the curvature velocity profile (Fig. 9)."""
-    return Path.with_profile(lissajous_points(n_points, a, b, centre, laps), profile)
+    return ReferencePath.with_profile(lissajous_points(n_points, a, b, centre, laps), profile)
 
 
-def straight_path(start: np.ndarray, goal: np.ndarray, speed: float, spacing: float = 0.1) -> Path:
+def straight_path(start: np.ndarray, goal: np.ndarray, speed: float, spacing: float = 0.1) -> ReferencePath:
     """Straight line from start to goal, waypoints every `spacing` m, constant speed."""
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     n = max(2, int(np.ceil(np.linalg.norm(goal - start) / spacing)) + 1)
     w = start + np.linspace(0.0, 1.0, n)[:, None] * (goal - start)
-    return Path(w, np.full(n - 1, float(speed)))
+    return ReferencePath(w, np.full(n - 1, float(speed)))
 
 
 def polyline_distance(points: np.ndarray, waypoints: np.ndarray) -> np.ndarray:

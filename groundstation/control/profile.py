@@ -9,6 +9,8 @@ and makes f continuous.)
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from groundstation.control.config import ProfileConfig
@@ -101,3 +103,10 @@ def segment_speeds(waypoints: np.ndarray, profile: ProfileConfig) -> np.ndarray:
         for i in range(len(seg) - 2, -1, -1):  # once per path, not per control tick
             seg[i] = min(seg[i], np.sqrt(seg[i + 1] ** 2 + 2.0 * profile.decel * lengths[i]))
     return seg
+
+
+def curvature_profile(profile: ProfileConfig | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """The curvature velocity profile of eq. 16 as a planner `speeds_fn`: one desired speed per
+    segment, slower where the path bends."""
+    cfg = profile or ProfileConfig()
+    return lambda waypoints: segment_speeds(waypoints, cfg)

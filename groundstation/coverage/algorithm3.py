@@ -25,7 +25,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from groundstation.coverage.cost import CoverageProblem, evaluate
-from groundstation.coverage.optimise import CoverageResult, random_starts
+from groundstation.coverage.result import CoverageResult, random_starts
 from groundstation.coverage.tessellation import ranks_from_times
 
 
@@ -96,7 +96,7 @@ def position_computation(graph: GridGraph, problem: CoverageProblem, v: np.ndarr
     n = len(v)
     M = min(problem.max_level, n)
     rk = ranks_from_times((g / speeds[:, None]).T ** 2, M)
-    I = np.zeros((n, problem.dim))
+    I = np.zeros((n, problem.dim))  # noqa: E741 (the report's I_i of Algorithm 3)
     rows = np.arange(g.shape[1])
     for m, W in zip(problem.levels, problem.weights):
         k = rk[:, min(m, n) - 1]

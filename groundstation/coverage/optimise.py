@@ -15,28 +15,14 @@ only the best is polished on the full grid).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from groundstation.coverage.cost import CoverageProblem, Evaluation, evaluate
+from groundstation.coverage.result import CoverageResult, random_starts
 
 COARSE_CELLS = 1500      # screening grid size target
 POLISH = 3               # distinct coarse optima polished on the full grid
-
-
-@dataclass
-class CoverageResult:
-    """Best configuration found. `history`: (iters, n, dim) path of the winning start;
-    `paths`: one such path per start; `iterations`: cost evaluations over all starts."""
-
-    positions: np.ndarray
-    cost: float
-    history: np.ndarray
-    iterations: int
-    seconds: float
-    paths: list[np.ndarray] = field(default_factory=list)
-    method: str = "fast"
 
 
 def margin_of(problem: CoverageProblem) -> float:
@@ -81,16 +67,6 @@ def lloyd(problem: CoverageProblem, speeds: np.ndarray, start: np.ndarray,
         if rel < tol:                  # small gain from an over-relaxed step: check plainly
             alpha = 1.0 / 1.5
     return P, ev, np.asarray(path), evals
-
-
-def random_starts(problem: CoverageProblem, n: int, count: int, seed: int | None) -> np.ndarray:
-    """(count, n, dim) starts: cells drawn from half event density, half uniform, jittered."""
-    rng = np.random.default_rng(seed)
-    w = problem.weights.sum(axis=0)
-    w = 0.5 * w / w.sum() + 0.5 / len(w)
-    idx = rng.choice(len(w), size=(count, n), p=w)
-    jitter = (rng.random((count, n, problem.dim)) - 0.5) * problem.arena.resolution
-    return problem.points[idx] + jitter
 
 
 def coarse_factor(problem: CoverageProblem) -> int:

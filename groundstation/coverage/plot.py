@@ -16,7 +16,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from groundstation.core.errors import UserError  # noqa: E402
 from groundstation.coverage.cost import CoverageProblem, ranks  # noqa: E402
-from groundstation.coverage.optimise import CoverageResult  # noqa: E402
+from groundstation.coverage.result import CoverageResult  # noqa: E402
 
 
 def check_plot_path(path: str | Path) -> None:

@@ -46,7 +46,7 @@ class EventClass:
 
 
 @dataclass(frozen=True)
-class Fleet:
+class FleetSpec:
     """`[fleet]`: n UAVs, optional speeds (m/s, default 1.0) and start positions (m)."""
 
     n: int
@@ -75,7 +75,7 @@ class Scenario:
 
     arena: Arena
     events: list[EventClass]
-    fleet: Fleet
+    fleet: FleetSpec
 
     def validate(self) -> None:
         dim, n = self.arena.dim, self.fleet.n

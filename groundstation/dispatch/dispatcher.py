@@ -29,13 +29,13 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from groundstation.planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
-from groundstation.planning.path import SpeedsFn
-from groundstation.dispatch.events import FINAL, Event, EventError, EventStatus, validate_event
+from groundstation.dispatch.events import FINAL, Event, EventError, EventState, validate_event
 from groundstation.dispatch.geometry import SeparationConfig, _to3
 from groundstation.dispatch.recoverage import CoverageFn, recover
 from groundstation.dispatch.selection import choose
 from groundstation.dispatch.slots import event_slots, path_to_slot
+from groundstation.planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
+from groundstation.planning.path import SpeedsFn
 
 
 @dataclass(frozen=True)
@@ -157,7 +157,7 @@ class Dispatcher:
             self.grid.locate(ev.position, f"event {ev.id}", self.snap)
         except PlanningError as exc:
             raise EventError(f"event {ev.id}: cannot be served safely: {exc}") from None
-        ev = ev.with_status(EventStatus.QUEUED, uavs=(), reason="")
+        ev = ev.with_status(EventState.QUEUED, uavs=(), reason="")
         self._events[ev.id] = ev
         self._queue.append(ev.id)
         self._out.append(StatusChange(ev))
@@ -172,18 +172,18 @@ class Dispatcher:
             self._queue.remove(event_id)
         self._in_service.pop(event_id, None)
         self._release(ev, t)
-        self._set(ev.with_status(EventStatus.FAILED, end_time=t, reason=reason))
+        self._set(ev.with_status(EventState.FAILED, end_time=t, reason=reason))
 
     def on_uav_arrived(self, uav: int, t: float) -> None:
         """The UAV reached its slot at its current event (also detected from positions)."""
         eid = self._busy.get(uav)
-        if eid is None or self._events[eid].status != EventStatus.ASSIGNED:
+        if eid is None or self._events[eid].status != EventState.ASSIGNED:
             return
         self._arrived[eid].add(uav)
         self._moving.pop(uav, None)
         ev = self._events[eid]
         if len(self._arrived[eid]) == ev.m:
-            self._set(ev.with_status(EventStatus.IN_SERVICE, service_start=t))
+            self._set(ev.with_status(EventState.IN_SERVICE, service_start=t))
             self._in_service[eid] = None
 
     def tick(self, t: float, positions, available) -> list[Action]:
@@ -231,7 +231,7 @@ class Dispatcher:
     def _arrivals(self, pos: np.ndarray, t: float) -> None:
         tol = self.config.arrive_tolerance
         for u, eid in list(self._busy.items()):
-            if self._events[eid].status == EventStatus.ASSIGNED and u not in self._arrived[eid]:
+            if self._events[eid].status == EventState.ASSIGNED and u not in self._arrived[eid]:
                 if np.linalg.norm(pos[u] - self._slot[u]) <= tol:
                     self.on_uav_arrived(u, t)
         for u, path in list(self._moving.items()):
@@ -245,7 +245,7 @@ class Dispatcher:
                 continue
             del self._in_service[eid]
             self._release(ev, t)
-            self._set(ev.with_status(EventStatus.DONE, end_time=ev.service_start + ev.service_time))
+            self._set(ev.with_status(EventState.DONE, end_time=ev.service_start + ev.service_time))
             for u in ev.uavs:
                 nxt = self._reserved.pop(u, None)
                 if nxt is not None:
@@ -280,7 +280,7 @@ class Dispatcher:
         n_cand = len(free)
         if self.config.use_busy:
             n_cand += sum(1 for u, b in self._busy.items()
-                          if avail[u] and u not in self._reserved and self._events[b].status == EventStatus.IN_SERVICE)
+                          if avail[u] and u not in self._reserved and self._events[b].status == EventState.IN_SERVICE)
         if n_cand < ev.m:       # cheap test first: a waiting event costs no search per tick
             return "wait"
         centre = _to3(self.grid, ev.position)[0]
@@ -298,7 +298,7 @@ class Dispatcher:
         if self.config.use_busy:
             for u, beid in self._busy.items():
                 bev = self._events[beid]
-                if bev.status == EventStatus.IN_SERVICE and u not in self._reserved and reach[u]:
+                if bev.status == EventState.IN_SERVICE and u not in self._reserved and reach[u]:
                     cand.append(u)
                     etas.append(max(0.0, bev.service_start + bev.service_time - t) + lengths[u] / self.speeds[u])
         if len(cand) < ev.m:
@@ -330,7 +330,7 @@ class Dispatcher:
                 self._reserved[u] = eid
                 self._next_slot[u] = slot
         self._arrived[eid] = set()
-        self._set(ev.with_status(EventStatus.ASSIGNED, uavs=tuple(int(u) for u in chosen), assigned_time=t))
+        self._set(ev.with_status(EventState.ASSIGNED, uavs=tuple(int(u) for u in chosen), assigned_time=t))
         return "assigned"
 
     # ---- re-coverage ---------------------------------------------------------------------

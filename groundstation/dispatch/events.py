@@ -21,7 +21,7 @@ class EventError(UserError):
     """An event that cannot be accepted (bad position, m, times or id)."""
 
 
-class EventStatus(str, Enum):
+class EventState(str, Enum):
     QUEUED = "queued"          # waiting for m UAVs
     ASSIGNED = "assigned"      # m UAVs chosen and en route (or reserved)
     IN_SERVICE = "in_service"  # all m arrived; service clock running
@@ -29,7 +29,7 @@ class EventStatus(str, Enum):
     FAILED = "failed"          # cannot be or stopped being served; see `reason`
 
 
-FINAL = (EventStatus.DONE, EventStatus.FAILED)
+FINAL = (EventState.DONE, EventState.FAILED)
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class Event:
     m: int = 1
     service_time: float = 5.0
     arrival_time: float = 0.0
-    status: EventStatus = EventStatus.QUEUED
+    status: EventState = EventState.QUEUED
     uavs: tuple[int, ...] = ()
     assigned_time: float | None = None
     service_start: float | None = None
@@ -53,7 +53,7 @@ class Event:
         """Arrival to the moment the m-th UAV arrived (the report's cost), s."""
         return None if self.service_start is None else self.service_start - self.arrival_time
 
-    def with_status(self, status: EventStatus, **changes) -> "Event":
+    def with_status(self, status: EventState, **changes) -> "Event":
         return replace(self, status=status, **changes)
 
     def to_dict(self) -> dict:

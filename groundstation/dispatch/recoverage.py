@@ -17,9 +17,9 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from groundstation.dispatch.geometry import SeparationConfig, _to3, spread
 from groundstation.planning import DistanceField, PlannedPath, PlanningError, PlanningGrid
 from groundstation.planning.path import SpeedsFn
-from groundstation.dispatch.geometry import SeparationConfig, _to3, spread
 
 CoverageFn = Callable[[np.ndarray], np.ndarray]
 BIG = 1e9

@@ -10,10 +10,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from groundstation.planning import PlannedPath, PlanningError, PlanningGrid, plan
-from groundstation.planning import _geom
-from groundstation.planning.path import SpeedsFn
 from groundstation.dispatch.geometry import SeparationConfig, spread
+from groundstation.planning import PlannedPath, PlanningError, PlanningGrid, geometry, plan
+from groundstation.planning.path import SpeedsFn
 
 
 def event_slots(grid: PlanningGrid, sep: SeparationConfig, goal: np.ndarray, paths: list[PlannedPath],
@@ -42,7 +41,7 @@ def path_to_slot(grid: PlanningGrid, path: PlannedPath, start: np.ndarray, slot:
     clear = grid.point_clear(h_slot[None])[0] and grid.cell_free(h_slot[None])[0]
 
     def seg_ok(a):
-        return _geom.segment_clear(np.ascontiguousarray(grid.horizontal(a), dtype=float), h_slot,
+        return geometry.segment_clear(np.ascontiguousarray(grid.horizontal(a), dtype=float), h_slot,
                                    grid.box_lo, grid.box_hi)
     if clear and len(w) >= 2 and seg_ok(w[-2]):
         new = np.vstack([w[:-1], slot[None]])

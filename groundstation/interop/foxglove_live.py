@@ -14,7 +14,7 @@ import json
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterable
 
 import foxglove
 
@@ -92,18 +92,18 @@ def start_foxglove(bus: Any, host: str = "127.0.0.1", port: int = 8765) -> Foxgl
     return FoxgloveLive(bus, host, port)
 
 
-def export_mcap(recording: str | Path, out: str | Path) -> int:
-    """Copy a recording and add its Foxglove channels (same schemas as the live view); returns messages added."""
+def export_mcap(recording: str | Path, out: str | Path, read: Callable[[Path], Iterable[tuple[str, int, bytes]]]) -> int:
+    """Copy a recording and add its Foxglove channels (same schemas as the live view); returns messages added.
+    `read(path)` yields the recording's (topic, log time ns, payload), e.g. `recording.reader.read_messages`."""
     from mcap.writer import CompressionType, Writer
 
     from groundstation.bus import messages
     from groundstation.bus.keys import Keys
-    from groundstation.recording.reader import read_messages
 
     src, dst = Path(recording), Path(out)
     if dst.exists() and src.resolve() == dst.resolve():
         raise UserError(f"{dst}: the output must be a new file, not the recording itself")
-    keys = Keys(_prefix_of(src))
+    keys = Keys(_prefix_of(src, read))
     schemas: dict[str, int] = {}
     channels: dict[str, int] = {}
     added, offset = 0, None
@@ -120,7 +120,7 @@ def export_mcap(recording: str | Path, out: str | Path) -> int:
                 channels[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=schemas[name])
             return channels[topic]
 
-        for topic, t_ns, payload in read_messages(src):
+        for topic, t_ns, payload in read(src):
             tp = keys.message_type(topic)
             if tp is None:
                 ch = channel(topic, "", None)
@@ -139,9 +139,8 @@ def export_mcap(recording: str | Path, out: str | Path) -> int:
     return added
 
 
-def _prefix_of(path: Path) -> str:
-    from groundstation.recording.reader import read_messages
-    for topic, _, _ in read_messages(path):
+def _prefix_of(path: Path, read: Callable[[Path], Iterable[tuple[str, int, bytes]]]) -> str:
+    for topic, _, _ in read(path):
         parts = topic.split("/")
         if "drone" in parts:
             return "/".join(parts[: parts.index("drone")]) or "gs"

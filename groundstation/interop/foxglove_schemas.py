@@ -27,6 +27,7 @@ import numpy as np
 import orjson
 
 from groundstation.bus import messages
+
 WORLD = "world"
 Out = tuple[str, str, dict, bytes]
 

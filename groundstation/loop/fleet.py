@@ -9,10 +9,10 @@ The loop knows drones only through `drivers.base.Driver` and `PoseSource`.
 from __future__ import annotations
 
 import gc
-from collections import deque
 import logging
 import queue
 import time
+from collections import deque
 from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -20,17 +20,16 @@ from typing import Any, Callable
 import numpy as np
 
 from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource
-
 from groundstation.bus import messages as msg
-from groundstation.loop.clock import Clock
-from groundstation.app.config import StationConfig
+from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder
 from groundstation.control.config import ControlConfig
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import FleetEstimator, yaw_from_quaternion
 from groundstation.core.errors import UserError
+from groundstation.loop.clock import Clock
+from groundstation.loop.config import LoopConfig
 from groundstation.loop.priority import LoopPriority
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError, next_state
-from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +57,7 @@ class TickStats:
 class Fleet:
     """All drones of one station: state machines, estimator, controller, drivers."""
 
-    def __init__(self, cfg: StationConfig, drivers: dict[str, Driver], pose_source: PoseSource, clock: Clock,
+    def __init__(self, cfg: LoopConfig, drivers: dict[str, Driver], pose_source: PoseSource, clock: Clock,
                  publish: Publish, control: ControlConfig | None = None, planner: Planner = straight_line,
                  wall_deadlines: bool = False, group: DriverGroup | None = None) -> None:
         self.cfg = cfg
@@ -72,7 +71,7 @@ class Fleet:
         self.clock = clock
         self.publish = publish
         self.planner = planner
-        self.keys_prefix = cfg.bus.prefix
+        self.keys_prefix = cfg.prefix
         n = len(self.names)
         self.dt = 1.0 / cfg.station.rate
         self.control = control or ControlConfig()
@@ -95,7 +94,7 @@ class Fleet:
         self.preflight: Callable[[int], list[str]] | None = None  # real drones: problems that forbid take-off
         self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
         from groundstation.bus.keys import Keys
-        self.keys = Keys(cfg.bus.prefix)
+        self.keys = Keys(cfg.prefix)
         self._pose_keys = [self.keys.pose(nm) for nm in self.names]
         self._state_keys = [self.keys.state(nm) for nm in self.names]
         self._setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
@@ -223,7 +222,8 @@ class Fleet:
         a = self.cfg.arena
         size = np.array(list(a.size[:2]) + [self.cfg.ceiling])
         if np.any(p[:2] < 0) or np.any(p > size) or p[2] < 0.1:
-            raise UserError(f"position {p.tolist()} is outside the arena (x, y within {size[:2].tolist()}, z within 0.1..{size[2]:g} m)")
+            raise UserError(f"position {p.tolist()} is outside the arena "
+                            f"(x, y within {size[:2].tolist()}, z within 0.1..{size[2]:g} m)")
         if a.in_obstacle(p[: a.dim]):
             raise UserError(f"position {p.tolist()} is inside an obstacle")
         return p

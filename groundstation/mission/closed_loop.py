@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from groundstation.control.controller import Command, FleetController
+from groundstation.control.controller import AttitudeCommand, FleetController
 from groundstation.control.estimator import Estimate, FleetEstimator, yaw_from_quaternion
 
 
@@ -77,7 +77,7 @@ class Loop:
                     self.drivers[name].send_external_pose(pose)
         return z, yaw
 
-    def tick(self) -> tuple[Estimate, Command]:
+    def tick(self) -> tuple[Estimate, AttitudeCommand]:
         self.t += self.dt
         self.clock.sleep_until(self.t)
         z, yaw = self.poses()

@@ -39,12 +39,12 @@ from typing import Literal
 
 import numpy as np
 
+from groundstation.core.errors import UserError
 from groundstation.coverage import CoverageProblem, CoverageTable, Scenario
 from groundstation.coverage.cost import cost as coverage_cost
 from groundstation.dispatch import DispatchConfig, Dispatcher, EventError, GoTo, StatusChange, poisson_events
-from groundstation.dispatch.events import FINAL, Event, EventStatus
+from groundstation.dispatch.events import FINAL, Event, EventState
 from groundstation.dispatch.recoverage import assign, length_matrix
-from groundstation.core.errors import UserError
 from groundstation.planning import PlannerConfig, PlanningGrid
 
 STRATEGIES = ("multiclass", "classic", "grid", "start")
@@ -257,7 +257,7 @@ class _Run:
                 self.kin.fly(a.uav, a.path.waypoints, t)
             elif isinstance(a, StatusChange):
                 ev = a.event
-                if ev.status is EventStatus.IN_SERVICE:
+                if ev.status is EventState.IN_SERVICE:
                     self.ends[ev.id] = ev.service_start + ev.service_time
                 elif ev.status in FINAL:
                     self.ends.pop(ev.id, None)
@@ -291,12 +291,12 @@ class _Run:
 
     def result(self, stream: list[Event], idle_cost: float, dt: float | None = None) -> StrategyResult:
         evs = self.d.events
-        done = [evs[e.id] for e in stream if e.id in evs and evs[e.id].status is EventStatus.DONE]
+        done = [evs[e.id] for e in stream if e.id in evs and evs[e.id].status is EventState.DONE]
         wait = np.array([e.waiting_time for e in done], float)
         by_m = {m: float(np.mean([e.waiting_time for e in done if e.m == m]))
                 for m in sorted({e.m for e in done})}
         reasons = self.refused + [f"{e.id}: {evs[e.id].reason or evs[e.id].status.value}" for e in stream
-                                  if e.id in evs and evs[e.id].status is not EventStatus.DONE]
+                                  if e.id in evs and evs[e.id].status is not EventState.DONE]
         queued = sum(1 for e in done if e.assigned_time > e.arrival_time + (dt or 1e-9))   # dt: next step
         return StrategyResult(self.name, LABELS[self.name], len(done), len(stream) - len(done), queued, wait,
                               by_m, float(self.kin.flown.sum()), idle_cost, self.deploy_time, reasons)

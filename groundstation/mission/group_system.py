@@ -9,18 +9,19 @@ every event status change and coverage change on the bus.
 from __future__ import annotations
 
 import logging
+
 import numpy as np
 
 from groundstation.bus import messages as msg
 from groundstation.core.arena import Arena
-from groundstation.app.config import MissionSection
-from groundstation.coverage import CoverageTable, Fleet as CoverageFleet, Scenario
-from groundstation.dispatch import Dispatcher, Event, EventError, GoTo, Notice, StatusChange, poisson_events
-from groundstation.dispatch.events import EventStatus, FINAL
 from groundstation.core.errors import UserError
+from groundstation.coverage import CoverageTable, FleetSpec, Scenario
+from groundstation.dispatch import Dispatcher, Event, EventError, GoTo, Notice, StatusChange, poisson_events
+from groundstation.dispatch.events import FINAL, EventState
 from groundstation.loop.fleet import Fleet
-from groundstation.planning import PlanningGrid
 from groundstation.loop.statemachine import State
+from groundstation.mission.config import MissionSection
+from groundstation.planning import PlanningGrid
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +29,7 @@ log = logging.getLogger(__name__)
 def coverage_scenario(arena: Arena, mission: MissionSection, speeds: np.ndarray) -> Scenario:
     """The coverage problem of the station's arena: the horizontal plane of a 2-D arena."""
     return Scenario(arena=arena, events=list(mission.events),
-                    fleet=CoverageFleet(n=len(speeds), speed=[float(s) for s in speeds]))
+                    fleet=FleetSpec(n=len(speeds), speed=[float(s) for s in speeds]))
 
 
 class GroupSystem:
@@ -151,4 +152,4 @@ class GroupSystem:
 
     def waiting_times(self) -> np.ndarray:
         return np.array([e.waiting_time for e in self.dispatcher.events.values()
-                         if e.status == EventStatus.DONE and e.waiting_time is not None])
+                         if e.status == EventState.DONE and e.waiting_time is not None])

@@ -19,13 +19,13 @@ from typing import Callable
 
 import numpy as np
 
-from groundstation.core.arena import Box
-from groundstation.loop.clock import SimClock
 from groundstation.control.config import ControlConfig
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import FleetEstimator
+from groundstation.control.paths import ReferencePath, lissajous_points, polyline_distance, straight_path
+from groundstation.core.arena import Box
+from groundstation.loop.clock import SimClock
 from groundstation.mission.closed_loop import Loop
-from groundstation.control.paths import Path, lissajous_points, polyline_distance, straight_path
 
 FleetFactory = Callable[[list[str], np.ndarray, SimClock, int], tuple]
 
@@ -52,13 +52,13 @@ class RunResult:
     drones: list[DroneResult]
     min_distance: float  # m, closest pair of centres during the path phase (inf for one drone)
     obstacle_clearance: float  # m, closest approach to an obstacle box (inf without obstacles)
-    paths: list[Path]
+    paths: list[ReferencePath]
     t: np.ndarray  # (ticks,) s since path start
     track: np.ndarray  # (ticks, n, 3) mocap positions
     error: np.ndarray  # (ticks, n) distance to own path
 
 
-def _fly(names, starts, paths: list[Path], cfg: ControlConfig, make_fleet: FleetFactory, seed: int,
+def _fly(names, starts, paths: list[ReferencePath], cfg: ControlConfig, make_fleet: FleetFactory, seed: int,
          timeout: float, obstacles: list[Box] | None = None, rate: float = 100.0) -> RunResult:
     n = len(names)
     clock = SimClock()
@@ -110,7 +110,7 @@ def _box_distance(p: np.ndarray, box: Box) -> np.ndarray:
 
 
 def lissajous_paths(n: int, cfg: ControlConfig, centre=(2.0, 2.0, 1.0), a: float = 1.0, b: float = 1.0,
-                    n_points: int = 150, laps: int = 1) -> list[Path]:
+                    n_points: int = 150, laps: int = 1) -> list[ReferencePath]:
     """N copies of the figure eight: starts evenly spaced in phase, even drones clockwise, odd counter."""
     base = lissajous_points(n_points, a, b, centre, laps)
     loop_pts = base[:-1]  # the closing point is re-added after the phase shift
@@ -121,7 +121,7 @@ def lissajous_paths(n: int, cfg: ControlConfig, centre=(2.0, 2.0, 1.0), a: float
         w = np.vstack((rolled, rolled[:1]))
         if k % 2 == 1:
             w = w[::-1]
-        paths.append(Path.with_profile(w, cfg.profile))
+        paths.append(ReferencePath.with_profile(w, cfg.profile))
     return paths
 
 
@@ -183,8 +183,9 @@ def plot_run(result: RunResult, directory, title: str = "lissajous", obstacles: 
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from pathlib import Path as FsPath
+
+    import matplotlib.pyplot as plt
 
     d = FsPath(directory)
     d.mkdir(parents=True, exist_ok=True)

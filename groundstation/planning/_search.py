@@ -7,7 +7,7 @@ segments between cell centres clear of the inflated boxes (see grid.py).
 
 Kernels: A* with the exact N-D octile heuristic, Dijkstra from one source with early
 stop once given cells are settled, parent-chain extraction. Geometry kernels (smoothing,
-point classification) are in `_geom.py`.
+point classification) are in `geometry.py`.
 """
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from groundstation.core.arena import Arena
 from groundstation.core.errors import UserError
-from groundstation.planning import _geom, _search
+from groundstation.planning import _search, geometry
 
 
 class PlanningError(UserError):
@@ -154,7 +154,7 @@ class PlanningGrid:
         return inside & ~hit
 
     def _classify(self, q: np.ndarray):
-        return _geom.classify(np.ascontiguousarray(q, dtype=float), self._size, self.res, self._shape,
+        return geometry.classify(np.ascontiguousarray(q, dtype=float), self._size, self.res, self._shape,
                                 self.flat_free, self.strides, self.wall_lo, self.wall_hi,
                                 self.box_lo, self.box_hi, self.raw_lo, self.raw_hi)
 

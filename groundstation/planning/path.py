@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from groundstation.planning import _geom, _search
+from groundstation.planning import _search, geometry
 from groundstation.planning.grid import PlanningError, PlanningGrid
 
 SpeedsFn = Callable[[np.ndarray], np.ndarray]
@@ -32,16 +32,6 @@ class PlannedPath:
     @property
     def goal(self) -> np.ndarray:
         return self.waypoints[-1]
-
-
-def curvature_profile(profile=None) -> SpeedsFn:
-    """The curvature velocity profile of eq. 16 (groundstation.control.profile) as a
-    `speeds_fn`: one desired speed per segment, slower where the path bends."""
-    from groundstation.control.config import ProfileConfig
-    from groundstation.control.profile import segment_speeds
-
-    cfg = profile or ProfileConfig()
-    return lambda waypoints: segment_speeds(waypoints, cfg)
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -73,7 +63,7 @@ def cells_to_path(grid: PlanningGrid, start, goal, cells: np.ndarray, grid_lengt
     hs = np.ascontiguousarray(grid.horizontal(s), dtype=float)
     hg = np.ascontiguousarray(grid.horizontal(g), dtype=float)
     do_smooth = bool(grid.config.smooth if smooth is None else smooth)
-    pts = _geom.polyline_of_cells(np.asarray(cells, np.int64), grid.strides, grid.res, hs, hg,
+    pts = geometry.polyline_of_cells(np.asarray(cells, np.int64), grid.strides, grid.res, hs, hg,
                                     grid.box_lo, grid.box_hi, do_smooth)
     if grid.dim == 2:
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
@@ -124,8 +114,8 @@ def path_clear(grid: PlanningGrid, waypoints: np.ndarray) -> bool:
     h = np.ascontiguousarray(grid.horizontal(waypoints))
     if not grid.point_clear(h).all():
         return False
-    return all(_geom.segment_clear(h[i], h[i + 1], grid.box_lo, grid.box_hi) for i in range(len(h) - 1))
+    return all(geometry.segment_clear(h[i], h[i + 1], grid.box_lo, grid.box_hi) for i in range(len(h) - 1))
 
 
-__all__ = ["PlannedPath", "PlanningError", "plan", "curvature_profile", "shortest_cells", "cells_to_path", "path_clear",
+__all__ = ["PlannedPath", "PlanningError", "plan", "shortest_cells", "cells_to_path", "path_clear",
            "polyline_length", "SpeedsFn"]

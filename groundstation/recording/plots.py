@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.bus.regions import Arena, Regions
+from groundstation.bus.regions import ArenaMap, Regions
 from groundstation.core.errors import UserError
 from groundstation.recording.reader import read_messages
 
@@ -47,7 +47,7 @@ class Run:
     tracks: dict[str, Track] = field(default_factory=dict)
     states: dict[str, StateSeries] = field(default_factory=dict)
     events: dict[str, dict] = field(default_factory=dict)  # id -> last EventStatus as a dict
-    arena: Arena | None = None
+    arena: ArenaMap | None = None
     regions: Regions | None = None
     messages: int = 0
 
@@ -55,7 +55,7 @@ class Run:
 def load_run(path: str | Path) -> Run:
     """Read the messages the figures use; anything else (and malformed JSON) is skipped."""
     run = Run()
-    for topic, _, payload in read_messages(path):
+    for _, _, payload in read_messages(path):
         run.messages += 1
         try:
             d = json.loads(payload)
@@ -76,7 +76,7 @@ def load_run(path: str | Path) -> Run:
             elif kind == "gs.EventStatus":
                 run.events[str(d["id"])] = d
             elif kind == "gs.Arena":
-                run.arena = Arena(**{k: v for k, v in d.items() if k not in ("type", "v")})
+                run.arena = ArenaMap(**{k: v for k, v in d.items() if k not in ("type", "v")})
             elif kind == "gs.Regions":
                 run.regions = Regions(**{k: v for k, v in d.items() if k not in ("type", "v")})
         except (KeyError, TypeError, ValueError):
@@ -97,7 +97,7 @@ def _colour(k: int):
     return f"C{k % 10}"
 
 
-def plot_paths(run: Run, out: Path, arena: Arena | None = None, dpi: int = 120) -> Path:
+def plot_paths(run: Run, out: Path, arena: ArenaMap | None = None, dpi: int = 120) -> Path:
     plt = _pyplot()
     from matplotlib.patches import Rectangle
 
@@ -197,7 +197,7 @@ def plot_waiting(run: Run, out: Path, dpi: int = 120) -> Path:
     return p
 
 
-def write_plots(run: Run, out_dir: str | Path, arena: Arena | None = None, dpi: int = 120) -> list[Path]:
+def write_plots(run: Run, out_dir: str | Path, arena: ArenaMap | None = None, dpi: int = 120) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [plot_paths(run, out, arena, dpi),

@@ -17,7 +17,7 @@ import struct
 import threading
 import time
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO, Callable
 
 import numpy as np
 import zstandard
@@ -26,7 +26,6 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics
 
 from groundstation.bus import messages
-from groundstation.interop.foxglove_schemas import translate
 from groundstation.bus.keys import Keys
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -34,12 +33,17 @@ _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, seque
 _HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
 _NO_VIEW, _POSE_VIEW, _VIEW = 0, 1, 2  # Foxglove view of a key: none, throttled, every message
 
+# (bus key, payload, station->Unix offset s) -> [(topic, schema name, JSON schema, data)], e.g.
+# groundstation.interop.foxglove_schemas.translate: the Foxglove view of a message
+ViewFn = Callable[[str, bytes, float], list[tuple[str, str, Any, bytes]]]
+
 
 class McapRecorder:
     """Thread-safe MCAP writer keyed by bus topic: `write(key, payload, log_time_ns)`."""
 
     def __init__(self, path: str | Path, keys: Keys, flush_interval: float = 0.5,
-                 foxglove_offset: float | None = None, foxglove_pose_rate: float = 10.0) -> None:
+                 foxglove_offset: float | None = None, foxglove_pose_rate: float = 10.0,
+                 view: ViewFn | None = None) -> None:
         """`foxglove_offset` (s, station time -> Unix time): also write the Foxglove-schema view
         of each message (`groundstation.interop.foxglove_schemas`), poses at most `foxglove_pose_rate` Hz
         per drone, so a recording shows in Foxglove as the live view does. None: off."""
@@ -68,7 +72,8 @@ class McapRecorder:
         self._t_first: int | None = None
         self._t_last = 0
         self._closed = False
-        self._fox_offset = foxglove_offset
+        self._fox_offset = foxglove_offset if view is not None else None
+        self._translate = view
         self._fox_period = 1.0 / foxglove_pose_rate
         self._zstd = zstandard.ZstdCompressor(level=3)
         self._zc = self._zstd.compressobj()  # the current chunk's zstd frame
@@ -216,7 +221,7 @@ class McapRecorder:
 
     def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
         try:
-            derived = translate(key, payload, self._fox_offset)
+            derived = self._translate(key, payload, self._fox_offset)  # type: ignore[misc, arg-type]
         except Exception:  # a view that cannot be drawn must never cost the raw recording
             return
         for topic, schema_name, schema, data in derived:

@@ -3,8 +3,15 @@
     install_failsafes(station_or_fleet, SafetyConfig) -> [failsafe, ...]
     hooks_of(failsafes).on_drone_unavailable.append(callback(name, reason))
 """
-from groundstation.safety.config import (BatteryConfig, CrashConfig, GeofenceConfig, LinkConfig, MocapLossConfig, SafetyConfig,
-                     load_safety_config)
+from groundstation.safety.config import (
+                     BatteryConfig,
+                     CrashConfig,
+                     GeofenceConfig,
+                     LinkConfig,
+                     MocapLossConfig,
+                     SafetyConfig,
+                     load_safety_config,
+)
 from groundstation.safety.hooks import Failsafe, Firing, SafetyHooks
 from groundstation.safety.install import hooks_of, install_failsafes, safety_config_of
 

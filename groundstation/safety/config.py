@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass, field
 
 from groundstation.core import schema
+
+
 def _positive(obj: object, *names: str) -> None:
     for name in names:
         v = getattr(obj, name)

@@ -52,7 +52,8 @@ class CrashFailsafe(Failsafe):
         self.since[~bad] = np.nan
         for i in np.flatnonzero(bad & (t - self.since >= self.cfg.debounce - 1e-9)):
             self.hooks.claim(i, self.kind)
-            why = f"tilt {np.degrees(tilt[i]):.0f} deg" if tilt[i] > self.cfg.max_tilt else f"falling at {-est.velocity[i, 2]:.2f} m/s"
+            why = (f"tilt {np.degrees(tilt[i]):.0f} deg" if tilt[i] > self.cfg.max_tilt
+                   else f"falling at {-est.velocity[i, 2]:.2f} m/s")
             fleet.estop(i)
             self.fire(i, "crash_detected", f"{why}: crash or motor failure, motors stopped, work reassigned")
             self.since[i] = np.nan

@@ -116,7 +116,8 @@ class GeofenceFailsafe(Failsafe):
             bad = np.flatnonzero(self.outside(pts))
             if len(bad):
                 where = np.round(pts[bad[0]], 2).tolist()
-                self._stop(fleet, i, t, f"{purpose or 'path'} to {np.round(wps[-1], 2).tolist()} leaves the fence at {where}: command stopped")
+                self._stop(fleet, i, t, f"{purpose or 'path'} to {np.round(wps[-1], 2).tolist()} "
+                                           f"leaves the fence at {where}: command stopped")
         flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
         breach = flying & (self.phase == NONE) & self.outside(stop)
@@ -170,7 +171,8 @@ class GeofenceFailsafe(Failsafe):
                 self._done(i, None)
                 return
             self.phase[i] = RETURN
-            self.fire(i, "geofence_return", f"outside the fence at {np.round(p, 2).tolist()}: returning to {np.round(self.goal[i], 2).tolist()}", "warning")
+            self.fire(i, "geofence_return", f"outside the fence at {np.round(p, 2).tolist()}: "
+                      f"returning to {np.round(self.goal[i], 2).tolist()}", "warning")
         elif self.phase[i] == RETURN:
             if s == State.HOVERING and np.linalg.norm(p - self.goal[i]) < ARRIVED:
                 self._done(i, "back inside the fence: released")

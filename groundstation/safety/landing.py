@@ -51,7 +51,7 @@ def clear_spot(fleet, i: int, xy) -> np.ndarray:
     drone on the floor (drone i excluded), inside the arena and outside obstacles; where one
     exists, also that far from the other airborne drones and their targets (so the drone can
     get there: avoidance keeps flying drones apart)."""
-    clearance = fleet.cfg.mission.dispatch.separation.distance
+    clearance = fleet.cfg.separation
     floor = floor_occupants(fleet, i)
     c = np.asarray(xy, dtype=float)[:2]
     both = free_landing_spot(c, np.vstack([floor, airborne_spots(fleet, i)]), clearance, fleet.cfg.arena)
@@ -63,7 +63,7 @@ def clear_spot(fleet, i: int, xy) -> np.ndarray:
 def floor_free_below(fleet, i: int, xy) -> bool:
     """True if drone i may land straight down at `xy`: no drone on the floor within the
     fleet's separation distance (airborne drones do not count: avoidance handles them)."""
-    clearance = fleet.cfg.mission.dispatch.separation.distance
+    clearance = fleet.cfg.separation
     floor = floor_occupants(fleet, i)
     xy = np.asarray(xy, dtype=float)[:2]
     return not len(floor) or bool(np.linalg.norm(floor - xy, axis=1).min() >= clearance)

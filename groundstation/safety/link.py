@@ -69,7 +69,8 @@ class LinkFailsafe(Failsafe):
         self.low_since[~low] = np.nan
         for i in np.flatnonzero(low & ~self.degraded & (t - self.low_since >= self.cfg.debounce)):
             self.degraded[i] = True
-            self.fire(i, "link_degraded", f"link quality {q[i]:.2f} below {self.cfg.min_quality:g} for {self.cfg.debounce:g} s", "warning")
+            self.fire(i, "link_degraded", f"link quality {q[i]:.2f} below {self.cfg.min_quality:g} "
+                      f"for {self.cfg.debounce:g} s", "warning")
         recovered = self.degraded & (q >= min(1.0, self.cfg.min_quality + 0.1))
         for i in np.flatnonzero(recovered):
             self.degraded[i] = False

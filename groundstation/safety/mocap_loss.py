@@ -131,7 +131,8 @@ class MocapLossFailsafe(Failsafe):
         elif s in (State.HOVERING, State.FLYING):
             self.hover(fleet, i)
             self.phase[i] = HOVER
-            self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: holding on the estimate, landing in {self.cfg.hover_time:g} s")
+            self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: holding on the estimate, "
+                      f"landing in {self.cfg.hover_time:g} s")
         else:  # taking off or already landing: land now
             if s == State.TAKING_OFF:
                 self.land(fleet, i)

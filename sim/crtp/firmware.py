@@ -207,7 +207,7 @@ class SimFirmware:
             "locSrvZ.tick": (self.last_pose_t * 1000.0) % 65536 if self.last_pose_t >= 0 else 0.0,
             "sys.tick": (now * 1000.0) % 2 ** 32,
         }
-        for k, n in enumerate(("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")):
+        for n in ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw"):
             row[f"stateEstimate.{n}"] = state[n]
         for k, n in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw")):
             row[f"locSrv.{n}"] = self.ext_pose[k]

@@ -224,7 +224,7 @@ class CrtpServer:
                         continue
                     fw.check_watchdogs(now)
 
-                    def row(k=k, fw=fw):
+                    def row(k=k, fw=fw, now=now):
                         nonlocal rows
                         if rows is None:
                             rows = self._state_rows()

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
+from groundstation.app.config import BusSection, load_config
 from groundstation.bus import messages as m
 from groundstation.bus.session import Bus
-from groundstation.app.config import BusSection, load_config
 from groundstation.console import start_console
 from groundstation.interop.foxglove_schemas import POSE_IN_FRAME, stamp, translate
 from tests.conftest import free_port

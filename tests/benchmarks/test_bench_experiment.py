@@ -15,7 +15,6 @@ import pytest
 from groundstation.app.commands.experiment import format_table
 from groundstation.coverage import load_scenario
 from groundstation.mission.experiment import ExperimentConfig, run_experiment
-
 from tests.experiment.helpers import SCENARIOS
 
 pytestmark = [pytest.mark.benchmark, pytest.mark.timeout(1800)]

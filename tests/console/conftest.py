@@ -6,11 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.bus.session import Bus
 from groundstation.app.config import BusSection
+from groundstation.bus.session import Bus
 from groundstation.console import start_console
+from groundstation.console.server import ConsoleOptions
+from groundstation.control.config import GAIN_FIELDS
 from tests.conftest import free_port
-
 from tests.console.fake_station import FakeStation
 
 CHROMIUM = "/usr/bin/chromium"
@@ -43,7 +44,7 @@ def station():
 def console(station):
     """A console as a separate bus client (what `groundstation console` runs)."""
     bus = Bus(BusSection(listen=[], connect=[station.endpoint], prefix=station.keys.prefix), listen=[])
-    server = start_console(bus)
+    server = start_console(bus, options=ConsoleOptions(gain_fields=GAIN_FIELDS))
     yield server
     server.close()
     bus.close()

@@ -9,14 +9,13 @@ their target; take-off goes to 0.5 m; estop drops the drone (state emergency).
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
-from groundstation.bus import messages as m
-from groundstation.bus.session import Bus
 from groundstation.app.config import BusSection
-from groundstation.bus.regions import Arena, Regions, arena_key, regions_key
+from groundstation.bus import messages as m
+from groundstation.bus.regions import ArenaMap, Regions, arena_key, regions_key
+from groundstation.bus.session import Bus
 from groundstation.core.errors import UserError
 
 
@@ -142,7 +141,7 @@ class FakeStation:
 
     def _static(self) -> None:
         p = self.keys.prefix
-        self.bus.put(arena_key(p), Arena(t=self.t, size=list(self.size), resolution=0.1,
+        self.bus.put(arena_key(p), ArenaMap(t=self.t, size=list(self.size), resolution=0.1,
                                          obstacles=[[[1.8, 1.8], [2.2, 2.2]]]))
         nx, ny = 40, 40
         xs = (np.arange(nx) + 0.5) * 0.1

@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.bus.session import Bus
 from groundstation.app.config import BusSection, load_config
-from groundstation.console import start_console
 from groundstation.bus.regions import ArenaPublisher
+from groundstation.bus.session import Bus
+from groundstation.console import start_console
+from groundstation.console.server import ConsoleOptions
+from groundstation.control.config import GAIN_FIELDS
 from tests.conftest import free_port
-
 from tests.console.test_browser import click_world, row, wait_reply, wait_state
 
 pytestmark = pytest.mark.browser
@@ -119,7 +120,7 @@ def sim_station(tmp_path):
 @pytest.fixture
 def sim_page(browser, sim_station):
     bus = Bus(BusSection(listen=[], connect=[sim_station.endpoint], prefix="gs"), listen=[])
-    server = start_console(bus)
+    server = start_console(bus, options=ConsoleOptions(gain_fields=GAIN_FIELDS))
     ctx = browser.new_context(viewport={"width": 1500, "height": 1000})
     pg = ctx.new_page()
     pg.set_default_timeout(15_000)

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 import websockets
 
-from groundstation.bus import messages as m
-from groundstation.bus.session import Bus
 from groundstation.app.config import BusSection
-from groundstation.bus.regions import Arena, Regions
+from groundstation.bus import messages as m
+from groundstation.bus.keys import Keys
+from groundstation.bus.regions import ArenaMap, Regions
+from groundstation.bus.session import Bus
 from groundstation.interop.foxglove_live import FoxgloveLive, export_mcap
 from groundstation.interop.foxglove_schemas import SCHEMAS, region_runs, translate
-from groundstation.recording.recorder import McapRecorder
-from groundstation.bus.keys import Keys
 from groundstation.recording.reader import read_messages, summarize
+from groundstation.recording.recorder import McapRecorder
 
 
 def pose(name="cf1", t=1.25, p=(1.0, 2.0, 0.5), yaw=0.0, q=(0.0, 0.0, 0.0, 1.0)):
@@ -42,7 +42,7 @@ def test_pose_becomes_pose_in_frame_and_transform():
 
 
 def test_scene_updates_for_arena_regions_paths_events():
-    arena = translate("gs/group/arena", m.encode(Arena(t=0.0, size=[4.0, 4.0], resolution=0.1,
+    arena = translate("gs/group/arena", m.encode(ArenaMap(t=0.0, size=[4.0, 4.0], resolution=0.1,
                                                          obstacles=[[[1.8, 1.8], [2.2, 2.2]]], ceiling=2.0)))
     (topic, name, _, data), = arena
     e = json.loads(data)["entities"][0]
@@ -164,9 +164,9 @@ def test_export_adds_foxglove_channels_to_a_recording(tmp_path):
     rec = McapRecorder(src, Keys("gs"))
     for k in range(20):
         rec.write("gs/drone/cf1/pose", pose(t=k * 0.1, p=(0.1 * k, 1.0, 0.5)), 1_000_000_000 + k * 100_000_000)
-    rec.write("gs/group/arena", m.encode(Arena(t=2.0, size=[4.0, 4.0], resolution=0.1)), 3_000_000_000)
+    rec.write("gs/group/arena", m.encode(ArenaMap(t=2.0, size=[4.0, 4.0], resolution=0.1)), 3_000_000_000)
     rec.close()
-    added = export_mcap(src, dst)
+    added = export_mcap(src, dst, read_messages)
     assert added == 41
     s = summarize(dst)
     assert not s.truncated

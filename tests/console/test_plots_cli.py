@@ -11,10 +11,10 @@ import urllib.request
 import numpy as np
 from websockets.sync.client import connect
 
-from groundstation.bus import messages as m
 from groundstation.app.cli import main
-from groundstation.bus.regions import Arena, Regions
+from groundstation.bus import messages as m
 from groundstation.bus.keys import Keys
+from groundstation.bus.regions import ArenaMap, Regions
 from groundstation.recording.plots import load_run, waiting_times
 from groundstation.recording.recorder import McapRecorder
 from tests.conftest import free_port
@@ -23,7 +23,7 @@ from tests.conftest import free_port
 def synthetic_recording(path, n_ticks: int = 300):
     rec = McapRecorder(path, Keys("gs"))
     ns = lambda t: 1_000_000_000 + int(t * 1e9)  # noqa: E731
-    rec.write("gs/group/arena", m.encode(Arena(t=0.0, size=[4.0, 4.0], resolution=0.1, obstacles=[[[1.8, 1.8], [2.2, 2.2]]])), ns(0))
+    rec.write("gs/group/arena", m.encode(ArenaMap(t=0.0, size=[4.0, 4.0], resolution=0.1, obstacles=[[[1.8, 1.8], [2.2, 2.2]]])), ns(0))
     z1 = np.zeros((40, 40), int)
     z1[20:] = 1
     rec.write("gs/group/regions", m.encode(Regions.from_arrays(0.0, z1, None, 0.1, ["cf1", "cf2"])), ns(0))

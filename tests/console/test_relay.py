@@ -11,8 +11,8 @@ import websockets
 from websockets.sync.client import connect
 
 from groundstation.bus import messages as m
-from groundstation.console import build_request, start_console
 from groundstation.bus.regions import Regions, decode_regions, encode, rle_decode, rle_encode
+from groundstation.console import build_request, start_console
 from groundstation.console.relay import Relay, frame
 from groundstation.core.errors import UserError
 
@@ -143,7 +143,8 @@ def test_cross_origin_websocket_is_refused_and_no_station_gives_an_error_reply()
 
 
 def test_regions_from_tessellation_ranks():
-    from groundstation.core.arena import Arena as Geometry, Box
+    from groundstation.core.arena import Arena as Geometry
+    from groundstation.core.arena import Box
     from groundstation.coverage.tessellation import ranks_from_times
 
     a = Geometry(size=[2.0, 1.0], resolution=0.25, obstacles=[Box(min=[0.9, 0.0], max=[1.1, 0.3])])

@@ -11,11 +11,20 @@ import pytest
 import zenoh
 import zenoh.ext as ze
 
-from groundstation.bus.session import Bus
 from groundstation.app.config import BusSection
+from groundstation.bus.session import Bus
+from groundstation.interop.ros2_bridge import (
+    POSE_STAMPED_HASH,
+    Ros2Bridge,
+    Ros2Options,
+    attachment,
+    decode_pose_stamped,
+    encode_pose_stamped,
+    parse_attachment,
+    publisher_token,
+    topic_keyexpr,
+)
 from tests.conftest import free_port
-from groundstation.interop.ros2_bridge import (POSE_STAMPED_HASH, Ros2Bridge, Ros2Options, attachment, decode_pose_stamped,
-                                       encode_pose_stamped, parse_attachment, publisher_token, topic_keyexpr)
 
 KEY = re.compile(r"^(\d+)/((?:[A-Za-z][A-Za-z0-9_]*/)*[A-Za-z][A-Za-z0-9_]*)/geometry_msgs::msg::dds_::PoseStamped_/"
                  r"RIHS01_[0-9a-f]{64}$")

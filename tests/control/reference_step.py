@@ -4,7 +4,7 @@ import numpy as np
 from groundstation.control.attitude import accel_to_attitude, wrap_angle
 from groundstation.control.avoidance import avoid
 from groundstation.control.config import G
-from groundstation.control.controller import HOLD, IDLE, PATH, Command
+from groundstation.control.controller import HOLD, IDLE, PATH, AttitudeCommand
 from groundstation.control.pathfollow import follow
 from groundstation.control.reference.position import clip_velocity, position_loop
 from groundstation.control.reference.velocity import tilt_as_velocity, velocity_loop
@@ -90,4 +90,4 @@ def reference_step(self, dt: float, est, active: np.ndarray):
     roll, pitch, yaw_rate = (np.where(off, 0.0, a) for a in (roll, pitch, yaw_rate))
     thrust = np.where(fly, thrust, np.where(blind, g["mass"] * G, 0.0))
     v_cmd[off] = 0.0
-    return Command(roll, pitch, yaw_rate, thrust, v_cmd, sp, ect, avoiding, c.mode)
+    return AttitudeCommand(roll, pitch, yaw_rate, thrust, v_cmd, sp, ect, avoiding, c.mode)

@@ -2,9 +2,15 @@
 import numpy as np
 import pytest
 
+from groundstation.control.reference.alternatives import (
+    box_arrays,
+    error_radius_select,
+    lengthened_setpoint,
+    line_of_sight_select,
+    radius_select,
+    segments_hit_boxes,
+)
 from groundstation.core.arena import Box
-from groundstation.control.reference.alternatives import (box_arrays, error_radius_select, lengthened_setpoint,
-                                                line_of_sight_select, radius_select, segments_hit_boxes)
 
 W = np.array([[[i * 0.1, 0.0, 1.0] for i in range(10)]])  # 10 waypoints along x, 0.1 m apart
 NWP = np.array([10])

@@ -11,11 +11,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from groundstation.control.estimator import Estimate
-
 from groundstation.control.avoidance import avoid
 from groundstation.control.config import ControlConfig
 from groundstation.control.controller import FleetController
+from groundstation.control.estimator import Estimate
 
 
 def test_obstacles_are_avoided_but_not_steered():  # avoid(): the obstacle set may exceed the avoiders

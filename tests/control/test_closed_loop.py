@@ -4,13 +4,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from groundstation.loop.clock import SimClock
 from groundstation.control.config import METHODS, ControlConfig
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import FleetEstimator
+from groundstation.control.paths import straight_path
+from groundstation.loop.clock import SimClock
 from groundstation.mission.closed_loop import Loop
 from groundstation.mission.lissajous import compare_methods, run_crossing, run_lissajous, sim_fleet
-from groundstation.control.paths import straight_path
 from sim.config import FaultSpec
 
 

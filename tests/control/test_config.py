@@ -1,8 +1,7 @@
 """ControlConfig / DroneGains loading through groundstation.core.schema."""
 import pytest
 
-from groundstation.control.config import (ControlConfig, DroneGains, load_control_config,
-                                          load_drone_gains)
+from groundstation.control.config import ControlConfig, DroneGains, load_control_config, load_drone_gains
 from groundstation.core.errors import ConfigError
 
 
@@ -34,3 +33,10 @@ def test_drone_gains_override_resolution():
     assert cfg.resolve(None).vel_kp_xy == 5.0 and cfg.resolve(DroneGains()).mass == pytest.approx(0.032)
     with pytest.raises(ConfigError, match=r"drone\[1\]\.gains\.mass"):
         load_drone_gains({"mass": 2.0}, "station.toml", "drone[1].gains")
+
+
+def test_thrust_max_is_the_thrust_curve_at_the_pwm_cap():
+    from drivers.units import PWM_MAX, pwm_to_thrust
+    from groundstation.control.config import THRUST_MAX
+
+    assert THRUST_MAX == pytest.approx(float(pwm_to_thrust(PWM_MAX)), rel=1e-9)

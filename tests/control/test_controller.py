@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.control.config import G, ControlConfig, DroneGains
+from groundstation.control.config import ControlConfig, DroneGains, G
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import Estimate
 

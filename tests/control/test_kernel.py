@@ -1,7 +1,7 @@
 """The compiled tick equals the numpy laws composed step by step (reference_step)."""
-import zlib
 import copy
 import dataclasses
+import zlib
 
 import numpy as np
 import pytest
@@ -10,7 +10,6 @@ from groundstation.control.config import ControlConfig, DroneGains
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import Estimate
 from groundstation.control.paths import lissajous_points, straight_path
-
 from tests.control.reference_step import reference_step
 
 

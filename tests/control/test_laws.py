@@ -7,8 +7,7 @@ import pytest
 from groundstation.control.attitude import accel_to_attitude, body_to_world, rot2, world_to_body, wrap_angle
 from groundstation.control.config import G, ProfileConfig, fig9_profile
 from groundstation.control.pathfollow import advance_segments, cross_track, follow, pack_paths
-from groundstation.control.profile import (circumcircle_2d, circumradius, desired_speed, f_of_r,
-                                           segment_speeds, waypoint_radii)
+from groundstation.control.profile import circumcircle_2d, circumradius, desired_speed, f_of_r, segment_speeds, waypoint_radii
 
 
 # ---- eq. 14 -------------------------------------------------------------------------------

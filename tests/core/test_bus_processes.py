@@ -10,9 +10,9 @@ import time
 
 import pytest
 
+from groundstation.app.config import BusSection
 from groundstation.bus import messages as m
 from groundstation.bus.session import Bus
-from groundstation.app.config import BusSection
 from groundstation.core.errors import UserError
 from groundstation.recording.reader import read_messages, summarize
 
@@ -62,7 +62,7 @@ def test_command_round_trip_between_processes(port):
             assert reply.ok and reply.message == "cf1 takeoff" and reply.data["pid"] == proc.pid
             bad = bus.request("t/drone/cf2/cmd", m.Command(action="goto", position=[1.0]), timeout=2.0)
             assert not bad.ok and "3 numbers" in bad.message
-            wrong = bus.request("t/drone/cf2/cmd", m.Clock(t=1.0), timeout=2.0)
+            wrong = bus.request("t/drone/cf2/cmd", m.ClockStatus(t=1.0), timeout=2.0)
             assert not wrong.ok and "expected 'gs.Command'" in wrong.message
     finally:
         proc.kill()
@@ -87,7 +87,7 @@ RECORDER = textwrap.dedent("""
     i = 0
     while True:
         now = time.time_ns()
-        rec.write("t/clock", m.encode(m.Clock(t=i * 0.01)), now)
+        rec.write("t/clock", m.encode(m.ClockStatus(t=i * 0.01)), now)
         i += 1
         time.sleep(0.01)
 """)
@@ -114,8 +114,8 @@ def test_recorder_survives_kill_9(tmp_path):
 def test_zenoh_config_defaults_and_overrides():
     import json as _json
 
-    from groundstation.bus.session import zenoh_config
     from groundstation.app.config import BusSection
+    from groundstation.bus.session import zenoh_config
 
     conf = zenoh_config(BusSection())
     assert _json.loads(conf.get_json("scouting/multicast/enabled")) is False

@@ -117,8 +117,9 @@ def test_bad_cli_argument_exit_2(capsys):
 
 
 def test_optional_field_wrong_type_is_one_line(write_toml):
-    from groundstation.core import schema
     from dataclasses import dataclass
+
+    from groundstation.core import schema
 
     @dataclass
     class Opt:

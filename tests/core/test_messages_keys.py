@@ -6,8 +6,8 @@ import json
 import pytest
 
 from groundstation.bus import messages as m
-from groundstation.core.errors import UserError
 from groundstation.bus.keys import Keys
+from groundstation.core.errors import UserError
 
 
 def sample(cls):
@@ -22,7 +22,7 @@ def sample(cls):
         m.EventRequest: m.EventRequest(position=[1.0, 2.0], m=2, service=3.0),
         m.EventStatus: m.EventStatus(t=1.0, id="e1", position=[1, 2], m=1, service=2, arrival=0.5, status="queued"),
         m.Coverage: m.Coverage(t=1.0, uavs=["cf1"], positions=[[1, 1]], cost=1.5),
-        m.Clock: m.Clock(t=3.0),
+        m.ClockStatus: m.ClockStatus(t=3.0),
         m.Alert: m.Alert(t=1.0, drone="cf1", kind="link_lost", text="gone"),
     }[cls]
 
@@ -54,7 +54,7 @@ def test_round_trip_and_schema(cls):
 ])
 def test_decode_errors_are_one_line(payload, problem):
     with pytest.raises(UserError) as exc:
-        m.decode(m.Clock, payload, where="gs/clock")
+        m.decode(m.ClockStatus, payload, where="gs/clock")
     assert problem in str(exc.value) and "\n" not in str(exc.value)
 
 
@@ -74,6 +74,7 @@ def test_key_space():
 
 def test_fast_encoders_match_the_schema():
     import numpy as np
+
     from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder, clean
     c = clean(np.array([[1, 2, 3], [np.nan, np.inf, -np.inf]]))
     assert c == [[1.0, 2.0, 3.0], [0.0, 1e6, -1e6]]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from groundstation.app.config import load_config
-from groundstation.core.errors import UserError
 from groundstation.app.station import Station
+from groundstation.core.errors import UserError
 from groundstation.loop.statemachine import State
 from sim.crtp.server import free_udp_ports
 

@@ -10,12 +10,12 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.bus import messages as m
 from groundstation.app.cli import main
 from groundstation.app.config import load_config
-from groundstation.recording.reader import read_messages, summarize
 from groundstation.app.station import Station
+from groundstation.bus import messages as m
 from groundstation.loop.statemachine import State
+from groundstation.recording.reader import read_messages, summarize
 
 
 @pytest.mark.timeout(600)

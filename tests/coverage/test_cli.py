@@ -10,7 +10,6 @@ import pytest
 
 from groundstation.app.cli import main
 from groundstation.coverage import CoverageProblem, cost, load_scenario
-
 from tests.coverage.helpers import SCENARIOS
 
 GOOD = """

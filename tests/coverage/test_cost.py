@@ -3,7 +3,6 @@ import numpy as np
 import pytest
 
 from groundstation.coverage.cost import cost, evaluate, gradient
-
 from tests.coverage.helpers import gaussian, problem, uniform
 
 

@@ -5,7 +5,6 @@ import pytest
 from groundstation.coverage import CoverageProblem, cost, gradient, load_scenario, optimise
 from groundstation.coverage.algorithm3 import GridGraph, tessellation_computation
 from groundstation.coverage.optimise import lloyd
-
 from tests.coverage.helpers import SCENARIOS, problem, uniform
 
 BEST = {"square-3-uavs-pairs": 13.540, "lab-with-wall": 1.8624}

@@ -5,16 +5,16 @@ import numpy as np
 import pytest
 
 from groundstation.core.arena import Arena
+from groundstation.core.errors import UserError
 from groundstation.coverage import CoverageProblem, CoverageTable, cost
 from groundstation.coverage import table as table_mod
-from groundstation.coverage.scenario import EventClass, Fleet, Scenario
-from groundstation.core.errors import UserError
+from groundstation.coverage.scenario import EventClass, FleetSpec, Scenario
 
 
 def scenario(speeds):
     arena = Arena([4.0, 4.0], 0.1)
     ev = [EventClass(1, 1.0, "uniform"), EventClass(2, 1.0, "uniform")]
-    return Scenario(arena, ev, Fleet(len(speeds), list(speeds)))
+    return Scenario(arena, ev, FleetSpec(len(speeds), list(speeds)))
 
 
 def test_equal_speeds_precomputes_every_k_and_reloads_from_disk(tmp_path, monkeypatch):

@@ -3,7 +3,6 @@ import numpy as np
 
 from groundstation.coverage.cost import ranks
 from groundstation.coverage.tessellation import ranks_from_times, recursive_tessellation
-
 from tests.coverage.helpers import problem, uniform
 
 P3 = np.array([[2.0, 2.0], [8.0, 3.0], [4.0, 8.0]])

@@ -3,8 +3,17 @@ import numpy as np
 import pytest
 
 from groundstation.core.arena import Arena, Box
-from groundstation.dispatch import (DispatchConfig, Dispatcher, Event, EventError, EventStatus, GoTo,
-                                    SeparationConfig, StatusChange, polylines_cross)
+from groundstation.dispatch import (
+    DispatchConfig,
+    Dispatcher,
+    Event,
+    EventError,
+    EventState,
+    GoTo,
+    SeparationConfig,
+    StatusChange,
+    polylines_cross,
+)
 from groundstation.planning import PlanningGrid, path_clear
 
 
@@ -70,7 +79,7 @@ def test_picks_the_m_closest_by_path_length_not_straight_line():
     acts = d.tick(0.0, pos, np.ones(4, bool))
     goto = {a.uav: a for a in acts if isinstance(a, GoTo)}
     assert set(goto) == {1, 2}
-    assert d.event("e").status is EventStatus.ASSIGNED and set(d.event("e").uavs) == {1, 2}
+    assert d.event("e").status is EventState.ASSIGNED and set(d.event("e").uavs) == {1, 2}
     for a in goto.values():
         assert a.purpose == "event" and a.event_id == "e"
         assert path_clear(grid, a.path.waypoints)
@@ -112,8 +121,8 @@ def test_event_needing_more_uavs_than_free_waits_and_is_served_later_fcfs():
     sim = Kinematic(pos, np.ones(3))
     log = run(d, sim, 40.0, events=events)
     for eid in ("big1", "big2", "small"):
-        assert statuses(log, eid) == [EventStatus.QUEUED, EventStatus.ASSIGNED, EventStatus.IN_SERVICE,
-                                      EventStatus.DONE]
+        assert statuses(log, eid) == [EventState.QUEUED, EventState.ASSIGNED, EventState.IN_SERVICE,
+                                      EventState.DONE]
     e1, e2, e3 = d.event("big1"), d.event("big2"), d.event("small")
     # big2 had to wait for big1's UAVs to be released; small (FCFS) did not overtake it
     assert e2.assigned_time >= e1.end_time - 1e-9
@@ -132,8 +141,8 @@ def test_allow_overtake_serves_a_later_smaller_event_first():
     d.submit(Event("big2", (8.0, 8.0), m=2, service_time=1.0))
     d.submit(Event("small", (9.0, 5.0), m=1, service_time=1.0))
     d.tick(0.1, pos, np.ones(3, bool))
-    assert d.event("big2").status is EventStatus.QUEUED
-    assert d.event("small").status is EventStatus.ASSIGNED and d.event("small").uavs == (2,)
+    assert d.event("big2").status is EventState.QUEUED
+    assert d.event("small").status is EventState.ASSIGNED and d.event("small").uavs == (2,)
 
 
 def test_lost_uav_fails_its_event_and_frees_the_other():
@@ -144,8 +153,8 @@ def test_lost_uav_fails_its_event_and_frees_the_other():
     d.tick(0.0, pos, np.ones(3, bool))
     acts = d.tick(0.5, pos, np.array([True, False, True]))
     ev = d.event("e")
-    assert ev.status is EventStatus.FAILED and "UAV 1 lost" in ev.reason
-    assert any(isinstance(a, StatusChange) and a.event.status is EventStatus.FAILED for a in acts)
+    assert ev.status is EventState.FAILED and "UAV 1 lost" in ev.reason
+    assert any(isinstance(a, StatusChange) and a.event.status is EventState.FAILED for a in acts)
     assert d.task_of(0) is None and d.free_uavs(np.array([True, False, True])) == [0, 2]
 
 
@@ -156,7 +165,7 @@ def test_unreachable_event_fails_with_reason_and_bad_submissions_are_rejected():
     d = Dispatcher(grid, np.ones(2))
     d.submit(Event("inside", (7.5, 7.5)))
     d.tick(0.0, np.array([[1.0, 1.0], [2.0, 1.0]]), np.ones(2, bool))
-    assert d.event("inside").status is EventStatus.FAILED and "can reach" in d.event("inside").reason
+    assert d.event("inside").status is EventState.FAILED and "can reach" in d.event("inside").reason
     with pytest.raises(EventError, match="id already used"):
         d.submit(Event("inside", (1.0, 1.0)))
     with pytest.raises(EventError, match="out of range"):
@@ -173,7 +182,7 @@ def test_busy_uav_that_will_be_free_sooner_is_used_when_enabled():
         d = Dispatcher(grid, np.ones(2), DispatchConfig(use_busy=use_busy))
         sim = Kinematic(pos, np.ones(2))
         run(d, sim, 20.0, events=events)
-        assert d.event("next").status is EventStatus.DONE
+        assert d.event("next").status is EventState.DONE
         waits[use_busy] = (d.event("next").waiting_time, d.event("next").uavs)
     assert waits[False][1] == (1,)        # the free UAV 10 m away
     assert waits[True][1] == (0,)         # the busy one, free after ~1.5 s, 1 m away
@@ -188,7 +197,7 @@ def test_recoverage_runs_when_the_free_set_changes():
     log = run(d, sim, 12.0, events=[Event("e", (5.0, 8.0), m=1, service_time=1.0, arrival_time=6.0)])
     cov = [(t, a.uav) for t, a in log if isinstance(a, GoTo) and a.purpose == "coverage"]
     assert sorted(u for t, u in cov if t == 0.0) == [0, 1, 2]
-    assert d.event("e").status is EventStatus.DONE
+    assert d.event("e").status is EventState.DONE
     # after the event took UAV 1 (the centre one), the other two spread to the 2-UAV table
     after = {u for t, u in cov if 6.0 <= t < 7.0}
     assert after == {0, 2}
@@ -201,10 +210,10 @@ def test_losing_a_reserved_busy_uav_fails_the_event_it_was_reserved_for():
     sim = Kinematic([[1.0, 2.0, 1.0], [11.0, 2.0, 1.0]], np.ones(2))
     run(d, sim, 1.5, events=[Event("first", (1.5, 2.0), m=1, service_time=5.0, arrival_time=0.0),
                              Event("next", (2.5, 2.0), m=1, service_time=1.0, arrival_time=1.0)])
-    assert d.event("first").status is EventStatus.IN_SERVICE
-    assert d.event("next").status is EventStatus.ASSIGNED and d.event("next").uavs == (0,)
+    assert d.event("first").status is EventState.IN_SERVICE
+    assert d.event("next").status is EventState.ASSIGNED and d.event("next").uavs == (0,)
     d.tick(1.6, sim.pos, np.array([False, True]))
-    assert d.event("first").status is EventStatus.FAILED and d.event("next").status is EventStatus.FAILED
+    assert d.event("first").status is EventState.FAILED and d.event("next").status is EventState.FAILED
     assert "UAV 0 lost" in d.event("next").reason
 
 
@@ -214,7 +223,7 @@ def test_home_mode_sends_each_freed_uav_back_to_its_own_point():
     d = Dispatcher(grid, np.ones(2), home=home)
     sim = Kinematic([[1.0, 1.0, 1.0], [9.0, 1.0, 1.0]], np.ones(2))
     log = run(d, sim, 20.0, events=[Event("e", (2.0, 6.0), m=1, service_time=1.0, arrival_time=0.5)])
-    assert d.event("e").status is EventStatus.DONE and d.event("e").uavs == (0,)
+    assert d.event("e").status is EventState.DONE and d.event("e").uavs == (0,)
     homes = [a.uav for _, a in log if isinstance(a, GoTo) and a.purpose == "coverage"]
     assert homes == [0]
     np.testing.assert_allclose(sim.pos[:, :2], home, atol=1e-6)
@@ -235,7 +244,7 @@ def test_poisson_stream_is_served_completely_in_fcfs_order():
     sim = Kinematic([[0.3, 0.3, 1.0], [0.6, 0.3, 1.0], [0.9, 0.3, 1.0], [1.2, 0.3, 1.0]], np.ones(4))
     log = run(d, sim, events[-1].arrival_time + 40.0, dt=0.1, events=events)
     done = [d.event(e.id) for e in events]
-    assert all(e.status is EventStatus.DONE for e in done)
+    assert all(e.status is EventState.DONE for e in done)
     assigned = [e.assigned_time for e in done]
     assert assigned == sorted(assigned)                       # first come, first served
     assert all(e.waiting_time >= 0 and len(e.uavs) == e.m for e in done)
@@ -249,7 +258,7 @@ def test_event_in_a_corner_still_gets_separated_reachable_slots():
     sim = Kinematic([[1.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 3.0, 1.0]], np.ones(3))
     run(d, sim, 15.0, events=[Event("corner", (5.93, 0.08), m=3, service_time=1.0)])
     ev = d.event("corner")
-    assert ev.status is EventStatus.DONE
+    assert ev.status is EventState.DONE
     ends = sim.pos[:, :2]
     assert grid.point_clear(ends).all()
     dd = np.linalg.norm(ends[:, None] - ends[None], axis=2)[np.triu_indices(3, 1)]
@@ -257,9 +266,9 @@ def test_event_in_a_corner_still_gets_separated_reachable_slots():
     assert np.linalg.norm(ends - [5.93, 0.08], axis=1).max() < 1.0
 
 
-LEGAL = {EventStatus.QUEUED: {EventStatus.ASSIGNED, EventStatus.FAILED},
-         EventStatus.ASSIGNED: {EventStatus.IN_SERVICE, EventStatus.FAILED},
-         EventStatus.IN_SERVICE: {EventStatus.DONE, EventStatus.FAILED}}
+LEGAL = {EventState.QUEUED: {EventState.ASSIGNED, EventState.FAILED},
+         EventState.ASSIGNED: {EventState.IN_SERVICE, EventState.FAILED},
+         EventState.IN_SERVICE: {EventState.DONE, EventState.FAILED}}
 
 
 @pytest.mark.parametrize("seed,use_busy", [(0, False), (1, True), (2, False), (3, True)])
@@ -285,24 +294,24 @@ def test_random_streams_with_losses_keep_the_invariants(seed, use_busy):
         for a in acts:
             if isinstance(a, StatusChange):
                 prev = last.get(a.event.id)
-                assert prev is None and a.event.status is EventStatus.QUEUED or a.event.status in LEGAL[prev]
+                assert prev is None and a.event.status is EventState.QUEUED or a.event.status in LEGAL[prev]
                 last[a.event.id] = a.event.status
             if isinstance(a, GoTo):
                 assert avail[a.uav] and path_clear(grid, a.path.waypoints)
         # a UAV serves at most one event at a time; the m UAVs of an event are distinct
-        active = [e for e in d.events.values() if e.status in (EventStatus.ASSIGNED, EventStatus.IN_SERVICE)]
+        active = [e for e in d.events.values() if e.status in (EventState.ASSIGNED, EventState.IN_SERVICE)]
         busy_now = [u for e in active for u in e.uavs if d.task_of(u) == e.id]
         assert len(busy_now) == len(set(busy_now))
         assert all(len(set(e.uavs)) == e.m for e in active)
         sim.step(0.1)
         t = round(t + 0.1, 9)
-        if step > 1200 and all(e.status in (EventStatus.DONE, EventStatus.FAILED) for e in d.events.values()):
+        if step > 1200 and all(e.status in (EventState.DONE, EventState.FAILED) for e in d.events.values()):
             break
     statuses_now = [e.status for e in d.events.values()]
-    assert len(statuses_now) > 20 and set(statuses_now) <= {EventStatus.DONE, EventStatus.FAILED}
-    assert statuses_now.count(EventStatus.DONE) >= len(statuses_now) - 2     # only the lost UAV's event(s) fail
+    assert len(statuses_now) > 20 and set(statuses_now) <= {EventState.DONE, EventState.FAILED}
+    assert statuses_now.count(EventState.DONE) >= len(statuses_now) - 2     # only the lost UAV's event(s) fail
     for e in d.events.values():
-        if e.status is EventStatus.DONE:
+        if e.status is EventState.DONE:
             assert e.waiting_time >= 0 and e.end_time == pytest.approx(e.service_start + e.service_time)
 
 
@@ -312,6 +321,6 @@ def test_stacked_slots_for_an_event_differ_in_height_only():
     d = Dispatcher(grid, np.ones(2), cfg)
     sim = Kinematic([[1.0, 5.0, 1.0], [9.0, 5.0, 1.0]], np.ones(2))
     run(d, sim, 12.0, events=[Event("e", (5.0, 5.0), m=2, service_time=1.0)])
-    assert d.event("e").status is EventStatus.DONE
+    assert d.event("e").status is EventState.DONE
     np.testing.assert_allclose(sim.pos[:, :2], [[5.0, 5.0], [5.0, 5.0]], atol=1e-6)
     assert sorted(sim.pos[:, 2]) == pytest.approx([0.75, 1.25])

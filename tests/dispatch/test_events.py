@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from groundstation.core.arena import Arena, Box
-from groundstation.dispatch import Event, EventError, EventStatus, validate_event
 from groundstation.core.errors import UserError
+from groundstation.dispatch import Event, EventError, EventState, validate_event
 
 ARENA = Arena([10.0, 8.0], 0.1, [Box([3.0, 2.0], [4.0, 6.0])])
 
@@ -14,7 +14,7 @@ ARENA = Arena([10.0, 8.0], 0.1, [Box([3.0, 2.0], [4.0, 6.0])])
 def test_valid_event_is_cleaned_up():
     ev = validate_event(Event("e1", [1, 2], m=np.int64(2), service_time=3, arrival_time=1), ARENA, 4)
     assert ev.position == (1.0, 2.0) and type(ev.m) is int and ev.service_time == 3.0
-    assert ev.status is EventStatus.QUEUED and ev.waiting_time is None
+    assert ev.status is EventState.QUEUED and ev.waiting_time is None
     d = ev.to_dict()
     assert d["status"] == "queued" and d["position"] == [1.0, 2.0]
     # a 2-D arena accepts a height as well

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from groundstation.core.arena import Arena, Box
-from groundstation.coverage import EventClass, Fleet, Scenario
+from groundstation.coverage import EventClass, FleetSpec, Scenario
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "shared" / "scenarios"
 if not SCENARIOS.exists():                       # repo checked out elsewhere
@@ -43,4 +43,4 @@ def small_scenario() -> Scenario:
     arena = Arena([4.0, 3.0], 0.1, [Box([1.9, 0.0], [2.1, 1.8])])
     events = [EventClass(m=1, rate=2.0, density="uniform"),
               EventClass(m=2, rate=1.0, density="gaussian", mean=[3.0, 1.0], sigma=[0.4, 0.4])]
-    return Scenario(arena, events, Fleet(n=3, speed=[1.0, 1.0, 0.5], start=[[0.3, 0.3], [0.6, 0.3], [0.9, 0.3]]))
+    return Scenario(arena, events, FleetSpec(n=3, speed=[1.0, 1.0, 0.5], start=[[0.3, 0.3], [0.6, 0.3], [0.9, 0.3]]))

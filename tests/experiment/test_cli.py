@@ -4,7 +4,6 @@ import json
 import pytest
 
 from groundstation.app.cli import main
-
 from tests.experiment.helpers import SMALL
 
 

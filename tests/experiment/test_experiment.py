@@ -4,14 +4,22 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.core.arena import Arena, Box
 from groundstation.app.commands.experiment import format_table
-from groundstation.coverage import EventClass, Fleet, Scenario, load_scenario
+from groundstation.core.arena import Arena, Box
 from groundstation.core.errors import UserError
-from groundstation.mission.experiment import (STRATEGIES, ExperimentConfig, Kinematics, classic_scenario, clear_points,
-                                      default_start, grid_homes, lattice, run_experiment)
+from groundstation.coverage import EventClass, FleetSpec, Scenario, load_scenario
+from groundstation.mission.experiment import (
+    STRATEGIES,
+    ExperimentConfig,
+    Kinematics,
+    classic_scenario,
+    clear_points,
+    default_start,
+    grid_homes,
+    lattice,
+    run_experiment,
+)
 from groundstation.planning import PlannerConfig, PlanningGrid
-
 from tests.experiment.helpers import SCENARIOS, small_scenario
 
 
@@ -96,7 +104,7 @@ def test_every_strategy_serves_every_event_and_runs_are_identical(tmp_path):
 def test_waiting_time_is_the_travel_time_from_home_for_one_parked_uav(tmp_path):
     arena = Arena([8.0, 6.0], 0.1)
     sc = Scenario(arena, [EventClass(m=1, rate=1.0, density="uniform")],
-                  Fleet(n=1, speed=[0.8], start=[[1.0, 1.0]]))
+                  FleetSpec(n=1, speed=[0.8], start=[[1.0, 1.0]]))
     planner = PlannerConfig(wall_clearance=0.0)      # every event point is flyable: no snapping
     res = run_experiment(sc, ExperimentConfig(events=12, seed=3, rate=0.002, service=1.0, strategies=("start",),
                                               planner=planner), cache_dir=tmp_path)
@@ -132,7 +140,7 @@ def test_bad_settings_are_user_errors(tmp_path):
                       (ExperimentConfig(events=3, strategies=("best",)), "strategies")]:
         with pytest.raises(UserError, match=word):
             run_experiment(sc, cfg, cache_dir=tmp_path)
-    line = Scenario(Arena([5.0], 0.1), [EventClass(m=1, rate=1.0, density="uniform")], Fleet(n=1))
+    line = Scenario(Arena([5.0], 0.1), [EventClass(m=1, rate=1.0, density="uniform")], FleetSpec(n=1))
     with pytest.raises(UserError, match="2-D or 3-D"):
         run_experiment(line, ExperimentConfig(events=3), cache_dir=tmp_path)
 

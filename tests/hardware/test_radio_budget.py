@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from drivers.base import DriverConfigError
 from drivers.radio import RadioConfig, check_budget, check_radio_budget, radio_loads, radio_of
 from groundstation.core.errors import ConfigError
 
@@ -24,7 +25,7 @@ def test_load_hand_computed_three_drones_packed():
 
 
 def test_overload_refused_with_numbers():
-    with pytest.raises(ConfigError) as exc:
+    with pytest.raises(DriverConfigError) as exc:
         check_budget(_fleet(3), RadioConfig(), "lab.toml")
     msg = str(exc.value)
     assert "lab.toml: radio: radio radio://0 (3 drones" in msg
@@ -65,7 +66,7 @@ def test_lab_config_passes_and_an_overloaded_copy_is_refused():
     loads = check_budget(drones, radio, "lab.toml")
     assert [ld.uplink for ld in loads] == [430, 430] and [len(ld.drones) for ld in loads] == [3, 3]
     drones, radio, _ = _lab((ROOT / "config" / "lab.toml").read_text().replace("= 50.0", "= 100.0"))
-    with pytest.raises(ConfigError, match=r"bad.toml: radio: radio radio://0 \(3 drones.*530 packets/s up"):
+    with pytest.raises(DriverConfigError, match=r"bad.toml: radio: radio radio://0 \(3 drones.*530 packets/s up"):
         check_budget(drones, radio, "bad.toml")
 
 
@@ -74,10 +75,10 @@ def test_packed_ids_must_differ_per_channel():
 
     drones = [SimpleNamespace(name="a", uri="radio://0/80/2M/E7E7E7E705", driver="crazyflie"),
               SimpleNamespace(name="b", uri="radio://0/80/2M/F7E7E7E705", driver="crazyflie")]
-    with pytest.raises(ConfigError, match="b and a both end in 05"):
-        check_radio_budget(SimpleNamespace(drones=drones, radio={}), "x.toml")
+    with pytest.raises(DriverConfigError, match="b and a both end in 05"):
+        check_radio_budget(SimpleNamespace(drones=drones, radio=RadioConfig()), "x.toml")
     drones[1].uri = "radio://0/90/2M/F7E7E7E705"  # another channel: no clash
-    assert len(check_radio_budget(SimpleNamespace(drones=drones, radio={}), "x.toml")) == 1
+    assert len(check_radio_budget(SimpleNamespace(drones=drones, radio=RadioConfig()), "x.toml")) == 1
 
 
 def test_radio_config_validation():

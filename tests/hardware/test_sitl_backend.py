@@ -11,10 +11,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from drivers.crazyflie import make_crazyflie_fleet
-from drivers.mocap import make_pose_source
-from groundstation.core import schema
+from drivers.radio import RadioConfig
+from groundstation.app.backend import make_crazyflie_fleet, make_pose_source
 from groundstation.app.config import DroneSection, MocapSection
+from groundstation.core import schema
 from sim.config import SimConfig
 from sim.crtp import free_udp_ports
 
@@ -33,7 +33,7 @@ def _sitl_config(tmp_path):
         drones=[schema.load(DroneSection, d, "sitl.toml", f"drone[{k}]") for k, d in enumerate(raw["drone"])],
         mocap=schema.load(MocapSection, raw["mocap"], "sitl.toml", "mocap"),
         sim=schema.load(SimConfig, raw["sim"], "sitl.toml", "sim"),
-        radio=raw["radio"])
+        radio=schema.load(RadioConfig, raw["radio"], "sitl.toml", "radio"))
 
 
 def test_sitl_config_flies_the_cflib_fleet_on_packed_poses(tmp_path):

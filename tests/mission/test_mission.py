@@ -6,8 +6,8 @@ import re
 
 import pytest
 
-from groundstation.bus import messages as m
 from groundstation.app.cli import main
+from groundstation.bus import messages as m
 from groundstation.recording.reader import read_messages
 
 

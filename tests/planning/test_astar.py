@@ -8,8 +8,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from groundstation.core.arena import Arena, Box
 from groundstation.core.errors import UserError
-from groundstation.planning import (DistanceField, PlannerConfig, PlanningError, PlanningGrid,
-                                    path_clear, plan, shortest_cells)
+from groundstation.planning import DistanceField, PlannerConfig, PlanningError, PlanningGrid, path_clear, plan, shortest_cells
 
 TIGHT = PlannerConfig(drone_radius=0.0, margin=0.0, wall_clearance=0.0)
 
@@ -211,7 +210,7 @@ def test_field_early_stop_gives_final_lengths_and_paths():
 
 def test_curvature_profile_slows_down_at_corners():
     from groundstation.control.config import ProfileConfig
-    from groundstation.planning import curvature_profile
+    from groundstation.control.profile import curvature_profile
 
     grid = PlanningGrid(Arena([6.0, 6.0], 0.1, [Box([2.0, 0.0], [2.4, 4.5])]))
     prof = ProfileConfig()

@@ -65,8 +65,8 @@ def mutated(draw: Any, base: dict, max_mutations: int = 3) -> dict:
 
 def sample_value(tp: Any) -> Any:
     """A plausible valid JSON value for a message field type hint."""
-    from typing import Literal, Union, get_args, get_origin
     import types
+    from typing import Literal, Union, get_args, get_origin
 
     origin = get_origin(tp)
     if tp is float:

@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.app.config import StationConfig
+from groundstation.app.station import Station
 from groundstation.bus import messages as msg
 from groundstation.core import schema
-from groundstation.app.config import StationConfig
-from groundstation.safety import SafetyConfig, hooks_of, install_failsafes
-from groundstation.app.station import Station
 from groundstation.loop.statemachine import AIRBORNE, State
+from groundstation.safety import SafetyConfig, hooks_of, install_failsafes
 
 
 def station_config(n: int = 3, starts: list[list[float]] | None = None, obstacles: list | None = None,

@@ -12,15 +12,14 @@ import time
 
 import pytest
 
-from groundstation.bus import messages as msg
-from groundstation.core import schema
-from groundstation.bus.session import Bus
 from groundstation.app.config import BusSection
+from groundstation.app.station import Station
+from groundstation.bus import messages as msg
+from groundstation.bus.session import Bus
+from groundstation.core import schema
 from groundstation.core.errors import UserError
 from groundstation.interop.access import acl_config, generate_lab, router_json5
-from groundstation.app.station import Station
 from groundstation.loop.statemachine import State
-
 from tests.conftest import free_port
 from tests.safety.harness import station_config
 

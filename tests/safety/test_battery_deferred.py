@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
-
 from tests.safety.harness import Rig, station_config
 
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.safety import SafetyConfig
 from groundstation.loop.statemachine import State
+from groundstation.safety import SafetyConfig
 from sim.config import FaultSpec
-
 from tests.safety.harness import Rig, station_config
 
 

@@ -8,12 +8,11 @@ from types import SimpleNamespace
 
 import pytest
 
-from groundstation.bus import messages as msg
 from groundstation.app.cli import main
 from groundstation.app.commands.fault import build_command, fault_handler
-from groundstation.core.errors import UserError
 from groundstation.app.station import Station
-
+from groundstation.bus import messages as msg
+from groundstation.core.errors import UserError
 from tests.safety.harness import station_config
 
 

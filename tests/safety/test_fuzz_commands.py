@@ -9,11 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from groundstation.app.station import Station
 from groundstation.bus import messages as msg
 from groundstation.core.errors import UserError
-from groundstation.app.station import Station
 from groundstation.loop.statemachine import State, TransitionError
-
 from tests.safety.fuzzing import mutated, to_json
 from tests.safety.harness import station_config
 

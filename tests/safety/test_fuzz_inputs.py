@@ -14,12 +14,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from groundstation.bus import messages
-
-from groundstation.core import schema
 from groundstation.app.config import StationConfig, load_config
+from groundstation.bus import messages
+from groundstation.core import schema
 from groundstation.core.errors import UserError
-
 from tests.safety.fuzzing import WEIRD, mutated, to_json, to_toml, valid_message_dict
 
 ROOT = Path(__file__).resolve().parents[2]

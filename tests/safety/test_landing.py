@@ -4,10 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from groundstation.core.arena import Arena
-from groundstation.safety.landing import free_landing_spot
 from groundstation.loop.statemachine import State
+from groundstation.safety.landing import free_landing_spot
 from sim.config import FaultSpec
-
 from tests.safety.harness import Rig, station_config
 
 

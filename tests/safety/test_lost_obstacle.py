@@ -7,7 +7,6 @@ import numpy as np
 
 from groundstation.loop.statemachine import State
 from sim.config import FaultSpec
-
 from tests.safety.harness import Rig, station_config
 
 

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation.bus import messages as msg
 from groundstation.app.commands.soak import SoakConfig, run_soak
-from groundstation.recording.reader import read_messages
+from groundstation.bus import messages as msg
 from groundstation.loop.statemachine import State
+from groundstation.recording.reader import read_messages
 from sim.config import FaultSpec
-
 from tests.safety.harness import Rig, station_config
 
 

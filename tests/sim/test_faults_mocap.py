@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.core.errors import ConfigError, UserError
+from groundstation.core.errors import ConfigError
 from groundstation.core.schema import load
 from sim.config import FaultSpec, SimConfig
+from sim.errors import SimError
 from sim.mocap import SimMocap
-
 from tests.sim.helpers import hold_position, kinds, make_world, run
 
 
@@ -28,7 +28,7 @@ def test_config_loads_from_a_sim_table_and_validates():
                        ({"physics_rat": 1000}, "physics_rat")):
         with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
             load(SimConfig, bad, "demo.toml")
-    with pytest.raises(UserError, match="no drone named"):
+    with pytest.raises(SimError, match="no drone named"):
         make_world(1).inject(FaultSpec("gust", "cf9", 0.0))
 
 

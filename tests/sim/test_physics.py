@@ -6,7 +6,6 @@ import pytest
 
 from sim.dynamics import NX, derivatives_np, open_loop, rk4_step_np, rotor_force_np
 from sim.params import P_DRAG_ON, QuadParams
-
 from tests.sim.helpers import hold_position, make_world, run
 
 
@@ -28,9 +27,9 @@ def test_hover_pwm_matches_published_crazyflie_figures():
 
 @pytest.mark.parametrize("base_mass,published", [(0.029, 38200), (0.027, 36300)])
 def test_firmware_hovers_at_the_thrust_that_balances_the_weight(base_mass, published):
+    from sim.config import SimConfig
     from sim.params import QuadParams as Q
     from sim.world import SimWorld
-    from sim.config import SimConfig
 
     w = SimWorld(["cf1"], np.array([[0.0, 0.0, 0.0]]), SimConfig(seed=2), params=Q(base_mass=base_mass))
     hold_position(w, np.array([[0.0, 0.0, 1.0]]), 6.0)

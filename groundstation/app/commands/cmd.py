@@ -4,10 +4,10 @@ from __future__ import annotations
 import argparse
 import json
 
+from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.bus import messages as msg
-from groundstation.bus.client import add_bus_arguments, open_client
-from groundstation.core.errors import UserError
 from groundstation.bus.keys import Keys
+from groundstation.core.errors import UserError
 
 NAME = "cmd"
 HELP = "send takeoff | land | goto | hover | estop | reset | gains to a running station"

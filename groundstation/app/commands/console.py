@@ -5,7 +5,7 @@ import argparse
 import signal
 import threading
 
-from groundstation.bus.client import add_bus_arguments, open_client
+from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.core.errors import UserError
 
 NAME = "console"
@@ -29,11 +29,13 @@ def wait_for_stop(duration: float) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from groundstation.console import start_console
+    from groundstation.console.server import ConsoleOptions
+    from groundstation.control.config import GAIN_FIELDS
 
     if not 0 <= args.port <= 65535:
         raise UserError(f"--port {args.port}: must be within 0..65535")
     with open_client(args) as bus:
-        server = start_console(bus, host=args.host, port=args.port)
+        server = start_console(bus, host=args.host, port=args.port, options=ConsoleOptions(gain_fields=GAIN_FIELDS))
         try:
             print(f"console at {server.url} (bus prefix {bus.keys.prefix!r}); Ctrl-C to stop", flush=True)
             wait_for_stop(args.duration)

@@ -11,8 +11,9 @@ import json
 
 import numpy as np
 
+from groundstation.app.cli_args import integer as _int
+from groundstation.app.cli_args import positive_int as _positive_int
 from groundstation.core.errors import UserError
-from groundstation.app.cli_args import integer as _int, positive_int as _positive_int
 
 NAME = "coverage"
 MAX_TABLE = 64                   # speed multisets precomputed by --table at most

@@ -37,10 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from groundstation.mission.flight_log import FlightLog
-    from groundstation.mission.script import MissionScript
-    from groundstation.mission.pattern import PatternScript
     from groundstation.app.station import Station
+    from groundstation.mission.flight_log import FlightLog
+    from groundstation.mission.pattern import PatternScript
+    from groundstation.mission.script import MissionScript
 
     cfg = load_config(args.config)
     if not cfg.all_sim:

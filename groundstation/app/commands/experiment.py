@@ -14,7 +14,8 @@ import math
 import sys
 import time
 
-from groundstation.app.cli_args import integer as _int, positive_int as _positive_int
+from groundstation.app.cli_args import integer as _int
+from groundstation.app.cli_args import positive_int as _positive_int
 
 NAME = "experiment"
 HELP = "serve one seeded event stream under four idle placements and compare waiting times"

@@ -12,9 +12,9 @@ import argparse
 import math
 from typing import Any, Callable
 
+from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.bus import messages as msg
 from groundstation.core import schema
-from groundstation.bus.client import add_bus_arguments, open_client
 from groundstation.core.errors import UserError
 
 NAME = "fault"

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from groundstation.bus.client import add_bus_arguments, open_client
+from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.core.errors import UserError
 
 NAME = "foxglove"
@@ -37,12 +37,13 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.export:
         from groundstation.interop.foxglove_live import export_mcap
+        from groundstation.recording.reader import read_messages
 
         src = Path(args.export)
         if not src.is_file():
             raise UserError(f"{src}: no such recording")
         out = Path(args.out) if args.out else src.with_name(src.stem + "-foxglove.mcap")
-        n = export_mcap(src, out)
+        n = export_mcap(src, out, read_messages)
         print(f"wrote {out}: the recording plus {n} Foxglove messages (open it in Foxglove with config/foxglove-layout.json)")
         return 0
     if args.no_foxglove and not args.ros2:

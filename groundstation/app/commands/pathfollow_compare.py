@@ -41,9 +41,9 @@ def format_table(results: dict, obstacles: bool) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from groundstation.mission import lissajous as L
-    from groundstation.control.config import METHODS
     from groundstation.app.commands.lissajous import control_config
+    from groundstation.control.config import METHODS
+    from groundstation.mission import lissajous as L
 
     methods = list(METHODS) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]

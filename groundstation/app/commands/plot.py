@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from groundstation.bus.regions import Arena
+    from groundstation.bus.regions import ArenaMap
     from groundstation.recording.plots import load_run, waiting_times, write_plots
 
     src = Path(args.recording)
@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     if args.config:
         from groundstation.app.config import load_config
         cfg = load_config(args.config)
-        arena = Arena.from_geometry(0.0, cfg.arena, cfg.ceiling)
+        arena = ArenaMap.from_geometry(0.0, cfg.arena, cfg.ceiling)
     out = Path(args.out) if args.out else src.with_suffix("")
     run_data = load_run(src)
     if not 30 <= args.dpi <= 600:

@@ -6,7 +6,7 @@ import signal
 import threading
 import time
 
-from groundstation.bus.client import add_bus_arguments, open_client
+from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.recording.recorder import McapRecorder, recording_path
 
 NAME = "record"

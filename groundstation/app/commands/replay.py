@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from groundstation.bus.client import add_bus_arguments, bus_section
+from groundstation.app.bus_client import add_bus_arguments, bus_section
 from groundstation.bus.session import Bus
 from groundstation.core.errors import UserError
 from groundstation.recording.reader import read_messages, summarize

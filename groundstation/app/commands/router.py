@@ -6,9 +6,9 @@ import logging
 import signal
 import threading
 
+from groundstation.app.config import BusSection, load_config
 from groundstation.bus.session import Bus
 from groundstation.core import schema
-from groundstation.app.config import BusSection, load_config
 
 NAME = "router"
 HELP = "run a Zenoh router so stations, consoles and tools on several machines find each other"

@@ -18,7 +18,8 @@ HELP = "list Crazyradios, the Crazyflies they reach, USB Crazyflies and simulate
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--udp-host", default="127.0.0.1", help="host to probe for simulated Crazyflies (default 127.0.0.1)")
-    p.add_argument("--udp-ports", default="19850-19859", help="UDP ports to probe: 19850-19859 (cflib's range, default) or a list such as 19850,19852")
+    p.add_argument("--udp-ports", default="19850-19859", help="UDP ports to probe: 19850-19859 (cflib's range, default) "
+                        "or a list such as 19850,19852")
     p.add_argument("--address", action="append", default=[],
                    help="radio address to scan for besides the default E7E7E7E7E7 (repeatable), e.g. E7E7E7E701")
     p.add_argument("--no-radio", action="store_true", help="skip the Crazyradio and USB scan")

@@ -14,20 +14,20 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import re
 import os
+import re
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.app.config import StationConfig
 from groundstation.bus import messages as msg
 from groundstation.core import schema
-from groundstation.app.config import StationConfig
 from groundstation.core.errors import UserError
-from groundstation.safety import SafetyConfig, hooks_of, install_failsafes
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.safety import SafetyConfig, hooks_of, install_failsafes
 
 log = logging.getLogger(__name__)
 
@@ -106,14 +106,19 @@ class SoakResult:
         fails = ", ".join(f"{n} {r}" for r, n in sorted(self.failed.items(), key=lambda x: -x[1])) or "none"
         faults = ", ".join(f"{n} {k}" for k, n in sorted(self.faults.items()))
         return "\n".join([
-            f"soak: {self.events} events in {self.sim_time:.0f} s of station time ({self.wall_time:.0f} s wall, {self.ticks} ticks)",
-            f"events served: {self.served}; failed with a reason: {sum(self.failed.values())} ({fails}); unresolved: {self.pending}",
+            f"soak: {self.events} events in {self.sim_time:.0f} s of station time "
+            f"({self.wall_time:.0f} s wall, {self.ticks} ticks)",
+            f"events served: {self.served}; failed with a reason: {sum(self.failed.values())} ({fails}); "
+            f"unresolved: {self.pending}",
             f"waiting time: median {self.waiting_p50:.2f} s, 95th percentile {self.waiting_p95:.2f} s",
-            f"faults injected: {sum(self.faults.values())} ({faults}); needing a reaction: {self.needing_reaction}, handled: {self.handled}"
+            f"faults injected: {sum(self.faults.values())} ({faults}); needing a reaction: {self.needing_reaction}, "
+            f"handled: {self.handled}"
             + (f"; UNHANDLED: {'; '.join(self.unhandled[:5])}" if self.unhandled else ""),
-            f"min separation {self.min_separation:.3f} m; collisions: {self.collisions}; airborne ticks without commands: {self.uncommanded_ticks}",
+            f"min separation {self.min_separation:.3f} m; collisions: {self.collisions}; "
+            f"airborne ticks without commands: {self.uncommanded_ticks}",
             f"crashes: {len(self.crashes)}" + (f" ({'; '.join(self.crashes)})" if self.crashes else ""),
-            f"memory: {self.rss_start_mb:.1f} MB after warm-up -> {self.rss_end_mb:.1f} MB at the end ({100 * self.memory_growth:+.1f} %)",
+            f"memory: {self.rss_start_mb:.1f} MB after warm-up -> "
+            f"{self.rss_end_mb:.1f} MB at the end ({100 * self.memory_growth:+.1f} %)",
             "result: " + ("PASS" if self.ok else "FAIL"),
         ])
 
@@ -226,7 +231,8 @@ class EventServer:
 
     def _assign(self, fleet, t: float, free: list[int], pos: np.ndarray) -> None:
         """Oldest assignable event first: nearest free UAV. An event waits while a busy UAV
-        (or one lost by radio, still in the air) works within `clearance` of it; free UAVs hovering there are moved to their parking spot
+        (or one lost by radio, still in the air) works within `clearance` of it; free UAVs hovering there are moved to their
+        parking spot
         (their start, raised) unless one of them is the one sent."""
         n = len(fleet.names)
         # up: flying, or lost (radio) while still in the air - never send another UAV where it is

@@ -5,8 +5,8 @@ import argparse
 import threading
 import time
 
+from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.bus import messages as msg
-from groundstation.bus.client import add_bus_arguments, open_client
 from groundstation.core.errors import UserError
 
 NAME = "status"

@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from groundstation.app.config import BusSection
 from groundstation.bus.session import Bus
-from groundstation.app.config import BusSection, load_config
 from groundstation.core.errors import UserError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -14,7 +14,8 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="station config whose [bus] section to use (default: config/demo.toml if present)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"zenoh endpoint of the station or router (default: the config's listen endpoint, else {DEFAULT_ENDPOINT})")
+                   help="zenoh endpoint of the station or router "
+                        f"(default: the config's listen endpoint, else {DEFAULT_ENDPOINT})")
     p.add_argument("--prefix", help="key prefix (default: the config's, else gs)")
 
 

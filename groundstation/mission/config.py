@@ -1,0 +1,43 @@
+"""`[mission]`: the group system's settings and the demo's event stream."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from groundstation.coverage.scenario import EventClass
+from groundstation.dispatch.dispatcher import DispatchConfig
+from groundstation.dispatch.geometry import SeparationConfig
+from groundstation.planning.grid import PlannerConfig
+
+
+@dataclass(frozen=True)
+class MissionSection:
+    """`[mission]`: the group system and the demo's event stream."""
+
+    enabled: bool = True
+    events: list[EventClass] = field(default_factory=lambda: [EventClass(m=1, rate=1.0, density="uniform")])
+    event_rate: float = 0.2  # events per second of the Poisson stream
+    event_count: int = 0  # events the stream generates (0: only events from the bus / CLI)
+    first_event: float = 5.0  # s after the group system starts
+    service_time: float = 3.0  # s each event keeps its UAVs
+    service: Literal["fixed", "exponential"] = "fixed"
+    coverage_method: Literal["fast", "algorithm3"] = "fast"
+    coverage_restarts: int = 4
+    coverage_cache: str = ""  # folder; "" = ~/.cache/groundstation/coverage
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    # UAVs sharing a point stand 0.6 m apart: beyond the default avoidance radius (0.5 m)
+    dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(separation=SeparationConfig(distance=0.6)))
+
+    def validate(self) -> None:
+        if not self.events:
+            raise ValueError("events: at least one [[mission.events]] class is needed")
+        if not 0 < self.event_rate <= 100:
+            raise ValueError(f"event_rate: must be within (0, 100] events/s, got {self.event_rate}")
+        if self.event_count < 0:
+            raise ValueError("event_count: must be >= 0")
+        if self.service_time < 0:
+            raise ValueError("service_time: must be >= 0 s")
+        if self.first_event < 0:
+            raise ValueError("first_event: must be >= 0 s")
+        if self.coverage_restarts < 1:
+            raise ValueError("coverage_restarts: must be >= 1")
