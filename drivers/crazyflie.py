@@ -84,7 +84,7 @@ class _Sender(threading.Thread):
         self._next_sp = self._next_pose = 0.0
         self._closed = False
         self.cf = None
-        self.sent = collections.Counter()
+        self.sent: collections.Counter[str] = collections.Counter()  # commands sent, by cflib function
 
     def urgent(self, fn: str, *args) -> None:
         with self._cond:
@@ -208,9 +208,15 @@ class CrazyflieDriver:
 
         cache = os.path.expanduser(self.cfg.toc_cache) if self.cfg.toc_cache else None
         cf = Crazyflie(rw_cache=cache)
-        done, failed = threading.Event(), []
+        done = threading.Event()
+        failed: list[str] = []
+
+        def on_failed(uri: str, msg: str) -> None:
+            failed.append(msg)
+            done.set()
+
         cf.fully_connected.add_callback(lambda uri: done.set())
-        cf.connection_failed.add_callback(lambda uri, msg: (failed.append(msg), done.set()))
+        cf.connection_failed.add_callback(on_failed)
         cf.connection_lost.add_callback(lambda uri, msg, cf=cf: self._on_lost(cf, msg))
         cf.link_statistics.link_quality_updated.add_callback(self._on_radio_quality)
         cf.open_link(self.uri)
@@ -233,7 +239,8 @@ class CrazyflieDriver:
             self.connects += 1
 
     def _setup(self, cf, timeout: float) -> None:
-        wanted = [("stabilizer.estimator", self.cfg.estimator), ("stabilizer.controller", self.cfg.controller)]
+        wanted: list[tuple[str, float]] = [("stabilizer.estimator", self.cfg.estimator),
+                                           ("stabilizer.controller", self.cfg.controller)]
         if self.cfg.ext_pos_std > 0:
             wanted.append(("locSrv.extPosStdDev", self.cfg.ext_pos_std))
         wanted += [("kalman.resetEstimation", 1), ("kalman.resetEstimation", 0)]

@@ -17,7 +17,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -40,7 +40,18 @@ class MocapHealth:
     age: dict[str, float]  # s since each configured body was last seen (inf: never)
 
 
-def _library_connect(kind: str, options: dict[str, str]):
+class MocapConnection(Protocol):
+    """What the pose source uses of a `motioncapture` connection."""
+
+    def waitForNextFrame(self) -> None:
+        """Block until the next frame has arrived."""
+
+    @property
+    def rigidBodies(self) -> dict:
+        """{name: rigid body with .position (3,) and .rotation .x .y .z .w} of the latest frame."""
+
+
+def _library_connect(kind: str, options: dict[str, str]) -> MocapConnection:
     import motioncapture
 
     return motioncapture.connect(kind, options)
@@ -51,7 +62,7 @@ class MocapPoseSource:
 
     def __init__(self, kind: str, host: str, bodies: dict[str, str], options: dict[str, str] | None = None,
                  dropout: float = 0.1, clock: Callable[[], float] = time.monotonic,
-                 connect: Callable[[str, dict[str, str]], object] = _library_connect) -> None:
+                 connect: Callable[[str, dict[str, str]], MocapConnection] = _library_connect) -> None:
         if kind not in KINDS:
             raise ValueError(f"mocap kind {kind!r} is not one of {', '.join(KINDS)}")
         opts = {k: str(v) for k, v in (options or {}).items()}

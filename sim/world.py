@@ -20,6 +20,7 @@ mocap_recovered (the last two from SimMocap).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -148,8 +149,8 @@ class SimWorld:
         self.packet_loss = np.zeros(n)
         self._link_down = [False] * n
         self._loss = [0.0] * n
-        self._inbox: list[tuple] = []
-        self.motor_fault = np.zeros(n, dtype=bool)
+        self._inbox: list[Sequence[float]] = []  # packets (row, mode, 7 values) in arrival order
+        self.motor_fault: np.ndarray = np.zeros(n, dtype=bool)
         self._health, self._drop, self._wind = self.faults.arrays(0)
         for f in config.faults:
             self.inject(f)
@@ -240,7 +241,7 @@ class SimWorld:
         self.packet_loss = self.faults.magnitudes("packet_loss", step)
         self._link_down = self.link_down.tolist()  # plain lists: read per packet
         self._loss = self.packet_loss.tolist()
-        self.motor_fault = (self._health < 1.0).any(axis=1)
+        self.motor_fault = np.any(self._health < 1.0, axis=1)
 
     def mocap_dropout_at(self, step: int) -> np.ndarray:
         """Per-drone fraction of mocap frames lost at `step` (the mocap_dropout fault)."""

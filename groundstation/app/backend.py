@@ -50,18 +50,19 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
         clock = SimClock(realtime=rt)
         names = [d.name for d in cfg.drones]
         starts = np.array([d.start for d in cfg.drones], dtype=float)
-        world, drivers, mocap = make_sim_fleet(names, starts, clock, sim_cfg, cfg.station.seed)
-        group = SimDriverGroup(world, [drivers[n] for n in names])
+        world, sim_drivers, mocap = make_sim_fleet(names, starts, clock, sim_cfg, cfg.station.seed)
+        group = SimDriverGroup(world, [sim_drivers[n] for n in names])
+        drivers: dict[str, Driver] = dict(sim_drivers)
         return Backend(drivers=drivers, poses=mocap, clock=clock, world=world, group=group, closers=[mocap.close])
     if cfg.mocap.kind == "sim":  # SITL: simulated Crazyflies on CRTP links, started here, with the sim's mocap
         from sim.crtp.sitl import sitl_for_config
 
         try:
-            sitl, poses = sitl_for_config(cfg)
+            sitl, sitl_poses = sitl_for_config(cfg)
         except (ValueError, OSError) as exc:
             raise UserError(f"{where}: mocap.kind = 'sim' (SITL): {exc}") from None
-        drivers = make_crazyflie_fleet(cfg, where, poses=poses, sim_ids=sitl.address_ids)
-        return Backend(drivers=drivers, poses=poses, clock=WallClock(), world=None, closers=[poses.close])
+        drivers = make_crazyflie_fleet(cfg, where, poses=sitl_poses, sim_ids=sitl.address_ids)
+        return Backend(drivers=drivers, poses=sitl_poses, clock=WallClock(), world=None, closers=[sitl_poses.close])
     poses = make_pose_source(cfg)
     drivers = make_crazyflie_fleet(cfg, where, poses=poses)
     return Backend(drivers=drivers, poses=poses, clock=WallClock(), closers=[poses.close])
@@ -83,10 +84,11 @@ def make_crazyflie_fleet(cfg: StationConfig, where: str = "config", poses: PoseS
         raise ConfigError(str(exc)) from None
     drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
     sinks = broadcasters_for(drones, radio, sim_ids)
-    drivers = {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
+    crazyflies = {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
     if poses is not None:
         bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
-        PoseForwarder(poses, drivers, bodies, radio.pose_hz).start()
+        PoseForwarder(poses, crazyflies, bodies, radio.pose_hz).start()
+    drivers: dict[str, Driver] = dict(crazyflies)
     return drivers
 
 

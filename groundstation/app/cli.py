@@ -10,6 +10,7 @@ import importlib
 import logging
 import pkgutil
 import sys
+from typing import NoReturn
 
 from drivers.base import DriverError
 from groundstation.app import commands
@@ -18,7 +19,7 @@ from sim.errors import SimError
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, like every other bad input
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, like every other bad input
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

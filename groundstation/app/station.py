@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -23,6 +23,10 @@ from groundstation.interop.foxglove_schemas import translate
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State
 from groundstation.recording.recorder import McapRecorder, recording_path
+
+if TYPE_CHECKING:  # imported late at run time: only stations that use them pay for them
+    from groundstation.console.server import ConsoleServer
+    from groundstation.mission.group_system import GroupSystem
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +99,7 @@ class Station:
         self.outbox.before_bus = lambda: self.fleet.priority.share()
         self.grid = PlanningGrid(cfg.arena, cfg.mission.planner)
         self.fleet.planner = lambda start, goal: plan(self.grid, start, goal, snap=self.grid.res * 2).waypoints
-        self.group = None  # the GroupSystem, once `enable_group_system` ran
+        self.group: GroupSystem | None = None  # once `enable_group_system` ran
         from groundstation.app.commands.fault import fault_handler
 
         self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {
@@ -106,7 +110,7 @@ class Station:
         self._closed = False
         self._last_clock_pub = -np.inf
         self._closers: list[Callable[[], None]] = []
-        self.console = None
+        self.console: ConsoleServer | None = None
 
     # ---- recording ------------------------------------------------------------------------
     def start_recording(self, folder: str) -> Path:

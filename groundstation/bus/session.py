@@ -121,6 +121,7 @@ class Bus:
         for reply in replies:
             if reply.ok is not None:
                 return messages.decode(messages.Reply, reply.ok.payload.to_bytes(), where=key)
+            assert reply.err is not None  # a zenoh reply is either ok or err
             raise UserError(f"{key}: error reply: {reply.err.payload.to_string()}")
         raise UserError(f"{key}: no reply within {timeout:g} s (is a station running on this bus?)")
 

@@ -36,7 +36,7 @@ FIG9_TILT = (0.065, 0.015, 0.15)  # report Fig. 9: v_max (rad), v_min (rad), c (
 
 Mode = Literal["position", "velocity", "onboard"]
 Method = Literal["cross_track", "radius", "error_radius", "line_of_sight", "curvature_lengthened"]
-METHODS: tuple[str, ...] = ("cross_track", "radius", "error_radius", "line_of_sight", "curvature_lengthened")
+METHODS: tuple[Method, ...] = ("cross_track", "radius", "error_radius", "line_of_sight", "curvature_lengthened")
 
 
 def tilt_to_speed(tilt: float, tau: float = PROFILE_TAU) -> float:

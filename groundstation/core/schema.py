@@ -38,7 +38,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 def load(cls: type[T], data: Any, where: str, path: str = "") -> T:
     """Build dataclass `cls` from `data`; `where` is the file name used in messages."""
-    return _convert(cls, data, where, path)  # type: ignore[return-value]
+    return _convert(cls, data, where, path)
 
 
 def _fail(where: str, path: str, problem: str) -> ConfigError:

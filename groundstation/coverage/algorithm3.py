@@ -145,11 +145,14 @@ def optimise_algorithm3(problem: CoverageProblem, speeds, start=None, restarts: 
     starts = random_starts(problem, n, max(restarts, 1), seed)
     if start is not None:
         starts = np.concatenate([np.asarray(start, dtype=float)[None], starts[:-1]])
-    best, paths, iters = None, [], 0
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    paths: list[np.ndarray] = []
+    iters = 0
     for s in starts:
         P, c, path = run_algorithm3(problem, speeds, s, max_iter)
         paths.append(path)
         iters += len(path) - 1
         if best is None or c < best[0]:
             best = (c, P, path)
+    assert best is not None  # at least one start
     return CoverageResult(best[1], best[0], best[2], iters, time.perf_counter() - t0, paths, "algorithm3")

@@ -62,8 +62,8 @@ class CoverageProblem:
         block = block.ravel()
         nb = block.max() + 1
         cnt = np.bincount(block, minlength=nb)
-        mean = np.stack([np.bincount(block, self.points[:, a], nb) for a in range(self.points.shape[1])], 1)
-        mean /= cnt[:, None]
+        sums = np.stack([np.bincount(block, self.points[:, a], nb) for a in range(self.points.shape[1])], 1)
+        mean = sums / cnt[:, None]
         dev = np.sum((self.points - mean[block]) ** 2, axis=1)
         order = np.lexsort((dev, block))
         first = order[np.r_[0, np.flatnonzero(np.diff(block[order])) + 1]]

@@ -109,12 +109,13 @@ def optimise_fast(problem: CoverageProblem, speeds, start=None, restarts: int = 
             evals += k
             ranked.append((ev.cost, Pm, np.concatenate([path, mpath])))
         chosen = [min(ranked, key=lambda r: r[0])]
-    best = None
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
     for _, P, path in chosen:
         Pf, ev, fpath, k = lloyd(problem, speeds, P, tol=tol)
         evals += k
         if best is None or ev.cost < best[0]:
             best = (ev.cost, Pf, np.concatenate([path, fpath]))
+    assert best is not None  # at least one run to polish
     return CoverageResult(best[1], best[0], best[2], evals, time.perf_counter() - t0,
                           [r[2] for r in runs], "fast")
 

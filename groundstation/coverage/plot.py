@@ -44,11 +44,13 @@ def plot_result(problem: CoverageProblem, result: CoverageResult, speeds, path: 
     n = len(P)
     rk = ranks(problem, P, speeds)
     dens = problem.weights.sum(axis=0) / problem.arena.cell_volume
-    panels = [("(a) density and paths", dens, None)]
+    panels: list[tuple[str, np.ndarray, int | None]] = [("(a) density and paths", dens, None)]
     panels.append(("(b) $Z_i^1$", rk[:, 0].astype(float), n))
     if rk.shape[1] >= 2:
         panels.append(("(c) $Z_i^2$", rk[:, 1].astype(float), n))
-    cmap = ListedColormap(plt.get_cmap("tab10" if n <= 10 else "tab20").colors[:max(n, 1)])
+    base = plt.get_cmap("tab10" if n <= 10 else "tab20")
+    assert isinstance(base, ListedColormap)  # tab10 / tab20 are listed colour maps
+    cmap = ListedColormap(np.asarray(base.colors)[:max(n, 1)])
     dim = problem.dim
     fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.4 if dim > 1 else 2.2),
                              squeeze=False)
@@ -69,7 +71,7 @@ def plot_result(problem: CoverageProblem, result: CoverageResult, speeds, path: 
             for box in problem.arena.obstacles:
                 if dim == 3 and not box.min[2] <= zs[layer] <= box.max[2]:
                     continue
-                ax.add_patch(Rectangle(box.min[:2], box.max[0] - box.min[0], box.max[1] - box.min[1],
+                ax.add_patch(Rectangle((box.min[0], box.min[1]), box.max[0] - box.min[0], box.max[1] - box.min[1],
                                        facecolor="0.3", edgecolor="k"))
         ys = (lambda a: np.full(a.shape[0], 0.5)) if dim == 1 else (lambda a: a[:, 1])
         if ncol is None:

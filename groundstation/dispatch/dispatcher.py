@@ -225,7 +225,7 @@ class Dispatcher:
             if avail[u]:
                 continue
             self._moving.pop(u, None)
-            for eid in {self._busy.get(u), self._reserved.get(u)} - {None}:
+            for eid in {e for e in (self._busy.get(u), self._reserved.get(u)) if e is not None}:
                 self.fail(eid, f"UAV {u} lost", t)
 
     def _arrivals(self, pos: np.ndarray, t: float) -> None:
@@ -241,6 +241,7 @@ class Dispatcher:
     def _finish(self, pos: np.ndarray, t: float) -> None:
         for eid in list(self._in_service):
             ev = self._events[eid]
+            assert ev.service_start is not None  # in service: it has started
             if t < ev.service_start + ev.service_time - 1e-9:
                 continue
             del self._in_service[eid]
@@ -299,6 +300,7 @@ class Dispatcher:
             for u, beid in self._busy.items():
                 bev = self._events[beid]
                 if bev.status == EventState.IN_SERVICE and u not in self._reserved and reach[u]:
+                    assert bev.service_start is not None  # in service: it has started
                     cand.append(u)
                     etas.append(max(0.0, bev.service_start + bev.service_time - t) + lengths[u] / self.speeds[u])
         if len(cand) < ev.m:
@@ -356,7 +358,8 @@ class Dispatcher:
             return
         try:
             spd = self.speeds[list(free)]
-            cost_fn = None if self.coverage_cost is None else (lambda p: self.coverage_cost(p, spd))
+            coverage_cost = self.coverage_cost
+            cost_fn = None if coverage_cost is None else (lambda p: coverage_cost(p, spd))
             rc = recover(self.grid, np.array(free), pos[list(free)], spd, self.coverage,
                          self.config.separation, self.snap, self.speeds_fn, cost_fn)
         except PlanningError as exc:

@@ -9,10 +9,12 @@ positions, Fig. 3) at pairwise distance >= `distance`: on a circle around the po
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
 
 from groundstation.planning import PlanningGrid
@@ -72,7 +74,7 @@ def trim_end(p: np.ndarray, r: float) -> np.ndarray:
     return np.vstack([p[: k + 1], end[None]])
 
 
-def crossings(paths: list[np.ndarray], others: list[np.ndarray] = (), end_radius: float = 0.0) -> int:
+def crossings(paths: Sequence[np.ndarray], others: Sequence[np.ndarray] = (), end_radius: float = 0.0) -> int:
     """Crossing pairs among `paths` (each trimmed by `end_radius` at its end) and between
     `paths` and `others` (paths of other moving UAVs)."""
     cut = [trim_end(np.asarray(p), end_radius) for p in paths]
@@ -85,11 +87,11 @@ def crossings(paths: list[np.ndarray], others: list[np.ndarray] = (), end_radius
     return n
 
 
-def _to3(grid: PlanningGrid, pts: np.ndarray) -> np.ndarray:
-    pts = np.atleast_2d(np.asarray(pts, float))
-    if pts.shape[1] == 3:
-        return pts.copy()
-    return np.column_stack([pts, np.full(len(pts), grid.config.altitude)])
+def _to3(grid: PlanningGrid, pts: ArrayLike) -> np.ndarray:
+    p = np.atleast_2d(np.asarray(pts, float))
+    if p.shape[1] == 3:
+        return p.copy()
+    return np.column_stack([p, np.full(len(p), grid.config.altitude)])
 
 
 def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,

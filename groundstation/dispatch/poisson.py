@@ -52,6 +52,7 @@ def poisson_events(arena: Arena, classes: Sequence, rate: float, *, seed: int,
         raise ValueError("classes: need at least one event class")
     rng = np.random.default_rng(seed)
     if count is None:
+        assert horizon is not None  # exactly one of count and horizon (checked above)
         # enough gaps for the horizon with overwhelming probability, then cut
         n = int(rate * horizon + 10 * np.sqrt(rate * horizon + 1) + 10)
         times = start + np.cumsum(rng.exponential(1.0 / rate, n))

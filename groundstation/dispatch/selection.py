@@ -9,6 +9,7 @@ paths that can cause collisions".
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from itertools import combinations, islice
 from typing import Callable
 
@@ -18,7 +19,7 @@ from groundstation.dispatch.geometry import crossings
 
 
 def choose(etas: np.ndarray, m: int, tol: float, path_of: Callable[[int], np.ndarray],
-           others: list[np.ndarray] = (), end_radius: float = 0.0,
+           others: Sequence[np.ndarray] = (), end_radius: float = 0.0,
            max_combinations: int = 256) -> np.ndarray | None:
     """Indices (into `etas`) of the m chosen candidates, or None if fewer than m finite.
 
@@ -43,11 +44,13 @@ def choose(etas: np.ndarray, m: int, tol: float, path_of: Callable[[int], np.nda
             cache[i] = np.asarray(path_of(i))
         return cache[i]
 
-    best, best_key = None, None
+    best: list[int] | None = None
+    best_key: tuple[int, float, tuple[int, ...]] | None = None
     for combo in islice(combinations(tied, need), max_combinations):
         chosen = sure + list(combo)
         n_cross = crossings([path(i) for i in chosen], others, end_radius)
         key = (n_cross, round(float(etas[chosen].sum()), 9), tuple(sorted(chosen)))
         if best_key is None or key < best_key:
             best, best_key = chosen, key
+    assert best is not None  # more tied candidates than places: there is a combination to score
     return np.array(sorted(best), np.int64)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import zlib
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import orjson
@@ -151,7 +151,7 @@ def translate(key: str, payload: bytes, time_offset: float = 0.0) -> list[Out]:
     if not isinstance(d, dict):
         return []
     kind = d.get("type")
-    fn = _TRANSLATORS.get(kind)
+    fn = _TRANSLATORS.get(kind) if isinstance(kind, str) else None
     if fn is None:
         return []
     try:
@@ -264,7 +264,8 @@ def _regions(d: dict, payload: bytes, off: float) -> list[Out]:
     r = Regions(**{k: v for k, v in d.items() if k not in ("type", "v")})
     ts, res = stamp(r.t + off), float(r.resolution)
     entities = []
-    for which, z, alpha in (("z1", 0.004, 0.35), ("z2", 0.012, 0.2)):
+    layers: tuple[tuple[Literal["z1", "z2"], float, float], ...] = (("z1", 0.004, 0.35), ("z2", 0.012, 0.2))
+    for which, z, alpha in layers:
         if which == "z2" and not r.z2:
             continue
         i, j0, length, owner = region_runs(r.grid(which))

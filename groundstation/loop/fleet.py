@@ -18,13 +18,14 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource
 from groundstation.bus import messages as msg
 from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder
 from groundstation.control.config import ControlConfig
-from groundstation.control.controller import FleetController
-from groundstation.control.estimator import FleetEstimator, yaw_from_quaternion
+from groundstation.control.controller import AttitudeCommand, FleetController
+from groundstation.control.estimator import Estimate, FleetEstimator, yaw_from_quaternion
 from groundstation.core.errors import UserError
 from groundstation.loop.clock import Clock
 from groundstation.loop.config import LoopConfig
@@ -81,8 +82,8 @@ class Fleet:
         self.targets = np.array([d.start for d in cfg.drones], dtype=float)
         self.tasks = [""] * n
         self.last_pose_t = np.full(n, -np.inf)
-        self.estimate = None
-        self.command = None
+        self.estimate: Estimate | None = None  # the latest tick's (None before the first tick)
+        self.command: AttitudeCommand | None = None
         self._pending: queue.SimpleQueue[tuple[Callable[[], msg.Reply], Future]] = queue.SimpleQueue()
         self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
         self._stop_sent = np.zeros(n, dtype=int)
@@ -102,9 +103,13 @@ class Fleet:
         self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
         self._rows_of: tuple[Any, np.ndarray | None] = (None, None)  # (pose source, its row per drone)
         self.telemetry = [d.telemetry() for d in self.drivers]
+
+        def publish_each(keys: list[str], payloads: list[bytes]) -> None:
+            for k, p in zip(keys, payloads):
+                publish(k, p)
+
         # batch fast path when the sink offers one (the station's Outbox does)
-        self.publish_many = getattr(publish, "put_many", None) or (
-            lambda keys, payloads: [publish(k, p) for k, p in zip(keys, payloads)])
+        self.publish_many: Callable[[list[str], list[bytes]], None] = getattr(publish, "put_many", None) or publish_each
 
     # ---- connection -----------------------------------------------------------------------
     def connect_all(self, timeout: float = 10.0) -> None:
@@ -173,7 +178,7 @@ class Fleet:
         self._set_path(i, np.stack([p, goal]), self.cfg.station.landing_speed, "land")
         return msg.Reply(True, f"{self.names[i]} landing")
 
-    def goto(self, i: int, position: np.ndarray, yaw: float = 0.0, task: str = "") -> msg.Reply:
+    def goto(self, i: int, position: ArrayLike, yaw: float = 0.0, task: str = "") -> msg.Reply:
         goal = self.check_position(position)
         if self.states[i] not in (State.HOVERING, State.FLYING):
             raise TransitionError(f"cannot goto while {self.states[i].value} (take off first)")
@@ -291,9 +296,11 @@ class Fleet:
         pose times are kept in `quats` / `last_pose_t`."""
         n = len(self.names)
         meas = np.full((n, 3), np.nan)
-        rows = self._pose_rows()
-        if rows is not None:  # array fast path (drivers.base.PoseArrays)
-            t_src, pos, quat, seen = self.pose_source.arrays()
+        rows = self._pose_rows()  # only for a source with the array fast path (drivers.base.PoseArrays)
+        arrays: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = getattr(
+            self.pose_source, "arrays", None)  # not isinstance: a protocol check costs ~20 us per tick
+        if rows is not None and arrays is not None:
+            t_src, pos, quat, seen = arrays()
             t = t_src[rows]
             fresh = seen[rows] & (t > self.last_pose_t)
             meas[fresh] = pos[rows][fresh]
@@ -361,10 +368,10 @@ class Fleet:
             for i in go:
                 self.drivers[i].send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]),
                                               float(cmd.thrust[i]))
-        for i, s in enumerate(self.states):
-            if s == State.EMERGENCY and self._stop_sent[i] < 10:
-                self.drivers[i].stop()  # repeat a few times: a lost packet must not leave motors running
-                self._stop_sent[i] += 1
+        for k, s in enumerate(self.states):
+            if s == State.EMERGENCY and self._stop_sent[k] < 10:
+                self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
+                self._stop_sent[k] += 1
 
     def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray) -> None:
         """Pose, state and setpoint of every drone, encoded from the fleet's arrays in one pass."""

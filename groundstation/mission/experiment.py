@@ -104,16 +104,16 @@ def lattice(size, n: int) -> np.ndarray:
             cands.append((float(edge.max() / edge.min()), c0 * lines - n, tuple(counts)))
     best = min(c[0] for c in cands)
     ok = [c for c in cands if c[0] <= 2 * best + 1e-12]
-    counts = min(ok, key=lambda c: (c[1], c[0], -c[2][0]))[2]
-    c0, others = counts[0], counts[1:]
+    chosen = min(ok, key=lambda c: (c[1], c[0], -c[2][0]))[2]
+    c0, others = chosen[0], chosen[1:]
     pts = []
     for j, idx in enumerate(itertools.product(*[range(c) for c in others[::-1]])):
         idx = idx[::-1]
-        r = min(c0, n - j * c0)
-        if r <= 0:
+        k = min(c0, n - j * c0)  # points on this line
+        if k <= 0:
             break
         tail = [(i + 0.5) * size[a + 1] / others[a] for a, i in enumerate(idx)]
-        pts += [[(i + 0.5) * size[0] / r, *tail] for i in range(r)]
+        pts += [[(i + 0.5) * size[0] / k, *tail] for i in range(k)]
     return np.array(pts[:n], float).reshape(n, dim)
 
 
@@ -258,6 +258,7 @@ class _Run:
             elif isinstance(a, StatusChange):
                 ev = a.event
                 if ev.status is EventState.IN_SERVICE:
+                    assert ev.service_start is not None  # in service: it has started
                     self.ends[ev.id] = ev.service_start + ev.service_time
                 elif ev.status in FINAL:
                     self.ends.pop(ev.id, None)
@@ -297,7 +298,8 @@ class _Run:
                 for m in sorted({e.m for e in done})}
         reasons = self.refused + [f"{e.id}: {evs[e.id].reason or evs[e.id].status.value}" for e in stream
                                   if e.id in evs and evs[e.id].status is not EventState.DONE]
-        queued = sum(1 for e in done if e.assigned_time > e.arrival_time + (dt or 1e-9))   # dt: next step
+        queued = sum(1 for e in done  # a done event was assigned; dt: the next step
+                     if e.assigned_time is not None and e.assigned_time > e.arrival_time + (dt or 1e-9))
         return StrategyResult(self.name, LABELS[self.name], len(done), len(stream) - len(done), queued, wait,
                               by_m, float(self.kin.flown.sum()), idle_cost, self.deploy_time, reasons)
 

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from groundstation.control.config import ControlConfig
+from groundstation.control.config import ControlConfig, Method
 from groundstation.control.controller import FleetController
 from groundstation.control.estimator import FleetEstimator
 from groundstation.control.paths import ReferencePath, lissajous_points, polyline_distance, straight_path
@@ -165,13 +165,13 @@ def lissajous_obstacles(centre=(2.0, 2.0), a: float = 1.0, b: float = 1.0, half:
     return boxes
 
 
-def compare_methods(methods: list[str], cfg: ControlConfig | None = None, make_fleet: FleetFactory = sim_fleet,
+def compare_methods(methods: list[Method], cfg: ControlConfig | None = None, make_fleet: FleetFactory = sim_fleet,
                     seed: int = 0, obstacles: bool = True, timeout: float = 120.0, a: float = 1.0,
                     b: float = 1.0) -> dict[str, RunResult]:
     """One drone on the figure eight per method; returns {method: RunResult}."""
     cfg = cfg or ControlConfig()
     boxes = lissajous_obstacles((2.0, 2.0), a, b) if obstacles else None
-    out = {}
+    out: dict[str, RunResult] = {}
     for m in methods:
         out[m] = run_lissajous(1, dataclasses.replace(cfg, path_method=m), make_fleet, seed, a=a, b=b,
                                obstacles=boxes, timeout=timeout)
@@ -192,7 +192,7 @@ def plot_run(result: RunResult, directory, title: str = "lissajous", obstacles: 
     files = []
     fig, ax = plt.subplots(figsize=(6, 6))
     for box in obstacles or []:
-        ax.add_patch(plt.Rectangle(box.min[:2], box.max[0] - box.min[0], box.max[1] - box.min[1], color="0.7"))
+        ax.add_patch(plt.Rectangle((box.min[0], box.min[1]), box.max[0] - box.min[0], box.max[1] - box.min[1], color="0.7"))
     for i, r in enumerate(result.drones):
         w = result.paths[i].waypoints
         ax.plot(w[:, 0], w[:, 1], "k--", lw=0.8, label="path" if i == 0 else None)

@@ -102,8 +102,8 @@ class PlanningGrid:
         self.costs = np.array(costs, np.float64)
         self.req_cnt = np.array([len(r) for r in reqs], np.int64)
         self.req_off = np.zeros((len(vecs), width), np.int64)
-        for j, r in enumerate(reqs):
-            self.req_off[j, :len(r)] = r
+        for j, req in enumerate(reqs):
+            self.req_off[j, :len(req)] = req
         self.moves = _search.move_masks(self.flat_free, self.offs, self.req_off, self.req_cnt)
 
     # ---- conversions -----------------------------------------------------------------

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Iterator
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from groundstation.core.errors import UserError
@@ -55,7 +55,7 @@ def _scan(path: str | Path, summary: RecordingSummary | None = None) -> Iterator
                         summary.schemas[record.topic] = schema_names.get(record.schema_id, "")
                 elif isinstance(record, Message):
                     yield channels.get(record.channel_id, f"#{record.channel_id}"), record.log_time, record.data
-                elif type(record).__name__ == "Schema":
+                elif isinstance(record, Schema):
                     schema_names[record.id] = record.name
         except (McapError, EOFError, ValueError, OSError, Exception) as exc:  # noqa: B014 - truncated tail
             if summary is None:

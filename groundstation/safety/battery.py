@@ -43,9 +43,9 @@ class LowBatteryFailsafe(Failsafe):
         f[ok & ~fresh] += a * (v[ok & ~fresh] - f[ok & ~fresh])
         airborne = np.array([s in AIRBORNE for s in fleet.states])
         for i in np.flatnonzero(airborne & (f < self.cfg.low_v) & (self.phase == NONE)):
-            self._fire(fleet, i)
+            self._fire(fleet, int(i))
         for i in np.flatnonzero(self.phase != NONE):
-            self._advance(fleet, i)
+            self._advance(fleet, int(i))
 
     def _fire(self, fleet, i: int) -> None:
         if not self.hooks.claim(i, self.kind):

@@ -121,9 +121,9 @@ class GeofenceFailsafe(Failsafe):
         flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
         breach = flying & (self.phase == NONE) & self.outside(stop)
-        for i in np.flatnonzero(breach):
+        for i in map(int, np.flatnonzero(breach)):
             self._stop(fleet, i, t, f"heading out of the fence (stopping point {np.round(stop[i], 2).tolist()}): holding")
-        for i in np.flatnonzero(self.phase != NONE):
+        for i in map(int, np.flatnonzero(self.phase != NONE)):
             self._advance(fleet, i, t)
 
     def _stop(self, fleet, i: int, t: float, text: str) -> None:

@@ -61,22 +61,23 @@ class LinkFailsafe(Failsafe):
                     self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
                               "old commands dropped; it needs a new take-off", "info")
         self.was = list(states)
-        for i in np.flatnonzero(self.moving):
-            self._advance(fleet, int(i))
+        for i in map(int, np.flatnonzero(self.moving)):
+            self._advance(fleet, i)
         q = np.array([t.link_quality for t in self.hooks.telemetry(fleet)], dtype=float)
         low = (q < self.cfg.min_quality) & ~self.lost
         self.low_since[low & np.isnan(self.low_since)] = t
         self.low_since[~low] = np.nan
-        for i in np.flatnonzero(low & ~self.degraded & (t - self.low_since >= self.cfg.debounce)):
+        for i in map(int, np.flatnonzero(low & ~self.degraded & (t - self.low_since >= self.cfg.debounce))):
             self.degraded[i] = True
             self.fire(i, "link_degraded", f"link quality {q[i]:.2f} below {self.cfg.min_quality:g} "
                       f"for {self.cfg.debounce:g} s", "warning")
         recovered = self.degraded & (q >= min(1.0, self.cfg.min_quality + 0.1))
-        for i in np.flatnonzero(recovered):
+        for i in map(int, np.flatnonzero(recovered)):
             self.degraded[i] = False
             self.fire(i, "link_quality_ok", f"link quality back to {q[i]:.2f}", "info")
 
     def _take_control(self, fleet, i: int, z: float, t: float) -> None:
+        assert fleet.estimate is not None  # called for an airborne estimate only
         p = fleet.estimate.position[i]
         fleet.takeoff(i, max(z, 0.1))  # already at that height: hovering from the next tick
         outage = f"link back after {t - self.t_lost[i]:.2f} s with the drone still airborne at {z:.2f} m"
@@ -99,6 +100,7 @@ class LinkFailsafe(Failsafe):
             self.hooks.release(i, self.kind)
             self.hooks.mark_available(i, "link_landing")
             return
+        assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         if s == State.HOVERING and np.linalg.norm(fleet.estimate.position[i, :2] - self.goal[i, :2]) < ARRIVED:
             fleet.land(i)
             self.fire(i, "link_land", "at a point clear of drones on the floor: landing", "info")

@@ -86,13 +86,13 @@ class MocapLossFailsafe(Failsafe):
             self.waiting.discard(i)
             self.hooks.mark_available(i, self.kind)
         fire = airborne & ~seeing & (self.phase == NONE) & np.isfinite(est.pose_age)
-        for i in np.flatnonzero(fire):
+        for i in map(int, np.flatnonzero(fire)):
             self._fire(fleet, i, t)
         active = np.flatnonzero(self.phase != NONE)
         if not len(active):
             return
         self._reckon(fleet, est, cmd, seeing)
-        for i in active:
+        for i in map(int, active):
             self._advance(fleet, i, t, bool(seeing[i]))
 
     def _learn(self, fleet, est, cmd, learn: np.ndarray) -> None:
@@ -118,6 +118,7 @@ class MocapLossFailsafe(Failsafe):
         if not self.hooks.claim(i, self.kind):
             return
         est = fleet.estimate
+        assert est is not None  # failsafes act once the fleet has an estimate
         self.t_fire[i] = t
         self.blind[i] = True
         self.pos[i] = est.position[i]
@@ -186,6 +187,7 @@ class MocapLossFailsafe(Failsafe):
             elif s == State.FLYING:  # someone commanded it: the failsafe keeps it
                 self.hover(fleet, i)
         elif ph == MOVE:
+            assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
             p = fleet.estimate.position[i]
             if s == State.HOVERING and np.linalg.norm(p[:2] - self.goal[i, :2]) < ARRIVED:
                 self.land(fleet, i)
@@ -205,6 +207,7 @@ class MocapLossFailsafe(Failsafe):
     def _move(self, fleet, i: int) -> bool:
         """Fly at the current height to the nearest point clear of drones on the floor (phase
         MOVE); False if the fleet refuses the path."""
+        assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         p = fleet.estimate.position[i]
         xy = clear_spot(fleet, i, p[:2])
         goal = np.array([xy[0], xy[1], max(float(p[2]), 0.3)])
@@ -218,6 +221,7 @@ class MocapLossFailsafe(Failsafe):
 
     def _land_clear(self, fleet, i: int) -> bool:
         """Land where the drone is if the floor below is clear (True), else fly to a clear point first."""
+        assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         if floor_free_below(fleet, i, fleet.estimate.position[i, :2]) or not self._move(fleet, i):
             self.land(fleet, i)
             self.phase[i] = LAND

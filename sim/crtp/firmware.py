@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -85,6 +86,23 @@ class Counters:
     by_port: dict[int, int] = field(default_factory=dict)
 
 
+class LogInputs(TypedDict):
+    """One drone's log-variable inputs from the world (`log_row`): estimate (m, m/s), attitude
+    (deg), battery (V) and the world's onboard state ("flying", "locked", ...)."""
+
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    roll: float
+    pitch: float
+    yaw: float
+    vbat: float
+    onboard: str
+
+
 class SimFirmware:
     """CRTP request handling for drone `index` of `world`; `handle` returns the reply packets."""
 
@@ -100,7 +118,7 @@ class SimFirmware:
         self.var = INITIAL_VAR.copy()
         self.ext_pose = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
         self.last_pose_t = -1.0
-        self._var_t = None
+        self._var_t: float | None = None
         self.estop_deadline: float | None = None
         self.counters = Counters()
         self._t0 = None
@@ -193,7 +211,7 @@ class SimFirmware:
             return reply(0 if self.blocks.pop(bid, None) is not None else p.ENOENT)
         return reply(p.ENOEXEC)
 
-    def log_row(self, now: float, state: dict[str, float]) -> list[float]:
+    def log_row(self, now: float, state: LogInputs) -> list[float]:
         """Values of every log variable, in TOC order, from the world's readouts (`state`)."""
         self._grow_variance(now)
         vbat = state["vbat"]
@@ -206,9 +224,10 @@ class SimFirmware:
             "radio.rssi": 35.0, "radio.isConnected": 1.0,
             "locSrvZ.tick": (self.last_pose_t * 1000.0) % 65536 if self.last_pose_t >= 0 else 0.0,
             "sys.tick": (now * 1000.0) % 2 ** 32,
+            "stateEstimate.x": state["x"], "stateEstimate.y": state["y"], "stateEstimate.z": state["z"],
+            "stateEstimate.vx": state["vx"], "stateEstimate.vy": state["vy"], "stateEstimate.vz": state["vz"],
+            "stateEstimate.roll": state["roll"], "stateEstimate.pitch": state["pitch"], "stateEstimate.yaw": state["yaw"],
         }
-        for n in ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw"):
-            row[f"stateEstimate.{n}"] = state[n]
         for k, n in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw")):
             row[f"locSrv.{n}"] = self.ext_pose[k]
         return [row[e.full] for e in LOGS]

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from sim.crtp.firmware import LOGS, SimFirmware
+from sim.crtp.firmware import LOGS, LogInputs, SimFirmware
 from sim.crtp.protocol import LOC_EXT_POSE_PACKED, PORT_LOCALIZATION, iter_pose_packed
 
 log = logging.getLogger(__name__)
@@ -74,7 +74,7 @@ class CrtpServer:
             self.ports[k] = s.getsockname()[1]
             self._socks.append(s)
             self._sel.register(s, selectors.EVENT_READ, k)
-        self._bsock = None
+        self._bsock: socket.socket | None = None
         if broadcast_port is not None:
             b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             b.bind((host, broadcast_port))
@@ -134,7 +134,7 @@ class CrtpServer:
                          for f in self.firmware], dtype=float)
 
     # ---- loop -------------------------------------------------------------------------
-    def _state_rows(self) -> list[dict[str, float]]:
+    def _state_rows(self) -> list[LogInputs]:
         """Log-variable inputs per drone from the world: the onboard estimate where the world
         models one (`estimates`), else the truth; attitude from `euler` (rad) if present."""
         w = self.world
@@ -144,7 +144,7 @@ class CrtpServer:
         att = np.degrees(np.asarray(euler, dtype=float)) if euler is not None else np.zeros((len(pos), 3))
         att[:, 2] = np.degrees(np.asarray(w.yaws, dtype=float))
         vbat = np.asarray(w.battery_v, dtype=float)
-        rows = []
+        rows: list[LogInputs] = []
         for k in range(len(self.firmware)):
             rows.append({"x": pos[k, 0], "y": pos[k, 1], "z": pos[k, 2], "vx": vel[k, 0], "vy": vel[k, 1],
                          "vz": vel[k, 2], "roll": att[k, 0], "pitch": att[k, 1], "yaw": att[k, 2],
@@ -182,6 +182,7 @@ class CrtpServer:
 
     def _receive(self, k: int, now: float) -> None:
         sock = self._bsock if k < 0 else self._socks[k]
+        assert sock is not None  # only sockets still open reach here (`_run` drops killed ones)
         for _ in range(256):
             try:
                 data, peer = sock.recvfrom(64)
@@ -202,11 +203,16 @@ class CrtpServer:
         rows: list | None = None
         while not self._stop.is_set():
             timeout = max(0.0, next_tick - self._clock())
-            events = self._sel.select(timeout) if self._sel.get_map() else time.sleep(timeout) or []
+            if self._sel.get_map():
+                events = self._sel.select(timeout)
+            else:
+                time.sleep(timeout)
+                events = []
             with self.lock:
                 now = self.sim_time()
                 for key, _ in events:
-                    if key.fileobj.fileno() >= 0:
+                    sock = key.fileobj
+                    if isinstance(sock, socket.socket) and sock.fileno() >= 0:  # not closed (killed) since the select
                         self._receive(key.data, now)
                 if self._clock() < next_tick:
                     continue

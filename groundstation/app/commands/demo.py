@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         station.shutdown()
     wall = time.monotonic() - wall0
     png = None
-    if not args.pattern and station.group is not None:
+    if isinstance(script, MissionScript) and station.group is not None:  # not --pattern
         from groundstation.mission.plot import plot_mission
 
         folder = Path(args.recording_dir or cfg.recording.folder)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from typing import cast
 
 from groundstation.core.errors import UserError
 
@@ -42,10 +43,10 @@ def format_table(results: dict, obstacles: bool) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from groundstation.app.commands.lissajous import control_config
-    from groundstation.control.config import METHODS
+    from groundstation.control.config import METHODS, Method
     from groundstation.mission import lissajous as L
 
-    methods = list(METHODS) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    methods: list[str] = list(METHODS) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise UserError(f"--methods: unknown {', '.join(bad) or '(none)'}; choose from {', '.join(METHODS)}")
@@ -56,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, mode=args.mode)
     obstacles = not args.no_obstacles
     a, b = args.size
-    results = L.compare_methods(methods, cfg, seed=args.seed, obstacles=obstacles, a=a, b=b)
+    checked = cast(list[Method], methods)  # every name is one of METHODS (checked above)
+    results = L.compare_methods(checked, cfg, seed=args.seed, obstacles=obstacles, a=a, b=b)
     print(f"path following on the Lissajous figure eight ({'four obstacles' if obstacles else 'no obstacles'}), "
           f"mode {cfg.mode}, follow radius {cfg.follow_radius:g} m, c_error {cfg.c_error:g} m")
     for line in format_table(results, obstacles):

@@ -19,6 +19,7 @@ import re
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -173,7 +174,7 @@ class EventServer:
 
     @property
     def done(self) -> bool:
-        return self.next >= self.c.events and not self.queue and (self.task < 0).all()
+        return self.next >= self.c.events and not self.queue and bool((self.task < 0).all())
 
     def final(self) -> int:
         return self.n_final
@@ -318,14 +319,14 @@ class FaultInjector:
         flying = [i for i, s in enumerate(fleet.states) if s in (State.HOVERING, State.FLYING)]
         if not flying:
             return
-        from sim.config import FaultSpec
+        from sim.config import FaultKind, FaultSpec
 
         i = int(self.rng.choice(flying))
         name = fleet.names[i]
-        kinds = ["mocap_dropout", "mocap_dropout", "packet_loss", "link_loss", "battery_drop", "gust"]
+        kinds: list[FaultKind] = ["mocap_dropout", "mocap_dropout", "packet_loss", "link_loss", "battery_drop", "gust"]
         if self.motor < self.c.motor_failures:
             kinds.append("motor_failure")
-        kind = str(self.rng.choice(kinds))
+        kind = cast(FaultKind, str(self.rng.choice(kinds)))  # one of `kinds`
         r = self.rng
         if kind == "mocap_dropout":
             dur = float(r.choice([0.08, r.uniform(0.5, 3.0)]))
@@ -402,7 +403,7 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
     station = Station(cfg, "soak", bus=False, record=False, realtime=False)
     rng = np.random.default_rng(c.seed)
     fleet, world = station.fleet, station.backend.world
-    marks = {"rss0": None}
+    marks: dict[str, float | None] = {"rss0": None}
     last = [0.0]
     wall0 = time.perf_counter()
     max_time = 60.0 + 3.0 * c.events / c.rate + 20.0 * c.events / c.drones

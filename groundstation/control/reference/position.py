@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 
-def pid(err: np.ndarray, derr: np.ndarray, integ: np.ndarray, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray,
+def pid(err: np.ndarray, derr: np.ndarray, integ: np.ndarray, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray | float,
         i_limit: np.ndarray, dt: float, freeze: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """out = kp e + I + kd de, I <- clip(I + ki e dt, +-i_limit) except where `freeze`.
 
-    All arrays broadcast to (n, 3). Returns (out, new I).
+    All arrays broadcast to (n, 3) (`kd` may be a scalar: 0 for a PI loop). Returns (out, new I).
     """
     grow = integ + ki * err * dt
     new = np.where(freeze, integ, grow)
