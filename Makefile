@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -18,8 +18,14 @@ demo: $(STAMP)
 	$(BIN)/groundstation demo config/demo.toml
 
 test: $(STAMP)
+	$(BIN)/ruff check groundstation drivers sim tests
+	$(BIN)/mypy
 	$(BIN)/python -m tests.warm_caches > /dev/null
 	$(BIN)/python -m pytest -m "not benchmark" -n 2 tests
+
+lint: $(STAMP)
+	$(BIN)/ruff check groundstation drivers sim tests
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python -m pytest -m benchmark -s -p no:xdist tests/benchmarks

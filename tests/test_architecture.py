@@ -115,6 +115,33 @@ def violations(root: Path = ROOT) -> list[str]:
     return bad
 
 
+def private_reach_ins(root: Path = ROOT) -> list[str]:
+    """`obj._name` where `_name` is not defined in the same file: a private reach-in."""
+    bad = []
+    for mod, path in project_modules(root).items():
+        tree = ast.parse(path.read_text(), str(path))
+        own = {n.name for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
+        own |= {t.attr for n in ast.walk(tree) if isinstance(n, (ast.Assign, ast.AnnAssign, ast.AugAssign))
+                for t in (n.targets if isinstance(n, ast.Assign) else [n.target]) if isinstance(t, ast.Attribute)}
+        own |= {t.id for n in ast.walk(tree) if isinstance(n, (ast.Assign, ast.AnnAssign))
+                for t in (n.targets if isinstance(n, ast.Assign) else [n.target]) if isinstance(t, ast.Name)}
+        own |= {"_run"}  # argparse's set_defaults(_run=...) in the CLI
+        for n in ast.walk(tree):
+            if isinstance(n, ast.ImportFrom) and n.module and n.module.split(".")[0] in TOP:
+                for a in n.names:
+                    if a.name.startswith("_") and f"{n.module}.{a.name}" not in project_modules(root):
+                        bad.append(f"{path.relative_to(root)}:{n.lineno}: imports the private name {a.name} of {n.module}")
+            if isinstance(n, ast.Attribute) and n.attr.startswith("_") and not n.attr.startswith("__") \
+                    and n.attr not in own and not (isinstance(n.value, ast.Name) and n.value.id in ("self", "cls")):
+                bad.append(f"{path.relative_to(root)}:{n.lineno}: {ast.unparse(n)} reaches into another module's private name")
+    return bad
+
+
+def test_no_private_reach_ins():
+    bad = private_reach_ins()
+    assert not bad, "\n".join(bad)
+
+
 def test_import_rules_hold():
     bad = violations()
     assert not bad, "\n".join(bad)
@@ -134,6 +161,9 @@ def test_a_forbidden_import_fails_the_check(tmp_path):
     cycle.write_text(cycle.read_text() + "\nimport groundstation.core.schema\n")
     schema = tmp_path / "groundstation" / "core" / "schema.py"
     schema.write_text(schema.read_text() + "\nimport groundstation.core.arena\n")
+    fence = tmp_path / "groundstation" / "safety" / "geofence.py"
+    fence.write_text(fence.read_text() + "\n\ndef _peek(fleet):\n    return fleet._secret\n")
+    assert any("fleet._secret reaches into" in b for b in private_reach_ins(tmp_path))
     bad = violations(tmp_path)
     assert any("sim.world (sim) may not import groundstation.loop.fleet (loop)" in b for b in bad), bad
     assert any(b.startswith("import cycle:") and "groundstation.core.arena" in b for b in bad), bad

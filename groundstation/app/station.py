@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # imported late at run time: only stations that use them pay 
     from groundstation.mission.group_system import GroupSystem
 
 log = logging.getLogger(__name__)
+Respond = Callable[[msg.Reply], None]
 
 
 class Outbox:
@@ -146,9 +147,9 @@ class Station:
             self.fleet.preflight = self._preflight
         if self.bus is not None:
             keys = self.fleet.keys
-            self.bus.serve(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
-            self.bus.serve(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
-            self.bus.serve(keys.event_new, msg.EventRequest, self._on_event_new)
+            self.bus.serve_deferred(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
+            self.bus.serve_deferred(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
+            self.bus.serve_deferred(keys.event_new, msg.EventRequest, self._on_event_new)
             self.bus.declare_publishers(self._known_keys())  # not in the loop (~0.2 ms each)
             self.bus.alive_token()
         self.fleet.tick()  # the first tick: compiled kernels loaded, the connected fleet on the bus
@@ -204,10 +205,8 @@ class Station:
         eid = self.group.add_event(list(req.position), req.m, req.service)
         return msg.Reply(True, f"event {eid} queued", {"id": eid})
 
-    def _on_event_new(self, req: msg.EventRequest, key: str) -> msg.Reply:
-        reply = self.fleet.submit(lambda: self.add_event(req))
-        self._record_command(key, req, reply)
-        return reply
+    def _on_event_new(self, req: msg.EventRequest, key: str, respond: Respond, origin: str) -> None:
+        self._queue_command(key, req, lambda: self.add_event(req), respond, origin)
 
     def _publish_sim_events(self, fleet: Fleet) -> None:
         """What the simulated firmware and mocap report (crash, watchdog, dropout, faults) -> alerts."""
@@ -223,52 +222,62 @@ class Station:
         self.outbox.put_bytes(key, msg.encode(request))
         self.outbox.put_bytes(f"{key}/reply", msg.encode(reply))
 
-    def _on_drone_cmd(self, cmd: msg.Command, key: str) -> msg.Reply:
+    def _queue_command(self, key: str, request: Any, action: Callable[[], msg.Reply], respond: Respond,
+                       origin: str, urgent: bool = False) -> None:
+        """Hand a bus command to the loop without waiting (zenoh's thread returns at once); in the
+        loop thread it runs, is recorded (request, then reply) and answered."""
+        def done(reply: msg.Reply) -> None:
+            self._record_command(key, request, reply)
+            respond(reply)
+
+        self.fleet.enqueue(action, done, origin=origin, urgent=urgent)
+
+    def _on_drone_cmd(self, cmd: msg.Command, key: str, respond: Respond, origin: str) -> None:
         name = key.split("/")[-2]
-        reply = self.fleet.submit(lambda: self.drone_command(name, cmd))
-        self._record_command(key, cmd, reply)
-        return reply
+        self._queue_command(key, cmd, lambda: self.drone_command(name, cmd), respond, origin,
+                            urgent=cmd.action == "estop")
 
-    def _on_fleet_cmd(self, cmd: msg.Command, key: str) -> msg.Reply:
-        reply = self.fleet.submit(lambda: self.fleet_command(cmd))
-        self._record_command(key, cmd, reply)
-        return reply
+    def _on_fleet_cmd(self, cmd: msg.Command, key: str, respond: Respond, origin: str) -> None:
+        self._queue_command(key, cmd, lambda: self.fleet_command(cmd), respond, origin, urgent=cmd.action == "estop")
 
-    def drone_command(self, name: str, cmd: msg.Command) -> msg.Reply:
-        """Apply one drone command (in the loop thread)."""
+    def drone_command(self, name: str, cmd: msg.Command, source: str = "operator") -> msg.Reply:
+        """Apply one drone command (in the loop thread) as `source` (the bus: the operator)."""
         f = self.fleet
         i = f.drone_index(name)
         a = cmd.action
         if a == "takeoff":
-            return f.takeoff(i, cmd.args.get("height"))
+            return f.takeoff(i, cmd.args.get("height"), source=source)
         if a == "land":
-            return f.land(i)
+            return f.land(i, source=source)
         if a == "goto":
-            return f.goto(i, np.asarray(cmd.position, dtype=float) if cmd.position else cmd.position, cmd.yaw)
+            return f.goto(i, np.asarray(cmd.position, dtype=float) if cmd.position else cmd.position, cmd.yaw,
+                          source=source)
         if a == "hover":
-            return f.hover(i)
+            return f.hover(i, source=source)
         if a == "estop":
-            return f.estop(i)
+            return f.estop(i, source=source)
         if a == "reset":
-            return f.reset(i)
+            return f.reset(i, source=source)
+        if a == "release":
+            return f.release(i, source=source)
         if a == "gains":
             return self._set_gains(i, cmd.gains)
         if a in self.handlers:
             return self.handlers[a](cmd)
-        raise UserError(f"unknown drone command {a!r} (takeoff, land, goto, hover, estop, reset, gains)")
+        raise UserError(f"unknown drone command {a!r} (takeoff, land, goto, hover, estop, reset, release, gains)")
 
-    def fleet_command(self, cmd: msg.Command) -> msg.Reply:
+    def fleet_command(self, cmd: msg.Command, source: str = "operator") -> msg.Reply:
         f = self.fleet
         a = cmd.action
         if a == "estop":
             for i in range(len(f.names)):
-                f.estop(i)
+                f.estop(i, source=source)
             return msg.Reply(True, f"all {len(f.names)} drones stopped")
         if a in ("takeoff", "land"):
             done, refused = [], []
             for i, name in enumerate(f.names):
                 try:
-                    (f.takeoff(i) if a == "takeoff" else f.land(i))
+                    (f.takeoff(i, source=source) if a == "takeoff" else f.land(i, source=source))
                     done.append(name)
                 except (UserError, ValueError) as exc:
                     refused.append(f"{name}: {exc}")
@@ -295,14 +304,22 @@ class Station:
 
     # ---- run ------------------------------------------------------------------------------
     def run(self, until: Callable[[Fleet], bool], max_time: float | None = None) -> None:
+        """Run the loop until `until(fleet)`, or `[station] max_duration` s have passed (then
+        `stopped_by` is "max_duration" and the caller's shutdown lands the fleet)."""
         f = self.fleet
+        limit = self.cfg.station.max_duration
+        t_start = self.clock.now()
 
         def stop_or_publish_clock(fleet: Fleet) -> bool:
             t = self.clock.now()
             if t - self._last_clock_pub >= 1.0:
                 self._last_clock_pub = t
                 self.outbox(fleet.keys.clock, msg.ClockStatus(t=t, tick_p99_ms=round(fleet.stats.p99_ms(), 3),
-                                                        missed_deadlines=fleet.stats.missed))
+                                                              missed_deadlines=fleet.stats.missed))
+            if limit > 0 and t - t_start >= limit:
+                self.stopped_by = "max_duration"
+                fleet.alert(None, "max_duration", f"station.max_duration ({limit:g} s) reached: landing the fleet", "warning")
+                return True
             return until(fleet)
 
         f.run(stop_or_publish_clock, max_time=max_time)
@@ -314,8 +331,13 @@ class Station:
         self._closed = True
         f = self.fleet
         try:
+            if self.group is not None:  # no new work; the station lands what flies
+                self.group.set_enabled(False)
+                self.group.release_all()
             for i, s in enumerate(f.states):
                 if s in (State.TAKING_OFF, State.HOVERING, State.FLYING):
+                    if f.authority.holder(i) != "estop":
+                        f.authority.clear(i)
                     f.land(i)
             if any(s in AIRBORNE for s in f.states):
                 f.run(lambda fl: not any(s in AIRBORNE for s in fl.states), max_time=land_timeout)
@@ -329,6 +351,8 @@ class Station:
                 except Exception:
                     pass
             f.disconnect_all()
+            if self.group is not None:
+                self.group.close()
             for close in self._closers:
                 try:
                     close()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 from typing import Any, Callable
 
@@ -56,6 +57,9 @@ class Bus:
         self._declared: list[Any] = []
         self._lock = threading.Lock()
         self._closed = False
+        self.origin = str(self.session.zid())  # who we are, in our queries' attachment
+        self._replies: queue.SimpleQueue[tuple[Any, str, bytes] | None] = queue.SimpleQueue()
+        self._replier: threading.Thread | None = None
 
     # ---- publishing -----------------------------------------------------------------------
     def put(self, key: str, msg: Any) -> None:
@@ -115,9 +119,62 @@ class Bus:
         self._declared.append(q)
         return q
 
+    def serve_deferred(self, key: str, request_type: type,
+                       handler: Callable[[Any, str, Callable[[messages.Reply], None], str], None]) -> Any:
+        """Declare a queryable whose replies come later: `handler(request, key, respond, origin)`
+        returns at once and `respond(reply)` is called from any thread when the answer is known
+        (the bus's replier thread sends it). `origin` is the querier's attachment (a session id
+        our clients send), "" when absent. Bad payloads get an error reply at once."""
+
+        def on_query(query: zenoh.Query) -> None:
+            qkey = str(query.key_expr)
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b"{}"
+                request = messages.decode(request_type, payload, where=qkey)
+                origin = query.attachment.to_string()[:64] if query.attachment is not None else ""
+            except UserError as exc:
+                query.reply(qkey, messages.encode(messages.Reply(ok=False, message=str(exc))))
+                return
+            except Exception as exc:
+                log.exception("command for %s could not be read", qkey)
+                query.reply(qkey, messages.encode(messages.Reply(ok=False, message=f"internal error: {exc}")))
+                return
+
+            def respond(reply: messages.Reply) -> None:
+                self._replies.put((query, qkey, messages.encode(reply)))
+
+            try:
+                handler(request, qkey, respond, origin)
+            except UserError as exc:
+                respond(messages.Reply(ok=False, message=str(exc)))
+
+        self._start_replier()
+        q = self.session.declare_queryable(key, on_query)
+        self._declared.append(q)
+        return q
+
+    def _start_replier(self) -> None:
+        with self._lock:
+            if self._replier is None:
+                self._replier = threading.Thread(target=self._reply_loop, name="bus-replier", daemon=True)
+                self._replier.start()
+
+    def _reply_loop(self) -> None:
+        while True:
+            item = self._replies.get()
+            if item is None:
+                return
+            query, key, payload = item
+            try:
+                query.reply(key, payload)
+                query.drop()
+            except Exception as exc:  # the querier gave up (timeout) or the session closed
+                log.debug("reply to %s not sent: %s", key, exc)
+
     def request(self, key: str, msg: Any, timeout: float = 2.0) -> messages.Reply:
-        """Send a command and wait for the reply; raises UserError if nobody answers."""
-        replies = self.session.get(key, payload=messages.encode(msg), timeout=timeout)
+        """Send a command and wait for the reply; raises UserError if nobody answers. The query
+        carries this session's id as its attachment: the station gives each origin its turn."""
+        replies = self.session.get(key, payload=messages.encode(msg), timeout=timeout, attachment=self.origin)
         for reply in replies:
             if reply.ok is not None:
                 return messages.decode(messages.Reply, reply.ok.payload.to_bytes(), where=key)
@@ -134,6 +191,9 @@ class Bus:
         if self._closed:
             return
         self._closed = True
+        if self._replier is not None:
+            self._replies.put(None)
+            self._replier.join(timeout=1.0)
         for d in reversed(self._declared):
             try:
                 d.undeclare()

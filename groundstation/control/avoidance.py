@@ -42,7 +42,7 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
+def avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
     n = p.shape[0]
     for _ in range(passes):
         for a in range(n):
@@ -105,7 +105,7 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     g = np.zeros(n) if grow is None else np.ascontiguousarray(grow, dtype=np.float64)
     modified = np.zeros(n, dtype=np.bool_)
     if n >= 2:
-        _avoid_kernel(p, out, act, obst, g, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
+        avoid_kernel(p, out, act, obst, g, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
     return out, modified
 
 

@@ -80,6 +80,7 @@ class FleetController:
         self._out = {k: np.zeros(n) for k in ("roll", "pitch", "yaw_rate", "thrust", "ect")}
         self._out.update(vcmd=np.zeros((n, 3)), sp=np.zeros((n, 3)), avoiding=np.zeros(n, dtype=bool),
                          finished=np.zeros(n, dtype=bool))
+        self._out_arrays = kernel.TickOutput(**self._out)
 
     # ---- targets --------------------------------------------------------------------------
     def set_hold(self, i: int, position: np.ndarray, yaw: float | None = None) -> None:
@@ -161,6 +162,9 @@ class FleetController:
             "yaw_kp": col["yaw_kp"],
             "mass": col["mass"],
         }
+        g = self._g
+        self._gains = kernel.TickGains(kp=g["pos_kp"], ki=g["pos_ki"], kd=g["pos_kd"], ilim=g["pos_ilim"], vkp=g["vel_kp"],
+                                       vki=g["vel_ki"], vilim=g["vel_ilim"], yaw_kp=g["yaw_kp"], mass=g["mass"])
 
     def _repack(self) -> None:
         K = max(len(w) for w in self._paths)
@@ -201,7 +205,7 @@ class FleetController:
     # ---- the tick -------------------------------------------------------------------------
     def step(self, dt: float, est: Estimate, active: np.ndarray) -> AttitudeCommand:
         """Compute this tick's command for every drone from the fleet estimate."""
-        c, g, n = self.cfg, self._g, self.n
+        c, n = self.cfg, self.n
         active = np.asarray(active, dtype=bool)
         x_raw = est.position
         fly = active & est.valid & (self.kind != IDLE) & np.all(np.isfinite(x_raw), axis=1)
@@ -233,15 +237,18 @@ class FleetController:
                 alt_done = sel[fin]
         out = self._out
         kernel.control_tick(
-            x, v, yaw, fly, blind, seen, x_seen, grow, self.kind, self.hold_pos, self._W, self._T, self._S, self._nseg, self.idx,
-            use_path, c.c_error, c.profile.decel, ext_err, ext_sp, ext_ect,
-            g["pos_kp"], g["pos_ki"], g["pos_kd"], g["pos_ilim"], g["vel_kp"], g["vel_ki"], g["vel_ilim"],
-            g["yaw_kp"], g["mass"], self.i_pos, self.i_vel, self._sat_v, self._sat_a, self.yaw_ref, float(dt),
-            c.max_speed, c.max_speed_z, c.avoidance and fly.any() and seen.sum() > 1, c.avoidance_radius, c.avoidance_bias,
-            c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, c.avoidance_predict,
-            c.mode == "position", c.tilt_speed_tau, c.max_tilt, c.thrust_max, c.max_yaw_rate,
-            out["roll"], out["pitch"], out["yaw_rate"], out["thrust"], out["vcmd"], out["sp"], out["ect"],
-            out["avoiding"], out["finished"])
+            kernel.TickInput(x=x, v=v, yaw=yaw, fly=fly, blind=blind, seen=seen, x_seen=x_seen, grow=grow),
+            kernel.TickPaths(kind=self.kind, hold_pos=self.hold_pos, W=self._W, T=self._T, S=self._S, nseg=self._nseg,
+                             idx=self.idx, use_path=use_path, ext_err=ext_err, ext_sp=ext_sp, ext_ect=ext_ect),
+            self._gains,
+            kernel.TickMemory(i_pos=self.i_pos, i_vel=self.i_vel, sat_v=self._sat_v, sat_a=self._sat_a, yaw_ref=self.yaw_ref),
+            kernel.TickLimits(dt=float(dt), max_speed=c.max_speed, max_speed_z=c.max_speed_z, c_error=c.c_error,
+                              decel=c.profile.decel, tilt_mode=c.mode == "position", tau=c.tilt_speed_tau,
+                              max_tilt=c.max_tilt, thrust_max=c.thrust_max, max_yaw_rate=c.max_yaw_rate),
+            kernel.TickAvoidance(on=bool(c.avoidance and fly.any() and seen.sum() > 1), r=c.avoidance_radius,
+                                 bias=c.avoidance_bias, passes=c.avoidance_passes, repulsion=c.avoidance_repulsion,
+                                 r_safe=c.avoidance_safe_distance, predict=c.avoidance_predict),
+            self._out_arrays)
         done = np.flatnonzero(out["finished"]) if alt_done is None else alt_done
         if len(done):
             self.kind[done] = HOLD

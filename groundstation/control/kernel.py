@@ -9,10 +9,12 @@ against the numpy laws on random fleets (tests/control/test_kernel.py).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-from groundstation.control.avoidance import _avoid_kernel
+from groundstation.control.avoidance import avoid_kernel
 
 G = 9.81
 ST_NONE, ST_ACCEPT, ST_REJECT, ST_REACQUIRE, ST_INIT = 0, 1, 2, 3, 4
@@ -85,14 +87,122 @@ def _kf_reset(x, P, z, i, R, seen, last_accept, reject_count, t):  # pragma: no 
     reject_count[i] = 0
 
 
+class TickInput(NamedTuple):
+    """This tick's view of the fleet (n drones): positions (n, 3) m, velocities (n, 3) m/s, yaw (n,)
+    rad; who flies under control (`fly`), who flies blind (`blind`: hover thrust), who is an
+    avoidance obstacle (`seen`, at `x_seen`, radius grown by `grow` m for coasting estimates)."""
+
+    x: np.ndarray
+    v: np.ndarray
+    yaw: np.ndarray
+    fly: np.ndarray
+    blind: np.ndarray
+    seen: np.ndarray
+    x_seen: np.ndarray
+    grow: np.ndarray
+
+
+class TickPaths(NamedTuple):
+    """What each drone follows: `kind` (0 idle, 1 hold at `hold_pos`, 2 path), packed paths
+    (waypoints W (n, K, 3), unit tangents T, segment speeds S (n, K-1) m/s, segment counts
+    `nseg`, current segment `idx`, advanced in place), `use_path` (eq. 15 here) or the
+    Appendix C setpoint computed outside (`ext_err`, `ext_sp`, `ext_ect`)."""
+
+    kind: np.ndarray
+    hold_pos: np.ndarray
+    W: np.ndarray
+    T: np.ndarray
+    S: np.ndarray
+    nseg: np.ndarray
+    idx: np.ndarray
+    use_path: np.ndarray
+    ext_err: np.ndarray
+    ext_sp: np.ndarray
+    ext_ect: np.ndarray
+
+
+class TickGains(NamedTuple):
+    """Per-drone gains, (n, 3) per axis: outer position PID, inner velocity PI with their
+    integrator limits; (n,) yaw P gain and mass (kg)."""
+
+    kp: np.ndarray
+    ki: np.ndarray
+    kd: np.ndarray
+    ilim: np.ndarray
+    vkp: np.ndarray
+    vki: np.ndarray
+    vilim: np.ndarray
+    yaw_kp: np.ndarray
+    mass: np.ndarray
+
+
+class TickMemory(NamedTuple):
+    """State kept between ticks, updated in place: integrators, saturation flags, yaw references."""
+
+    i_pos: np.ndarray
+    i_vel: np.ndarray
+    sat_v: np.ndarray
+    sat_a: np.ndarray
+    yaw_ref: np.ndarray
+
+
+class TickLimits(NamedTuple):
+    """Scalars of the law (SI): tick dt (s), speed limits (m/s), path switching distance
+    `c_error` and end deceleration `decel` (m/s^2), tilt mode with its speed constant `tau`
+    (s), tilt (rad), thrust (N) and yaw-rate (rad/s) limits."""
+
+    dt: float
+    max_speed: float
+    max_speed_z: float
+    c_error: float
+    decel: float
+    tilt_mode: bool
+    tau: float
+    max_tilt: float
+    thrust_max: float
+    max_yaw_rate: float
+
+
+class TickAvoidance(NamedTuple):
+    """Algorithm 1's settings: on/off, radius r (m), bias, passes, repulsion, safe distance
+    (m), prediction horizon (s)."""
+
+    on: bool
+    r: float
+    bias: float
+    passes: int
+    repulsion: float
+    r_safe: float
+    predict: float
+
+
+class TickOutput(NamedTuple):
+    """Written in place: roll, pitch (rad), yaw rate (rad/s), thrust (N), velocity command
+    (n, 3) m/s, setpoint (n, 3) m, cross-track error (m), avoiding, finished (path end)."""
+
+    roll: np.ndarray
+    pitch: np.ndarray
+    yaw_rate: np.ndarray
+    thrust: np.ndarray
+    vcmd: np.ndarray
+    sp: np.ndarray
+    ect: np.ndarray
+    avoiding: np.ndarray
+    finished: np.ndarray
+
+
 @njit(cache=True)
-def control_tick(x, v, yaw, fly, blind, seen, x_seen, grow, kind, hold_pos, W, T, S, nseg, idx, use_path, c_error, decel,
-                 ext_err, ext_sp, ext_ect, kp, ki, kd, ilim, vkp, vki, vilim, yaw_kp, mass, i_pos, i_vel,
-                 sat_v, sat_a, yaw_ref, dt, max_speed, max_speed_z, avoid_on, r, bias, passes, repulsion, r_safe,
-                 predict, tilt_mode, tau,
-                 max_tilt, thrust_max, max_yaw_rate,
-                 roll, pitch, yaw_rate, thrust, vcmd, sp, ect, avoiding, finished):  # pragma: no cover
-    """One control tick for all drones (see controller.FleetController.step). In place."""
+def control_tick(inp, paths, gains, mem, lim, avoid, out):  # pragma: no cover - compiled
+    """One control tick for all drones (see controller.FleetController.step), from named groups
+    of arrays (TickInput, TickPaths, TickGains, TickMemory, TickLimits, TickAvoidance,
+    TickOutput). In place."""
+    x, v, yaw, fly, blind, seen, x_seen, grow = inp
+    kind, hold_pos, W, T, S, nseg, idx, use_path, ext_err, ext_sp, ext_ect = paths
+    kp, ki, kd, ilim, vkp, vki, vilim, yaw_kp, mass = gains
+    i_pos, i_vel, sat_v, sat_a, yaw_ref = mem
+    dt, max_speed, max_speed_z, c_error, decel, tilt_mode, tau, max_tilt, thrust_max, max_yaw_rate = lim
+    avoid_on, r, bias, passes, repulsion, r_safe, predict = avoid
+    roll, pitch, yaw_rate, thrust, vcmd, sp, ect, avoiding, finished = out
     n = x.shape[0]
     err = np.zeros(3)
     vff = np.zeros(3)
@@ -157,7 +267,7 @@ def control_tick(x, v, yaw, fly, blind, seen, x_seen, grow, kind, hold_pos, W, T
         _clip_v(vcmd, sat_v, i, max_speed, max_speed_z)
     if avoid_on:  # flying drones avoid every drone the estimator sees (flying, landed, lost)
         pa = x_seen + predict * v  # positions `predict` s ahead (lag compensation)
-        _avoid_kernel(pa, vcmd, fly, seen, grow, r, bias, passes, repulsion, r_safe, avoiding)
+        avoid_kernel(pa, vcmd, fly, seen, grow, r, bias, passes, repulsion, r_safe, avoiding)
         scratch = np.zeros((n, 3), dtype=np.bool_)  # re-clip; saturation flags stay from the first clip
         for i in range(n):
             if avoiding[i]:

@@ -15,7 +15,7 @@ import numpy as np
 from groundstation.core.arena import Arena
 from groundstation.coverage.density import free_points, level_weights
 from groundstation.coverage.geodesic import Geometry
-from groundstation.coverage.kernels import _fused
+from groundstation.coverage.kernels import fused_kernel
 from groundstation.coverage.scenario import Scenario
 
 
@@ -103,7 +103,7 @@ def evaluate(problem: CoverageProblem, positions: np.ndarray, speeds: np.ndarray
         raise ValueError("positions: must be finite")
     M = min(max(problem.max_level, M or 1), len(P))
     P = np.ascontiguousarray(P)
-    c, grad, mass, rk = _fused(problem.points, problem.vis, P, s, np.asarray(problem.levels, dtype=np.int64),
+    c, grad, mass, rk = fused_kernel(problem.points, problem.vis, P, s, np.asarray(problem.levels, dtype=np.int64),
                                problem.weights, M, *problem.geometry.kernel_args(P))
     safe = np.where(mass > 0, mass, 1.0)
     target = np.where(mass[:, None] > 0, P - grad / (2.0 * safe[:, None]), P)

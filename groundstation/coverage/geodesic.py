@@ -28,7 +28,7 @@ import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
 from groundstation.core.arena import Arena
-from groundstation.coverage.kernels import _distances, _visibility
+from groundstation.coverage.kernels import distances_kernel, visibility_kernel
 
 
 def _box_nodes(lo: np.ndarray, hi: np.ndarray, push: float, spacing: float) -> np.ndarray:
@@ -93,7 +93,7 @@ class Geometry:
         rows = rows[keep]
         nodes = np.ascontiguousarray(rows[:, :dim])
         if len(nodes):
-            vis = _visibility(nodes, nodes, lo, hi)
+            vis = visibility_kernel(nodes, nodes, lo, hi)
             graph, pred = shortest_path(np.where(np.isfinite(vis), vis, 0.0), method="D",
                                         directed=False, return_predecessors=True)
         else:
@@ -106,7 +106,7 @@ class Geometry:
         pts = np.ascontiguousarray(points, dtype=float)
         if not len(self.nodes):
             return np.empty((len(pts), 0))
-        return _visibility(pts, self.nodes, self.lo, self.hi)
+        return visibility_kernel(pts, self.nodes, self.lo, self.hi)
 
     def node_fields(self, uav: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per UAV: geodesic node -> UAV (n, P) and the last node before the UAV (n, P)."""
@@ -132,7 +132,7 @@ class Geometry:
         """Geodesic d (N, n) from every point to every UAV, and grad_p d as (N, n, dim)."""
         uav = np.ascontiguousarray(uav, dtype=float)
         dp, last = self.node_fields(uav)
-        return _distances(np.ascontiguousarray(points, dtype=float), vis, uav, dp,
+        return distances_kernel(np.ascontiguousarray(points, dtype=float), vis, uav, dp,
                           last.astype(np.int64), self.nodes, self.lo, self.hi, self.pred,
                           self.elo, self.ehi)
 

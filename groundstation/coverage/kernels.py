@@ -169,7 +169,7 @@ def _can_refine(elo, ehi):
 
 
 @nb.njit(cache=True)
-def _distances(points, vis, uav, dp, last, nodes, lo, hi, pred, elo, ehi):
+def distances_kernel(points, vis, uav, dp, last, nodes, lo, hi, pred, elo, ehi):
     """d (N, n) and unit last-leg vectors u (N, n, dim) pointing from the last bend to p_i.
     Serial on purpose: one flat loop beats thread launches on a shared 2-core machine."""
     n, k, dim = points.shape[0], uav.shape[0], points.shape[1]
@@ -217,13 +217,13 @@ _visibility_ser = nb.njit(cache=True)(_visibility_py)
 PARALLEL_WORK = 400_000          # cell-node-box triples above which visibility goes parallel
 
 
-def _visibility(points, nodes, lo, hi):
+def visibility_kernel(points, nodes, lo, hi):
     big = len(points) * len(nodes) * max(len(lo), 1) >= PARALLEL_WORK
     return (_visibility_par if big else _visibility_ser)(points, nodes, lo, hi)
 
 
 @nb.njit(cache=True)
-def _fused(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi):
+def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi):
     """One serial pass over the cells: the M closest UAVs in travel time, J, grad, mass.
 
     Euclidean distance bounds the geodesic from below, so per cell the UAVs are visited

@@ -15,12 +15,15 @@ known (service start + service time), is a candidate with travel time = time unt
 + path length / speed; if chosen it is reserved and flies to the new event when done.
 
 Lifecycle: queued -> assigned (UAVs en route) -> in_service (all m arrived; waiting time
-= service start - arrival) -> done after the service time (UAVs free again). Failed with
-a reason if an assigned UAV is lost, the event is cancelled, or fewer than m UAVs can
-reach it at all. When the set of free UAVs changes and a `coverage` callable is given,
-the free UAVs are re-assigned to the optimal configuration (recoverage.py); with `home`
-points instead (baselines: parked at the start, a fixed grid), each UAV that becomes free
-flies back to its own home point.
+= service start - arrival) -> done after the service time (UAVs free again). A UAV taken
+away (no longer available: a failsafe or the operator holds it, or it is lost) puts its
+event back at the front of the queue, its other UAVs free, to be reassigned in the same
+tick (after `max_requeues` times it fails). Failed with a reason if the event is
+cancelled, its path is refused by the loop, or fewer than m UAVs can reach it at all.
+When the set of free UAVs changes and a `coverage` callable is given, the free UAVs
+are re-assigned to the optimal configuration (recoverage.py); with `home` points instead
+(baselines: parked at the start, a fixed grid), each UAV that becomes free flies back to
+its own home point.
 """
 from __future__ import annotations
 
@@ -30,7 +33,7 @@ from typing import Callable, Literal
 import numpy as np
 
 from groundstation.dispatch.events import FINAL, Event, EventError, EventState, validate_event
-from groundstation.dispatch.geometry import SeparationConfig, _to3
+from groundstation.dispatch.geometry import SeparationConfig, to3
 from groundstation.dispatch.recoverage import CoverageFn, recover
 from groundstation.dispatch.selection import choose
 from groundstation.dispatch.slots import event_slots, path_to_slot
@@ -48,6 +51,7 @@ class DispatchConfig:
     allow_overtake: bool = False     # FCFS by default: no later event overtakes a waiting one
     snap: float | None = None        # m: serve points this close to a free cell; default inflation + 1 cell
     max_tie_combinations: int = 256
+    max_requeues: int = 3            # UAVs taken away from one event before it fails
     separation: SeparationConfig = field(default_factory=SeparationConfig)
 
     def validate(self) -> None:
@@ -55,6 +59,8 @@ class DispatchConfig:
             raise ValueError("tie_tolerance: must be >= 0")
         if not self.arrive_tolerance > 0:
             raise ValueError("arrive_tolerance: must be positive")
+        if not 0 <= self.max_requeues <= 100:
+            raise ValueError(f"max_requeues: must be within 0..100, got {self.max_requeues}")
         self.separation.validate()
 
 
@@ -100,7 +106,7 @@ class Dispatcher:
         self.coverage_cost = coverage_cost    # (points (k, dim), speeds (k,)) -> J, to price separations
         if coverage is not None and home is not None:
             raise ValueError("give either coverage or home, not both")
-        self.home = None if home is None else _to3(grid, home)
+        self.home = None if home is None else to3(grid, home)
         if self.home is not None and len(self.home) != self.n:
             raise ValueError(f"home: need {self.n} points")
         self.speeds_fn = speeds_fn
@@ -117,6 +123,7 @@ class Dispatcher:
         self._free_key: tuple[int, ...] | None = None
         self._out: list[Action] = []
         self._count = 0
+        self._requeues: dict[str, int] = {}   # event -> times its UAVs were taken away
         # (t, total path length, change by separating coincident points, change of coverage cost or None)
         self.recoverage_log: list[tuple[float, float, float, float | None]] = []
 
@@ -174,6 +181,34 @@ class Dispatcher:
         self._release(ev, t)
         self._set(ev.with_status(EventState.FAILED, end_time=t, reason=reason))
 
+    def refuse(self, uav: int, reason: str, t: float) -> None:
+        """The loop refused the path given to `uav` (e.g. it leaves the geofence): its event,
+        if it has one, fails with `reason` (the same path would be refused again); a coverage
+        move is dropped and the UAV stays where it is."""
+        self._moving.pop(uav, None)
+        eid = self._busy.get(uav) or self._reserved.get(uav)
+        if eid is not None:
+            self.fail(eid, f"UAV {uav}'s path refused: {reason}", t)
+
+    def requeue(self, event_id: str, reason: str, t: float) -> None:
+        """Put an assigned or in-service event back at the front of the queue (a UAV of it was
+        taken away); its other UAVs are free again. After `max_requeues` it fails instead."""
+        ev = self._events[event_id]
+        if ev.status in FINAL:
+            return
+        n = self._requeues.get(event_id, 0) + 1
+        self._requeues[event_id] = n
+        if n > self.config.max_requeues:
+            self.fail(event_id, f"{reason} ({n - 1} times already)", t)
+            return
+        self._in_service.pop(event_id, None)
+        self._release(ev, t)
+        if event_id in self._queue:
+            self._queue.remove(event_id)
+        self._queue.insert(0, event_id)
+        self._set(ev.with_status(EventState.QUEUED, uavs=(), assigned_time=None, service_start=None,
+                                 reason=f"requeued: {reason}"))
+
     def on_uav_arrived(self, uav: int, t: float) -> None:
         """The UAV reached its slot at its current event (also detected from positions)."""
         eid = self._busy.get(uav)
@@ -192,7 +227,7 @@ class Dispatcher:
         `positions` (n, 2|3): UAV positions; `available` (n,) bool: UAVs flying and healthy
         (the dispatcher itself knows which of them are busy).
         """
-        pos = _to3(self.grid, positions)
+        pos = to3(self.grid, positions)
         avail = np.asarray(available, bool).reshape(-1)
         if len(pos) != self.n or len(avail) != self.n:
             raise ValueError(f"tick: need {self.n} positions and availability flags")
@@ -226,7 +261,7 @@ class Dispatcher:
                 continue
             self._moving.pop(u, None)
             for eid in {e for e in (self._busy.get(u), self._reserved.get(u)) if e is not None}:
-                self.fail(eid, f"UAV {u} lost", t)
+                self.requeue(eid, f"UAV {u} taken away", t)
 
     def _arrivals(self, pos: np.ndarray, t: float) -> None:
         tol = self.config.arrive_tolerance
@@ -284,7 +319,7 @@ class Dispatcher:
                           if avail[u] and u not in self._reserved and self._events[b].status == EventState.IN_SERVICE)
         if n_cand < ev.m:       # cheap test first: a waiting event costs no search per tick
             return "wait"
-        centre = _to3(self.grid, ev.position)[0]
+        centre = to3(self.grid, ev.position)[0]
         cells = self.grid.locate_many(pos, max(self.snap, self.grid.inflation + self.grid.res))
         field = DistanceField(self.grid, centre, towards_cells=cells[avail], snap=self.snap,
                               what=f"event {eid}")

@@ -87,7 +87,7 @@ def crossings(paths: Sequence[np.ndarray], others: Sequence[np.ndarray] = (), en
     return n
 
 
-def _to3(grid: PlanningGrid, pts: ArrayLike) -> np.ndarray:
+def to3(grid: PlanningGrid, pts: ArrayLike) -> np.ndarray:
     p = np.atleast_2d(np.asarray(pts, float))
     if p.shape[1] == 3:
         return p.copy()
@@ -105,7 +105,7 @@ def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,
     "stack": same x-y, heights spaced by `sep.vertical` around the centre's height,
     shifted to fit between floor and ceiling (2-D) or the arena's height (3-D).
     """
-    c = _to3(grid, centre)[0]
+    c = to3(grid, centre)[0]
     if count <= 1:
         return c[None].copy()
     if sep.mode == "stack":

@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from groundstation.dispatch.geometry import SeparationConfig, _to3, spread
+from groundstation.dispatch.geometry import SeparationConfig, spread, to3
 from groundstation.planning import DistanceField, PlannedPath, PlanningError, PlanningGrid
 from groundstation.planning.path import SpeedsFn
 
@@ -66,7 +66,7 @@ def separate(targets: np.ndarray, grid: PlanningGrid, sep: SeparationConfig,
 
     Returns the separated points and how many were moved.
     """
-    t3 = _to3(grid, targets)
+    t3 = to3(grid, targets)
     out = t3.copy()
     moved = 0
     min_d = sep.distance if sep.mode == "split" else sep.vertical
@@ -138,7 +138,7 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
     sep = sep or SeparationConfig()
     snap = grid.inflation + grid.res if snap is None else snap
     uavs = np.asarray(uavs, np.int64)
-    pos = _to3(grid, positions)
+    pos = to3(grid, positions)
     spd = np.asarray(speeds, float)
     if len(uavs) == 0:
         return Recoverage(uavs, np.zeros((0, 3)), [], np.zeros(0), 0.0, 0.0, 0)
@@ -161,7 +161,7 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
     if moved and cost_fn is not None:
         added_cost = float(cost_fn(targets[:, :grid.dim]) - cost_fn(raw))
     if moved:
-        C0, _, _ = length_matrix(grid, pos, _to3(grid, raw), snap)
+        C0, _, _ = length_matrix(grid, pos, to3(grid, raw), snap)
         col0 = assign(C0, allowed)
         added = float(lengths.sum() - C0[rows, col0].sum())
     paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn, end_height=float(targets[col[i], 2]),

@@ -12,11 +12,19 @@ from typing import Callable, Protocol
 
 
 class Clock(Protocol):
+    """What the fleet loop uses of a clock."""
+
+    realtime: bool  # paced to the wall clock (a lockstep simulation is not: it runs flat out)
+    missed: int  # deadlines `sleep_until` was called after
+
     def now(self) -> float:
         """Seconds since an arbitrary epoch (monotonic)."""
 
     def sleep_until(self, t: float) -> None:
         """Return once `now() >= t`."""
+
+    def resync(self) -> None:
+        """Anchor the pacing at this moment (called when a loop (re)starts)."""
 
 
 class WallClock:
@@ -24,9 +32,13 @@ class WallClock:
 
     def __init__(self) -> None:
         self.missed = 0
+        self.realtime = True
 
     def now(self) -> float:
         return time.monotonic()
+
+    def resync(self) -> None:
+        """Nothing to anchor: wall time is the pacing."""
 
     def sleep_until(self, t: float) -> None:
         dt = t - time.monotonic()

@@ -3,7 +3,10 @@
 Each tick: read mocap -> estimate -> apply queued commands -> advance the state machine
 -> control (vectorised over drones) -> send setpoints through the drivers -> publish
 pose, state and setpoint of every drone. Commands from the bus are queued by other
-threads and applied at the start of the next tick, so they take effect within one tick.
+threads and applied at the start of the next tick, all of them in one batch (emergency
+stops first, then the other commands in turns by origin), so they take effect within one
+tick. Every command carries its source; `authority` (loop/authority.py) decides between
+sources, and every path passes the `path_checks` (e.g. the geofence) before it is accepted.
 The loop knows drones only through `drivers.base.Driver` and `PoseSource`.
 """
 from __future__ import annotations
@@ -27,6 +30,7 @@ from groundstation.control.config import ControlConfig
 from groundstation.control.controller import AttitudeCommand, FleetController
 from groundstation.control.estimator import Estimate, FleetEstimator, yaw_from_quaternion
 from groundstation.core.errors import UserError
+from groundstation.loop.authority import Authority
 from groundstation.loop.clock import Clock
 from groundstation.loop.config import LoopConfig
 from groundstation.loop.priority import LoopPriority
@@ -38,6 +42,20 @@ LANDED_HEIGHT = 0.06  # m: below this at the end of a landing, the motors are cu
 NONE, STOP, ATTITUDE, VELOCITY = (SETPOINT_KINDS.index(k) for k in ("none", "stop", "attitude", "velocity"))
 Publish = Callable[[str, Any], None]  # (key, message)
 Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)) -> waypoints (k,3)
+# (drone index, waypoints (k, 3), purpose, source) -> why the path is refused, or None
+PathCheck = Callable[[int, np.ndarray, str, str], "str | None"]
+Done = Callable[[msg.Reply], None]
+COMMANDS_PER_TICK = 64  # queued commands applied per tick beyond the emergency stops (the rest next tick)
+
+
+@dataclass
+class Queued:
+    """A command waiting for the next tick: `action` runs in the loop thread, `done(reply)` after."""
+
+    action: Callable[[], msg.Reply]
+    done: Done
+    origin: str = ""  # who sent it (a bus session's id); commands of one origin take turns with others'
+    urgent: bool = False  # an emergency stop: applied before everything else
 
 
 def straight_line(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -84,7 +102,10 @@ class Fleet:
         self.last_pose_t = np.full(n, -np.inf)
         self.estimate: Estimate | None = None  # the latest tick's (None before the first tick)
         self.command: AttitudeCommand | None = None
-        self._pending: queue.SimpleQueue[tuple[Callable[[], msg.Reply], Future]] = queue.SimpleQueue()
+        self._pending: queue.SimpleQueue[Queued] = queue.SimpleQueue()
+        self._backlog: list[Queued] = []  # drained but not yet applied (over this tick's budget)
+        self.authority = Authority(self.names)
+        self.path_checks: list[PathCheck] = []
         self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
         self._stop_sent = np.zeros(n, dtype=int)
         self.stats = TickStats(durations=deque(maxlen=6000))
@@ -125,28 +146,57 @@ class Fleet:
                 log.warning("%s: disconnect failed: %s", self.names[i], exc)
 
     # ---- commands (queued from any thread, applied in the loop thread) ---------------------
-    def submit(self, action: Callable[[], msg.Reply], timeout: float = 2.0) -> msg.Reply:
-        """Run `action` in the loop thread at the next tick and return its reply."""
+    def submit(self, action: Callable[[], msg.Reply], timeout: float = 2.0, urgent: bool = False) -> msg.Reply:
+        """Run `action` in the loop thread at the next tick and wait for its reply."""
         fut: Future = Future()
-        self._pending.put((action, fut))
+        self.enqueue(action, fut.set_result, urgent=urgent)
         try:
             return fut.result(timeout=timeout)
         except TimeoutError:
             return msg.Reply(ok=False, message=f"station loop did not answer within {timeout:g} s")
 
+    def enqueue(self, action: Callable[[], msg.Reply], done: Done, origin: str = "", urgent: bool = False) -> None:
+        """Queue `action` for the next tick without waiting (any thread); `done(reply)` is
+        called in the loop thread once it ran. Urgent ones (emergency stops) go first."""
+        self._pending.put(Queued(action, done, origin, urgent))
+
     def _apply_pending(self) -> None:
+        """This tick's commands: every urgent one, then up to COMMANDS_PER_TICK others taking
+        turns by origin (a flood from one origin delays another's commands by one tick at most)."""
+        batch = self._backlog
         while True:
             try:
-                action, fut = self._pending.get_nowait()
+                batch.append(self._pending.get_nowait())
             except queue.Empty:
-                return
-            try:
-                fut.set_result(action())
-            except (UserError, TransitionError) as exc:
-                fut.set_result(msg.Reply(ok=False, message=str(exc)))
-            except Exception as exc:  # a bug in one command must not stop the loop
-                log.exception("command failed")
-                fut.set_result(msg.Reply(ok=False, message=f"internal error: {exc}"))
+                break
+        if not batch:
+            return
+        urgent = [q for q in batch if q.urgent]
+        lanes: dict[str, deque[Queued]] = {}
+        for q in batch:
+            if not q.urgent:
+                lanes.setdefault(q.origin, deque()).append(q)
+        run = list(urgent)
+        while lanes and len(run) < len(urgent) + COMMANDS_PER_TICK:
+            for origin in list(lanes):
+                run.append(lanes[origin].popleft())
+                if not lanes[origin]:
+                    del lanes[origin]
+                if len(run) >= len(urgent) + COMMANDS_PER_TICK:
+                    break
+        self._backlog = [q for lane in lanes.values() for q in lane]
+        for q in run:
+            q.done(self._run_command(q.action))
+
+    @staticmethod
+    def _run_command(action: Callable[[], msg.Reply]) -> msg.Reply:
+        try:
+            return action()
+        except (UserError, TransitionError) as exc:
+            return msg.Reply(ok=False, message=str(exc))
+        except Exception as exc:  # a bug in one command must not stop the loop
+            log.exception("command failed")
+            return msg.Reply(ok=False, message=f"internal error: {exc}")
 
     def drone_index(self, name: str) -> int:
         i = self.index.get(name)
@@ -154,7 +204,22 @@ class Fleet:
             raise UserError(f"unknown drone {name!r} (known: {', '.join(self.names)})")
         return i
 
-    def takeoff(self, i: int, height: float | None = None) -> msg.Reply:
+    # ---- commands to one drone (loop thread); each carries its source (loop/authority.py) --
+    def _authorize(self, i: int, source: str) -> None:
+        refusal = self.authority.refusal(i, source)
+        if refusal is not None:
+            raise UserError(str(refusal))
+
+    def path_refused(self, i: int, waypoints: np.ndarray, purpose: str, source: str) -> str | None:
+        """Why `path_checks` refuse this path for drone i (None: every check accepts it)."""
+        for check in self.path_checks:
+            reason = check(i, waypoints, purpose, source)
+            if reason:
+                return reason
+        return None
+
+    def takeoff(self, i: int, height: float | None = None, *, source: str = "operator") -> msg.Reply:
+        self._authorize(i, source)
         if height is not None and (isinstance(height, bool) or not isinstance(height, (int, float))):
             raise UserError(f"takeoff height must be a number of metres, got {height!r}")
         h = self.cfg.station.takeoff_height if height is None else float(height)
@@ -165,46 +230,66 @@ class Fleet:
             if problems:
                 raise UserError(f"{self.names[i]}: pre-flight check failed: {'; '.join(problems)}")
         self._transition(i, "takeoff")
-        p = self._position(i)
+        p = self.position(i)
         goal = np.array([p[0], p[1], h])
         self._set_path(i, np.stack([p, goal]), self.cfg.station.takeoff_speed, "takeoff")
         self._unlock[i] = True
+        self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} taking off to {h:.2f} m")
 
-    def land(self, i: int) -> msg.Reply:
+    def land(self, i: int, *, source: str = "operator") -> msg.Reply:
+        self._authorize(i, source)
         self._transition(i, "land")
-        p = self._position(i)
+        p = self.position(i)
         goal = np.array([p[0], p[1], 0.0])
         self._set_path(i, np.stack([p, goal]), self.cfg.station.landing_speed, "land")
+        self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} landing")
 
-    def goto(self, i: int, position: ArrayLike, yaw: float = 0.0, task: str = "") -> msg.Reply:
+    def goto(self, i: int, position: ArrayLike, yaw: float = 0.0, task: str = "", *,
+             source: str = "operator") -> msg.Reply:
+        self._authorize(i, source)
         goal = self.check_position(position)
         if self.states[i] not in (State.HOVERING, State.FLYING):
             raise TransitionError(f"cannot goto while {self.states[i].value} (take off first)")
-        start = self._position(i)
+        start = self.position(i)
         waypoints = self.planner(start, goal)
+        reason = self.path_refused(i, waypoints, "goto", source)
+        if reason:
+            raise UserError(f"{self.names[i]}: goto {np.round(goal, 2).tolist()} refused: {reason}")
         self._transition(i, "goto")
         self._set_path(i, waypoints, None, "goto")
         self.tasks[i] = task
+        self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} flying to {np.round(goal, 2).tolist()}",
                          {"waypoints": np.round(waypoints, 3).tolist()})
 
-    def fly_path(self, i: int, waypoints: np.ndarray, task: str = "") -> msg.Reply:
-        """Fly a path planned elsewhere (the group system), last waypoint = goal."""
-        self.check_position(waypoints[-1])
+    def fly_path(self, i: int, waypoints: np.ndarray, task: str = "", *, source: str = "operator") -> msg.Reply:
+        """Fly a path planned elsewhere (the group system, a failsafe), last waypoint = goal."""
+        self._authorize(i, source)
+        wps = np.asarray(waypoints, dtype=float)
+        self.check_position(wps[-1])
+        if self.states[i] not in (State.HOVERING, State.FLYING):
+            raise TransitionError(f"cannot fly a path while {self.states[i].value} (take off first)")
+        reason = self.path_refused(i, wps, task or "path", source)
+        if reason:
+            raise UserError(f"{self.names[i]}: {task or 'path'} refused: {reason}")
         self._transition(i, "goto")
-        self._set_path(i, np.asarray(waypoints, dtype=float), None, task or "path")
+        self._set_path(i, wps, None, task or "path")
         self.tasks[i] = task
+        self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} flying a {len(waypoints)}-point path")
 
-    def hover(self, i: int) -> msg.Reply:
+    def hover(self, i: int, *, source: str = "operator") -> msg.Reply:
+        self._authorize(i, source)
         self._transition(i, "hover")
-        self._hold(i, self._position(i))
+        self._hold(i, self.position(i))
+        self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} holding position")
 
-    def estop(self, i: int) -> msg.Reply:
-        """Emergency stop: motors off at once (this tick), state emergency."""
+    def estop(self, i: int, *, source: str = "estop") -> msg.Reply:
+        """Emergency stop: motors off at once (this tick), state emergency. Always accepted;
+        the drone stays held by `estop` until an operator `reset`."""
         if self.states[i] in (State.DISCONNECTED, State.LOST):
             return msg.Reply(True, f"{self.names[i]} not connected; nothing to stop")
         if self.states[i] != State.EMERGENCY:
@@ -212,12 +297,24 @@ class Fleet:
         self.drivers[i].stop()
         self.controller.set_idle(i)
         self._stop_sent[i] = 0
-        self.alert(i, "estop", "emergency stop: motors off", "critical")
+        self.authority.take(i, "estop")
+        self.alert(i, "estop", "emergency stop: motors off" + ("" if source == "estop" else f" ({source})"), "critical")
         return msg.Reply(True, f"{self.names[i]} motors stopped")
 
-    def reset(self, i: int) -> msg.Reply:
+    def reset(self, i: int, *, source: str = "operator") -> msg.Reply:
+        """After an emergency stop or a lost link: idle again, and nobody holds the drone."""
         self._transition(i, "reset")
+        self.authority.clear(i)
         return msg.Reply(True, f"{self.names[i]} reset to idle")
+
+    def release(self, i: int, *, source: str = "operator") -> msg.Reply:
+        """`source` gives the drone back: it holds where it is and whoever may takes it (the
+        mission's pool takes airborne drones back)."""
+        holder = self.authority.holder(i)
+        if holder != source:
+            raise UserError(f"{self.names[i]} is not held by {source} (held by {holder or 'nobody'})")
+        self.authority.release(i, source)
+        return msg.Reply(True, f"{self.names[i]} released by {source}")
 
     def check_position(self, position: Any) -> np.ndarray:
         """A goal from outside: 3 finite numbers inside the arena and its ceiling, not in an obstacle."""
@@ -238,7 +335,8 @@ class Fleet:
         new = next_state(self.states[i], event)
         self.states[i] = new
 
-    def _position(self, i: int) -> np.ndarray:
+    def position(self, i: int) -> np.ndarray:
+        """Drone i's position (m): its estimate when valid, else where it was last sent."""
         if self.estimate is not None and self.estimate.valid[i]:
             return np.array(self.estimate.position[i], dtype=float)
         return self.targets[i].copy()
@@ -318,7 +416,7 @@ class Fleet:
                 fresh[i] = True
         return meas, fresh
 
-    def _advance_states(self, est: Any) -> None:
+    def _advance_states(self, est: Estimate) -> None:
         done = self.controller.path_done()
         for i, s in enumerate(self.states):
             tel = self.telemetry[i]
@@ -350,7 +448,7 @@ class Fleet:
                 self.drivers[i].stop()
                 self.tasks[i] = ""
 
-    def _send(self, cmd: Any, active: np.ndarray, est: Any) -> None:
+    def _send(self, cmd: AttitudeCommand, active: np.ndarray, est: Estimate) -> None:
         unlock = active & self._unlock
         for i in np.flatnonzero(unlock):
             self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
@@ -373,7 +471,7 @@ class Fleet:
                 self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
                 self._stop_sent[k] += 1
 
-    def _publish_tick(self, t: float, est: Any, cmd: Any, active: np.ndarray) -> None:
+    def _publish_tick(self, t: float, est: Estimate, cmd: AttitudeCommand, active: np.ndarray) -> None:
         """Pose, state and setpoint of every drone, encoded from the fleet's arrays in one pass."""
         t = round(float(t), 6)
         enc, tel, n = self._encoder, self.telemetry, len(self.names)
@@ -397,11 +495,10 @@ class Fleet:
         """Tick at the configured rate until `until(fleet)` is true (checked every tick)."""
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's scans: shorter, rarer pauses in the loop
-        if hasattr(self.clock, "resync"):
-            self.clock.resync()
+        self.clock.resync()
         t_next = self.clock.now()
         t_end = None if max_time is None else t_next + max_time
-        paced = getattr(self.clock, "realtime", True)  # lockstep sim runs flat out: never real-time priority
+        paced = self.clock.realtime  # lockstep sim runs flat out: never real-time priority
         with LoopPriority(self.cfg.station.priority if paced else "normal") as self.priority:
             while not until(self):
                 self.priority.compute()
@@ -410,7 +507,7 @@ class Fleet:
                 if self.wall_deadlines and self.clock.now() > t_next + self.dt:
                     t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
                 self.clock.sleep_until(t_next)
-                self.stats.missed = getattr(self.clock, "missed", 0)
+                self.stats.missed = self.clock.missed
                 if t_end is not None and self.clock.now() >= t_end:
                     raise UserError(f"fleet did not finish within {max_time:g} s of station time")
 

@@ -13,6 +13,7 @@ from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import State
 
 log = logging.getLogger(__name__)
+SCRIPT = "script"  # the command source of scripted flights (loop/authority.py)
 
 
 class PatternScript:
@@ -34,7 +35,7 @@ class PatternScript:
         if self.phase == "takeoff":
             for i in range(n):
                 if states[i] == State.IDLE:
-                    fleet.takeoff(i)
+                    fleet.takeoff(i, source=SCRIPT)
             self.phase = "climb"
         elif self.phase == "climb" and all(s == State.HOVERING for s in states):
             self._next_leg()
@@ -43,7 +44,7 @@ class PatternScript:
                 self._next_leg()
             else:
                 for i in range(n):
-                    fleet.land(i)
+                    fleet.land(i, source=SCRIPT)
                 self.phase = "landing"
         elif self.phase == "landing" and all(s == State.IDLE for s in states):
             self.phase = "done"
@@ -57,6 +58,6 @@ class PatternScript:
         n = len(self.corners)
         for i in range(n):
             goal = self.corners[(i + self.leg) % n]
-            self.fleet.goto(i, goal, task=f"leg {self.leg}")
+            self.fleet.goto(i, goal, task=f"leg {self.leg}", source=SCRIPT)
         self.phase = "legs"
         log.info("pattern leg %d of %d", self.leg, self.legs)

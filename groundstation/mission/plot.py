@@ -36,7 +36,7 @@ def plot_mission(path: str | Path, group, names: list[str], tracks: np.ndarray, 
             for i, name in enumerate(names):
                 ax.plot(tracks[:, i, 0], tracks[:, i, 1], "-", lw=0.9, color=cmap(i % 10), label=name)
         ax.plot(targets[:, 0], targets[:, 1], "k*", ms=11, label="coverage (all free)")
-        for ev in group.dispatcher.events.values():
+        for ev in group.events.values():
             mk = {1: "o", 2: "s", 3: "^"}.get(ev.m, "D")
             ok = ev.status.value == "done"
             ax.plot(ev.position[0], ev.position[1], mk, ms=7, mfc="none" if ok else "red", mec="k")

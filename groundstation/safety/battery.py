@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from groundstation.core.errors import UserError
+from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
 from groundstation.safety.config import BatteryConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
@@ -23,7 +24,7 @@ ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
 class LowBatteryFailsafe(Failsafe):
     kind = "battery"
 
-    def __init__(self, fleet, hooks: SafetyHooks, cfg: BatteryConfig) -> None:
+    def __init__(self, fleet: Fleet, hooks: SafetyHooks, cfg: BatteryConfig) -> None:
         super().__init__(fleet, hooks)
         self.cfg = cfg
         self.phase = np.zeros(self.n, dtype=int)
@@ -33,7 +34,7 @@ class LowBatteryFailsafe(Failsafe):
         self.spots = np.array(cfg.landing_spots, dtype=float).reshape(-1, 2)
         self.resumes = np.zeros(self.n, dtype=int)
 
-    def step(self, fleet) -> None:
+    def step(self, fleet: Fleet) -> None:
         v = np.array([t.battery_v for t in self.hooks.telemetry(fleet)], dtype=float)
         a = min(1.0, fleet.dt / self.cfg.filter_tau)
         f = self.filtered
@@ -47,7 +48,7 @@ class LowBatteryFailsafe(Failsafe):
         for i in np.flatnonzero(self.phase != NONE):
             self._advance(fleet, int(i))
 
-    def _fire(self, fleet, i: int) -> None:
+    def _fire(self, fleet: Fleet, i: int) -> None:
         if not self.hooks.claim(i, self.kind):
             # a higher-priority failsafe (mocap loss, geofence) has the drone: announce the low
             # battery now, take no new work, and take over when it lets go (WAIT)
@@ -59,7 +60,7 @@ class LowBatteryFailsafe(Failsafe):
         self.hooks.mark_unavailable(i, self.kind)
         self.resumes[i] = 0
         critical = self.filtered[i] < self.cfg.critical_v
-        p = fleet._position(i)
+        p = fleet.position(i)
         self.spot[i] = self._choose_spot(i, p)
         if critical and not self._floor_free(fleet, i, p):
             critical = False  # a wreck or landed drone below: fly the short way to a free spot first
@@ -89,23 +90,23 @@ class LowBatteryFailsafe(Failsafe):
         """`xy` moved to the nearest point >= the fleet's separation from wrecks and landed drones."""
         return clear_spot(self.fleet, i, xy)
 
-    def _floor_free(self, fleet, i: int, p: np.ndarray) -> bool:
+    def _floor_free(self, fleet: Fleet, i: int, p: np.ndarray) -> bool:
         """No wreck or landed drone within the separation distance of the point below `p`."""
         return floor_free_below(fleet, i, p[:2])
 
-    def _go(self, fleet, i: int, p: np.ndarray) -> bool:
+    def _go(self, fleet: Fleet, i: int, p: np.ndarray) -> bool:
         """Fly to the spot at the current height; False if the fleet refuses the path."""
         goal = self.spot[i].copy()
         goal[2] = max(p[2], 0.3)
         try:
-            fleet.goto(i, goal, task="failsafe:battery")
+            fleet.goto(i, goal, task="failsafe:battery", source=self.source)
         except (UserError, TransitionError, ValueError):
             return False
         self.spot[i] = goal
         return True
 
     @staticmethod
-    def _clear_below(fleet, p: np.ndarray) -> bool:
+    def _clear_below(fleet: Fleet, p: np.ndarray) -> bool:
         """No obstacle between the drone and the floor (2-D obstacles are full-height pillars)."""
         arena = fleet.cfg.arena
         if arena.dim == 2:
@@ -113,12 +114,12 @@ class LowBatteryFailsafe(Failsafe):
         column = np.column_stack((np.full(20, p[0]), np.full(20, p[1]), np.linspace(0.0, p[2], 20)))
         return not bool(arena.in_obstacle(column).any())
 
-    def _land_here(self, fleet, i: int) -> None:
+    def _land_here(self, fleet: Fleet, i: int) -> None:
         if fleet.states[i] in (State.TAKING_OFF, State.HOVERING, State.FLYING):
             self.land(fleet, i)
         self.phase[i] = LAND
 
-    def _advance(self, fleet, i: int) -> None:
+    def _advance(self, fleet: Fleet, i: int) -> None:
         s = fleet.states[i]
         ph = self.phase[i]
         if ph == WAIT:
@@ -143,13 +144,13 @@ class LowBatteryFailsafe(Failsafe):
                 return  # a higher failsafe (geofence, mocap loss) has it for now
             self.resumes[i] += 1
             self.fire(i, "battery_resume", "battery failsafe resumes after a higher-priority failsafe", "info")
-            p = fleet._position(i)
+            p = fleet.position(i)
             if ph == RETURN and (self.resumes[i] > 2 and self._clear_below(fleet, p) and self._floor_free(fleet, i, p)
                                  or not self._go(fleet, i, p)):
                 self._land_here(fleet, i)  # the way back keeps being refused: land here
             return
         if ph == RETURN:
-            p = fleet._position(i)
+            p = fleet.position(i)
             if self.filtered[i] < self.cfg.critical_v and self._clear_below(fleet, p) and self._floor_free(fleet, i, p):
                 self._land_here(fleet, i)
                 self.fire(i, "battery_critical", f"battery {self.filtered[i]:.2f} V on the way back: landing where it is")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State
 from groundstation.safety.config import CrashConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
@@ -28,17 +29,17 @@ def tilt_of(quaternions: np.ndarray) -> np.ndarray:
 class CrashFailsafe(Failsafe):
     kind = "crash"
 
-    def __init__(self, fleet, hooks: SafetyHooks, cfg: CrashConfig) -> None:
+    def __init__(self, fleet: Fleet, hooks: SafetyHooks, cfg: CrashConfig) -> None:
         super().__init__(fleet, hooks)
         self.cfg = cfg
         self.since = np.full(self.n, np.nan)  # time the condition started
         self.emergency = np.zeros(self.n, dtype=bool)
 
-    def _tilts(self, fleet) -> np.ndarray:
+    def _tilts(self, fleet: Fleet) -> np.ndarray:
         """Tilt (rad) from each drone's latest mocap quaternion (level before its first pose)."""
         return np.where(np.isfinite(fleet.last_pose_t), tilt_of(fleet.quats), 0.0)
 
-    def step(self, fleet) -> None:
+    def step(self, fleet: Fleet) -> None:
         est, t = fleet.estimate, fleet.clock.now()
         if est is None:
             return
@@ -54,7 +55,7 @@ class CrashFailsafe(Failsafe):
             self.hooks.claim(i, self.kind)
             why = (f"tilt {np.degrees(tilt[i]):.0f} deg" if tilt[i] > self.cfg.max_tilt
                    else f"falling at {-est.velocity[i, 2]:.2f} m/s")
-            fleet.estop(i)
+            fleet.estop(i, source=self.source)
             self.fire(i, "crash_detected", f"{why}: crash or motor failure, motors stopped, work reassigned")
             self.since[i] = np.nan
         em = np.array([s == State.EMERGENCY for s in states])

@@ -1,18 +1,20 @@
 """Geofence failsafe: arena walls and ceiling shrunk by a margin, obstacles grown by it.
 
-Two checks, both vectorised over drones: (1) every new path (seen on the fleet's outbox as a
-`Path` message) is sampled every `sample_step` m and refused the moment it leaves the fence;
-(2) each tick the stopping point of every flying drone (p + v*latency + v|v|/(2*brake_decel))
-must stay inside. Either way the offending command is stopped at once (the drone holds where
-it is), held for `hold_time`, then, if the drone is outside the fence, flown to the nearest
-point inside it. The floor is not fenced (take-off and landing cross it).
+Two checks, both vectorised: (1) a path check the fleet applies to every path before it
+accepts it (`Fleet.path_checks`): the path is sampled every `sample_step` m and refused,
+with the point where it leaves the fence, so the command is answered with the reason and
+never flown; (2) each tick the stopping point of every flying drone
+(p + v*latency + v|v|/(2*brake_decel)) must stay inside: if not, the drone is stopped at once
+(it holds where it is, the failsafe holds it), held for `hold_time`, then, if it is outside
+the fence, flown to the nearest point inside it, and released. The floor is not fenced
+(take-off and landing cross it).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from groundstation.bus import messages as msg
 from groundstation.core.errors import UserError
+from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
 from groundstation.safety.config import GeofenceConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
@@ -76,7 +78,7 @@ def nearest_inside(p: np.ndarray, size: np.ndarray, ceiling: float, margin: floa
 class GeofenceFailsafe(Failsafe):
     kind = "geofence"
 
-    def __init__(self, fleet, hooks: SafetyHooks, cfg: GeofenceConfig) -> None:
+    def __init__(self, fleet: Fleet, hooks: SafetyHooks, cfg: GeofenceConfig) -> None:
         super().__init__(fleet, hooks)
         self.cfg = cfg
         a = fleet.cfg.arena
@@ -85,39 +87,30 @@ class GeofenceFailsafe(Failsafe):
         self.phase = np.zeros(self.n, dtype=int)
         self.t0 = np.zeros(self.n)
         self.goal = np.zeros((self.n, 3))
-        self.new_paths: list[tuple[str, np.ndarray, str]] = []
-        taps = getattr(fleet.publish, "taps", None)  # the station's outbox: see every new path
-        self.sees_paths = taps is not None
-        if taps is not None:
-            taps.append(self._tap)
+        fleet.path_checks.append(self.check_path)
 
-    def _tap(self, key: str, payload: bytes) -> None:
-        if key.endswith("/path"):
-            try:
-                p = msg.decode(msg.Path, payload, key)
-            except UserError:
-                return
-            if p.purpose not in EXEMPT and len(p.waypoints) >= 2:
-                self.new_paths.append((p.name, np.asarray(p.waypoints, dtype=float), p.purpose))
+    def check_path(self, i: int, waypoints: np.ndarray, purpose: str, source: str) -> str | None:
+        """Fleet path check: where the path leaves the fence, or None. Take-off and landing
+        paths (they cross the floor) and this failsafe's own way back inside are exempt."""
+        if purpose in EXEMPT or source == self.source:
+            return None
+        wps = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+        pts = sample_path(wps, self.cfg.sample_step)
+        bad = np.flatnonzero(self.outside(pts))
+        if not len(bad):
+            return None
+        reason = (f"it leaves the geofence at {np.round(pts[bad[0]], 2).tolist()} (walls and ceiling "
+                  f"{self.cfg.margin:g} m in, obstacles {self.cfg.margin:g} m out)")
+        self.fire(i, "geofence", f"{purpose} to {np.round(wps[-1], 2).tolist()} refused: {reason}", "warning")
+        return reason
 
     def outside(self, points: np.ndarray) -> np.ndarray:
         return outside_fence(points, self.size, self.ceiling, self.cfg.margin, self.fleet.cfg.arena)
 
-    def step(self, fleet) -> None:
+    def step(self, fleet: Fleet) -> None:
         est, t = fleet.estimate, fleet.clock.now()
         if est is None:
             return
-        paths, self.new_paths = self.new_paths, []
-        for name, wps, purpose in paths:
-            i = fleet.index.get(name)
-            if i is None or self.phase[i] == RETURN or fleet.states[i] not in (State.FLYING, State.HOVERING):
-                continue
-            pts = sample_path(wps, self.cfg.sample_step)
-            bad = np.flatnonzero(self.outside(pts))
-            if len(bad):
-                where = np.round(pts[bad[0]], 2).tolist()
-                self._stop(fleet, i, t, f"{purpose or 'path'} to {np.round(wps[-1], 2).tolist()} "
-                                           f"leaves the fence at {where}: command stopped")
         flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
         breach = flying & (self.phase == NONE) & self.outside(stop)
@@ -126,7 +119,7 @@ class GeofenceFailsafe(Failsafe):
         for i in map(int, np.flatnonzero(self.phase != NONE)):
             self._advance(fleet, i, t)
 
-    def _stop(self, fleet, i: int, t: float, text: str) -> None:
+    def _stop(self, fleet: Fleet, i: int, t: float, text: str) -> None:
         if not self.hooks.claim(i, self.kind):
             return
         self.hover(fleet, i)
@@ -142,7 +135,7 @@ class GeofenceFailsafe(Failsafe):
         if text:
             self.fire(i, "geofence_clear", text, "info")
 
-    def _advance(self, fleet, i: int, t: float) -> None:
+    def _advance(self, fleet: Fleet, i: int, t: float) -> None:
         s = fleet.states[i]
         if s not in AIRBORNE or not self.hooks.owns(i, self.kind):
             self.phase[i] = NONE
@@ -153,7 +146,7 @@ class GeofenceFailsafe(Failsafe):
         if s == State.LANDING:  # someone landed it: fine, the fence does not hold landings
             self._done(i, None)
             return
-        p = fleet._position(i)
+        p = fleet.position(i)
         if self.phase[i] == HOLD:
             if s == State.FLYING:  # re-commanded while held: refuse, keep holding
                 self.hover(fleet, i)
@@ -179,7 +172,7 @@ class GeofenceFailsafe(Failsafe):
             elif not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
                 self._return(fleet, i, p)
 
-    def _return(self, fleet, i: int, p: np.ndarray) -> None:
+    def _return(self, fleet: Fleet, i: int, p: np.ndarray) -> None:
         """Straight back to the nearest inside point: the reverse of the way out (a planner
         would refuse to start outside the arena)."""
-        fleet.fly_path(i, np.stack((p, self.goal[i])), task="failsafe:geofence")
+        fleet.fly_path(i, np.stack((p, self.goal[i])), task="failsafe:geofence", source=self.source)

@@ -1,21 +1,28 @@
 """What the failsafes of one fleet share: who controls each drone, and availability callbacks.
 
-A failsafe that takes a drone over *claims* it; a claim by a higher-priority failsafe
-(crash > mocap_loss > geofence > battery > link) replaces a lower one, a lower one cannot take the
-drone from a higher one. A drone taken away from its work is *unavailable* (with one or more
-reasons); the group system subscribes to `on_drone_unavailable(name, reason)` to reassign
-its event, and to `on_drone_available(name)` to use it again.
+A failsafe that takes a drone over *claims* it: it becomes the drone's owner in the fleet's
+command authority (loop/authority.py: estop > crash > mocap_loss > geofence > battery >
+link > operator > mission > script), so a higher-priority failsafe replaces a lower one, a
+lower one cannot take the drone from a higher one, and the operator and the group system
+are refused (and told, through the authority's listeners) while a failsafe holds it. A
+drone taken away from its work is also *unavailable* (with one or more reasons), reported
+through `on_drone_unavailable(name, reason)` / `on_drone_available(name)`.
 """
 from __future__ import annotations
 
 import logging
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
+
+from groundstation.loop.authority import FAILSAFE_KINDS, Authority, failsafe
+
+if TYPE_CHECKING:  # the failsafes act on the loop; the loop never imports them
+    from groundstation.loop.fleet import Fleet
 
 log = logging.getLogger(__name__)
 
-PRIORITY = {"crash": 0, "mocap_loss": 1, "geofence": 2, "battery": 3, "link": 4}
+PRIORITY = {kind: k for k, kind in enumerate(FAILSAFE_KINDS)}  # crash first
 
 
 @dataclass(frozen=True)
@@ -31,33 +38,33 @@ class Firing:
 class SafetyHooks:
     """Claims, availability and the log of every failsafe action for drones `names`."""
 
-    def __init__(self, names: list[str]) -> None:
+    def __init__(self, names: list[str], authority: Authority | None = None) -> None:
         self.names = list(names)
-        self.owner: list[str | None] = [None] * len(self.names)
+        self.authority = authority if authority is not None else Authority(self.names)
         self.reasons: list[set[str]] = [set() for _ in self.names]
         self.on_drone_unavailable: list[Callable[[str, str], None]] = []
         self.on_drone_available: list[Callable[[str], None]] = []
         self.fired: list[Firing] = []
 
-    def telemetry(self, fleet) -> list:
+    def telemetry(self, fleet: Fleet) -> list:
         """Every driver's telemetry of this tick (the fleet reads it once, before the failsafes)."""
         return fleet.telemetry
 
     # ---- claims ---------------------------------------------------------------------------
+    @property
+    def owner(self) -> list[str | None]:
+        """The failsafe kind holding each drone (None: no failsafe holds it)."""
+        return [o.split(":", 1)[1] if o and o.startswith("failsafe:") else None for o in self.authority.owner]
+
     def claim(self, i: int, kind: str) -> bool:
-        """Give drone i to failsafe `kind` unless a higher-priority failsafe holds it."""
-        cur = self.owner[i]
-        if cur is not None and cur != kind and PRIORITY[cur] <= PRIORITY[kind]:
-            return False
-        self.owner[i] = kind
-        return True
+        """Give drone i to failsafe `kind` unless an emergency stop or a higher-priority failsafe holds it."""
+        return self.authority.take(i, failsafe(kind))
 
     def owns(self, i: int, kind: str) -> bool:
-        return self.owner[i] == kind
+        return self.authority.holder(i) == failsafe(kind)
 
     def release(self, i: int, kind: str) -> None:
-        if self.owner[i] == kind:
-            self.owner[i] = None
+        self.authority.release(i, failsafe(kind))
 
     # ---- availability ---------------------------------------------------------------------
     def is_available(self, name: str) -> bool:
@@ -96,9 +103,10 @@ class Failsafe(ABC):
 
     kind = ""
 
-    def __init__(self, fleet, hooks: SafetyHooks) -> None:
+    def __init__(self, fleet: Fleet, hooks: SafetyHooks) -> None:
         self.fleet = fleet
         self.hooks = hooks
+        self.source = failsafe(self.kind)  # the command source of this failsafe's commands
         self.n = len(fleet.names)
         self._errors = 0
 
@@ -107,7 +115,7 @@ class Failsafe(ABC):
         self.fleet.alert(i, kind, text, severity)
         self.hooks.fired.append(Firing(self.fleet.clock.now(), self.fleet.names[i], kind, text))
 
-    def __call__(self, fleet) -> None:
+    def __call__(self, fleet: Fleet) -> None:
         """Never let a failsafe bug stop the fleet loop: log it, alert, and carry on."""
         try:
             self.step(fleet)
@@ -117,25 +125,23 @@ class Failsafe(ABC):
             if self._errors <= 3:
                 self.fleet.alert(None, "failsafe_error", f"{self.kind} failsafe error: {exc}", "critical")
 
-    @staticmethod
-    def land(fleet, i: int) -> bool:
+    def land(self, fleet: Fleet, i: int) -> bool:
         """Land drone i if it may (taking off, hovering or flying); True if it lands now."""
         from groundstation.loop.statemachine import State
 
         if fleet.states[i] in (State.TAKING_OFF, State.HOVERING, State.FLYING):
-            fleet.land(i)
+            fleet.land(i, source=self.source)
             return True
         return fleet.states[i] == State.LANDING
 
-    @staticmethod
-    def hover(fleet, i: int) -> bool:
+    def hover(self, fleet: Fleet, i: int) -> bool:
         from groundstation.loop.statemachine import State
 
         if fleet.states[i] in (State.HOVERING, State.FLYING):
-            fleet.hover(i)
+            fleet.hover(i, source=self.source)
             return True
         return False
 
     @abstractmethod
-    def step(self, fleet) -> None:
+    def step(self, fleet: Fleet) -> None:
         """One tick: detect, react, publish."""

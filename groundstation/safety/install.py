@@ -36,7 +36,7 @@ def install_failsafes(target: Any, config: SafetyConfig | None = None,
     if present:  # installed already (Station.start does it): never run two sets
         return present
     cfg = config if config is not None else safety_config_of(fleet.cfg)
-    hooks = hooks or SafetyHooks(fleet.names)
+    hooks = hooks or SafetyHooks(fleet.names, fleet.authority)
     made: list[Failsafe] = []
     if cfg.crash.enabled:
         made.append(CrashFailsafe(fleet, hooks, cfg.crash))

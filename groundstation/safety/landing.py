@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE
 
 
@@ -33,20 +34,20 @@ def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_s
     return pts[np.argmax(ok)] if ok.any() else c
 
 
-def floor_occupants(fleet, skip: int) -> np.ndarray:
+def floor_occupants(fleet: Fleet, skip: int) -> np.ndarray:
     """(m, 2) floor positions of drones on the ground (emergency or idle), drone `skip` excluded."""
     idx = [j for j, s in enumerate(fleet.states) if j != skip and s not in AIRBORNE]
-    return np.array([fleet._position(j)[:2] for j in idx], dtype=float).reshape(-1, 2)
+    return np.array([fleet.position(j)[:2] for j in idx], dtype=float).reshape(-1, 2)
 
 
-def airborne_spots(fleet, skip: int) -> np.ndarray:
+def airborne_spots(fleet: Fleet, skip: int) -> np.ndarray:
     """(m, 2) where the other airborne drones are and where they are going (positions and targets)."""
     idx = [j for j, s in enumerate(fleet.states) if j != skip and s in AIRBORNE]
-    pts = [fleet._position(j)[:2] for j in idx] + [np.asarray(fleet.targets[j][:2], dtype=float) for j in idx]
+    pts = [fleet.position(j)[:2] for j in idx] + [np.asarray(fleet.targets[j][:2], dtype=float) for j in idx]
     return np.array(pts, dtype=float).reshape(-1, 2)
 
 
-def clear_spot(fleet, i: int, xy) -> np.ndarray:
+def clear_spot(fleet: Fleet, i: int, xy) -> np.ndarray:
     """`xy` (2,) moved to the nearest point >= the fleet's separation distance from every
     drone on the floor (drone i excluded), inside the arena and outside obstacles; where one
     exists, also that far from the other airborne drones and their targets (so the drone can
@@ -60,7 +61,7 @@ def clear_spot(fleet, i: int, xy) -> np.ndarray:
     return free_landing_spot(c, floor, clearance, fleet.cfg.arena)
 
 
-def floor_free_below(fleet, i: int, xy) -> bool:
+def floor_free_below(fleet: Fleet, i: int, xy) -> bool:
     """True if drone i may land straight down at `xy`: no drone on the floor within the
     fleet's separation distance (airborne drones do not count: avoidance handles them)."""
     clearance = fleet.cfg.separation

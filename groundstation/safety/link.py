@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from groundstation.core.errors import UserError
+from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
 from groundstation.safety.config import LinkConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
@@ -25,7 +26,7 @@ ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arriv
 class LinkFailsafe(Failsafe):
     kind = "link"
 
-    def __init__(self, fleet, hooks: SafetyHooks, cfg: LinkConfig) -> None:
+    def __init__(self, fleet: Fleet, hooks: SafetyHooks, cfg: LinkConfig) -> None:
         super().__init__(fleet, hooks)
         self.cfg = cfg
         self.lost = np.zeros(self.n, dtype=bool)
@@ -36,7 +37,7 @@ class LinkFailsafe(Failsafe):
         self.moving = np.zeros(self.n, dtype=bool)  # reconnected airborne: flying to a clear point to land
         self.goal = np.zeros((self.n, 3))
 
-    def step(self, fleet) -> None:
+    def step(self, fleet: Fleet) -> None:
         t = fleet.clock.now()
         states = fleet.states
         for i, s in enumerate(states):
@@ -76,13 +77,13 @@ class LinkFailsafe(Failsafe):
             self.degraded[i] = False
             self.fire(i, "link_quality_ok", f"link quality back to {q[i]:.2f}", "info")
 
-    def _take_control(self, fleet, i: int, z: float, t: float) -> None:
+    def _take_control(self, fleet: Fleet, i: int, z: float, t: float) -> None:
         assert fleet.estimate is not None  # called for an airborne estimate only
         p = fleet.estimate.position[i]
-        fleet.takeoff(i, max(z, 0.1))  # already at that height: hovering from the next tick
+        fleet.takeoff(i, max(z, 0.1), source=self.source)  # already at that height: hovering from the next tick
         outage = f"link back after {t - self.t_lost[i]:.2f} s with the drone still airborne at {z:.2f} m"
         if floor_free_below(fleet, i, p[:2]) or not self.hooks.claim(i, self.kind):
-            fleet.land(i)
+            fleet.land(i, source=self.source)
             self.fire(i, "link_restored", f"{outage}: landing it under control (old commands dropped)", "warning")
             return
         xy = clear_spot(fleet, i, p[:2])
@@ -92,7 +93,7 @@ class LinkFailsafe(Failsafe):
         self.fire(i, "link_restored", f"{outage}: a drone lies on the floor below; flying to "
                   f"{np.round(xy, 2).tolist()} clear of it to land (old commands dropped)", "warning")
 
-    def _advance(self, fleet, i: int) -> None:
+    def _advance(self, fleet: Fleet, i: int) -> None:
         """A reconnected drone on its way to a clear landing point: goto, then land there."""
         s = fleet.states[i]
         if s not in AIRBORNE or not self.hooks.owns(i, self.kind):
@@ -102,10 +103,10 @@ class LinkFailsafe(Failsafe):
             return
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         if s == State.HOVERING and np.linalg.norm(fleet.estimate.position[i, :2] - self.goal[i, :2]) < ARRIVED:
-            fleet.land(i)
+            fleet.land(i, source=self.source)
             self.fire(i, "link_land", "at a point clear of drones on the floor: landing", "info")
         elif s in (State.HOVERING, State.FLYING) and not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
             try:
-                fleet.goto(i, self.goal[i], task="failsafe:link")
+                fleet.goto(i, self.goal[i], task="failsafe:link", source=self.source)
             except (UserError, TransitionError, ValueError):
-                fleet.land(i)  # the way is refused: land where it is
+                fleet.land(i, source=self.source)  # the way is refused: land where it is

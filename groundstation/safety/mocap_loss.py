@@ -20,6 +20,7 @@ import numpy as np
 from groundstation.control.attitude import body_to_world
 from groundstation.control.config import G
 from groundstation.core.errors import UserError
+from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
 from groundstation.safety.config import MocapLossConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
@@ -56,7 +57,7 @@ def dead_reckon(pos: np.ndarray, vel: np.ndarray, roll: np.ndarray, pitch: np.nd
 class MocapLossFailsafe(Failsafe):
     kind = "mocap_loss"
 
-    def __init__(self, fleet, hooks: SafetyHooks, cfg: MocapLossConfig) -> None:
+    def __init__(self, fleet: Fleet, hooks: SafetyHooks, cfg: MocapLossConfig) -> None:
         super().__init__(fleet, hooks)
         self.cfg = cfg
         n = self.n
@@ -71,7 +72,7 @@ class MocapLossFailsafe(Failsafe):
         self.waiting: set[int] = set()  # failsafe over, unavailable until idle with mocap
         self.goal = np.zeros((n, 3))  # MOVE: the clear point (at flight height) it flies to
 
-    def step(self, fleet) -> None:
+    def step(self, fleet: Fleet) -> None:
         est, t, c = fleet.estimate, fleet.clock.now(), self.cfg
         if est is None:
             return
@@ -95,7 +96,7 @@ class MocapLossFailsafe(Failsafe):
         for i in map(int, active):
             self._advance(fleet, i, t, bool(seeing[i]))
 
-    def _learn(self, fleet, est, cmd, learn: np.ndarray) -> None:
+    def _learn(self, fleet: Fleet, est, cmd, learn: np.ndarray) -> None:
         """Hover thrust (N) = low-passed vertical lift in level, steady flight (hovering or
         cruising with |v_z| < 0.15 m/s): what this drone really needs to stay up, whatever its
         mass and motors; climbs and take-off transients are left out (vectorised)."""
@@ -114,7 +115,7 @@ class MocapLossFailsafe(Failsafe):
         self.hover_thrust[learn] = self._lift[learn]
 
     # ---- per drone in the failsafe (rare: a Python loop over those only) --------------------
-    def _fire(self, fleet, i: int, t: float) -> None:
+    def _fire(self, fleet: Fleet, i: int, t: float) -> None:
         if not self.hooks.claim(i, self.kind):
             return
         est = fleet.estimate
@@ -140,7 +141,7 @@ class MocapLossFailsafe(Failsafe):
             self.phase[i] = LAND
             self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s while {s.value}: landing on the estimate")
 
-    def _reckon(self, fleet, est, cmd, seeing: np.ndarray) -> None:
+    def _reckon(self, fleet: Fleet, est, cmd, seeing: np.ndarray) -> None:
         """Replace the estimate of blind drones by dead reckoning (vectorised over them)."""
         b = np.flatnonzero(self.blind & ~seeing)
         if not len(b) or cmd is None:
@@ -162,7 +163,7 @@ class MocapLossFailsafe(Failsafe):
         x[b, :, 0] = p
         x[b, :, 1] = v
 
-    def _advance(self, fleet, i: int, t: float, seeing: bool) -> None:
+    def _advance(self, fleet: Fleet, i: int, t: float, seeing: bool) -> None:
         s = fleet.states[i]
         if s not in AIRBORNE or not self.hooks.owns(i, self.kind):
             self._finish(i)
@@ -175,7 +176,7 @@ class MocapLossFailsafe(Failsafe):
                       + (" clear of a drone on the floor" if self.phase[i] == MOVE else ""), "warning")
             return
         if self.blind[i] and t - self.t_fire[i] >= self.cfg.max_blind_time:
-            fleet.estop(i)
+            fleet.estop(i, source=self.source)
             self.fire(i, "mocap_blind_cut", f"still airborne after {self.cfg.max_blind_time:g} s without mocap: motors cut")
             self._finish(i)
             return
@@ -204,7 +205,7 @@ class MocapLossFailsafe(Failsafe):
             else:
                 self.land(fleet, i)
 
-    def _move(self, fleet, i: int) -> bool:
+    def _move(self, fleet: Fleet, i: int) -> bool:
         """Fly at the current height to the nearest point clear of drones on the floor (phase
         MOVE); False if the fleet refuses the path."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
@@ -212,14 +213,14 @@ class MocapLossFailsafe(Failsafe):
         xy = clear_spot(fleet, i, p[:2])
         goal = np.array([xy[0], xy[1], max(float(p[2]), 0.3)])
         try:
-            fleet.goto(i, goal, task="failsafe:mocap_loss")
+            fleet.goto(i, goal, task="failsafe:mocap_loss", source=self.source)
         except (UserError, TransitionError, ValueError):
             return False
         self.goal[i] = goal
         self.phase[i] = MOVE
         return True
 
-    def _land_clear(self, fleet, i: int) -> bool:
+    def _land_clear(self, fleet: Fleet, i: int) -> bool:
         """Land where the drone is if the floor below is clear (True), else fly to a clear point first."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         if floor_free_below(fleet, i, fleet.estimate.position[i, :2]) or not self._move(fleet, i):

@@ -145,17 +145,35 @@ def test_allow_overtake_serves_a_later_smaller_event_first():
     assert d.event("small").status is EventState.ASSIGNED and d.event("small").uavs == (2,)
 
 
-def test_lost_uav_fails_its_event_and_frees_the_other():
+def test_a_uav_taken_away_puts_its_event_back_at_the_front_and_it_is_reassigned_at_once():
     grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
     pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [9.0, 9.0, 1.0]])
     d = Dispatcher(grid, np.ones(3))
     d.submit(Event("e", (1.5, 3.0), m=2, service_time=5.0))
     d.tick(0.0, pos, np.ones(3, bool))
-    acts = d.tick(0.5, pos, np.array([True, False, True]))
+    assert d.event("e").uavs == (0, 1)
+    d.submit(Event("later", (8.0, 8.0), m=1, service_time=5.0, arrival_time=0.4))
+    acts = d.tick(0.5, pos, np.array([True, False, True]))  # UAV 1 taken (a failsafe, the operator)
     ev = d.event("e")
-    assert ev.status is EventState.FAILED and "UAV 1 lost" in ev.reason
-    assert any(isinstance(a, StatusChange) and a.event.status is EventState.FAILED for a in acts)
-    assert d.task_of(0) is None and d.free_uavs(np.array([True, False, True])) == [0, 2]
+    statuses = [a.event.status for a in acts if isinstance(a, StatusChange) and a.event.id == "e"]
+    assert statuses == [EventState.QUEUED, EventState.ASSIGNED], statuses  # back at the front, then reassigned
+    assert ev.status is EventState.ASSIGNED and set(ev.uavs) == {0, 2}  # before the later event
+    assert d.event("later").status is EventState.QUEUED
+
+
+def test_an_event_whose_uavs_keep_being_taken_fails_with_a_reason():
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0]])
+    d = Dispatcher(grid, np.ones(2), DispatchConfig(max_requeues=2))
+    d.submit(Event("e", (1.5, 3.0), m=1, service_time=5.0))
+    d.tick(0.0, pos, np.ones(2, bool))
+    for k in range(3):
+        u = d.event("e").uavs[0]
+        avail = np.ones(2, bool)
+        avail[u] = False
+        d.tick(0.5 + k, pos, avail)
+    ev = d.event("e")
+    assert ev.status is EventState.FAILED and "taken away" in ev.reason
 
 
 def test_unreachable_event_fails_with_reason_and_bad_submissions_are_rejected():
@@ -204,7 +222,7 @@ def test_recoverage_runs_when_the_free_set_changes():
     np.testing.assert_allclose(np.sort(sim.pos[[0, 2], 0]), [2.0, 8.0], atol=0.2)  # moved back at the end
 
 
-def test_losing_a_reserved_busy_uav_fails_the_event_it_was_reserved_for():
+def test_losing_a_reserved_busy_uav_requeues_both_its_events():
     grid = PlanningGrid(Arena([12.0, 4.0], 0.1))
     d = Dispatcher(grid, np.ones(2), DispatchConfig(use_busy=True))
     sim = Kinematic([[1.0, 2.0, 1.0], [11.0, 2.0, 1.0]], np.ones(2))
@@ -213,8 +231,10 @@ def test_losing_a_reserved_busy_uav_fails_the_event_it_was_reserved_for():
     assert d.event("first").status is EventState.IN_SERVICE
     assert d.event("next").status is EventState.ASSIGNED and d.event("next").uavs == (0,)
     d.tick(1.6, sim.pos, np.array([False, True]))
-    assert d.event("first").status is EventState.FAILED and d.event("next").status is EventState.FAILED
-    assert "UAV 0 lost" in d.event("next").reason
+    first, nxt = d.event("first"), d.event("next")
+    assert {first.status, nxt.status} == {EventState.ASSIGNED, EventState.QUEUED}  # UAV 1 takes one, the other waits
+    assert 1 in (first.uavs + nxt.uavs) and "taken away" in (first.reason + nxt.reason)
+    assert d.task_of(0) is None
 
 
 def test_home_mode_sends_each_freed_uav_back_to_its_own_point():
@@ -267,8 +287,8 @@ def test_event_in_a_corner_still_gets_separated_reachable_slots():
 
 
 LEGAL = {EventState.QUEUED: {EventState.ASSIGNED, EventState.FAILED},
-         EventState.ASSIGNED: {EventState.IN_SERVICE, EventState.FAILED},
-         EventState.IN_SERVICE: {EventState.DONE, EventState.FAILED}}
+         EventState.ASSIGNED: {EventState.IN_SERVICE, EventState.FAILED, EventState.QUEUED},  # QUEUED: a UAV taken
+         EventState.IN_SERVICE: {EventState.DONE, EventState.FAILED, EventState.QUEUED}}
 
 
 @pytest.mark.parametrize("seed,use_busy", [(0, False), (1, True), (2, False), (3, True)])

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from groundstation.bus import messages as msg
+from groundstation.core.errors import UserError
 from groundstation.loop.statemachine import State
 from groundstation.safety import SafetyConfig
 from sim.config import FaultSpec
@@ -113,28 +115,22 @@ def test_critical_battery_lands_where_it_is(rig):
     _safe(r)
 
 
-def test_geofence_stops_a_path_through_an_obstacle_and_holds(rig):
+def test_geofence_refuses_a_path_through_an_obstacle_before_it_is_flown(rig):
     obstacle = {"min": [1.6, 1.6], "max": [2.4, 2.4]}
     r = rig(station_config(obstacles=[obstacle]))
     r.hover_all()
     f = r.fleet
-    t0 = r.t
     start = f.estimate.position[0].copy()  # a path planned elsewhere (straight) that cuts the obstacle
-    f.fly_path(0, np.array([start, [3.0, 3.0, 0.5]]))
-    r.run_for(0.02)
-    t_fence = r.monitor.first("geofence", "cf1")
-    assert t_fence - t0 <= 0.011  # the command was stopped in the tick it was applied
-    assert f.states[0] == State.HOVERING
+    with pytest.raises(UserError, match=r"cf1: path refused: it leaves the geofence at \[1\.4"):
+        f.fly_path(0, np.array([start, [3.0, 3.0, 0.5]]))
+    assert f.states[0] == State.HOVERING and f.tasks[0] == ""  # never accepted, never flown
     track = []
     f.listeners.append(lambda fl: track.append(r.world.positions[0].copy()))
     r.run_for(2.0)
     pts = np.array(track)
-    assert not f.cfg.arena.in_obstacle(pts[:, :2], 0.1).any()
-    assert np.linalg.norm(pts[-1] - pts[0]) < 0.1  # held where it was
-    assert "geofence_clear" in r.monitor.kinds("cf1")
-    assert r.available.count("cf1") >= 1
-    _others_hold(r, -1)
-    _safe(r)
+    assert np.linalg.norm(pts[-1] - pts[0]) < 0.1  # still holding where it was
+    with pytest.raises(UserError, match=r"goto \[1\.0, 1\.0, 2\.95\] refused: it leaves the geofence"):
+        r.station.drone_command("cf1", msg.Command(action="goto", position=[1.0, 1.0, 2.95]))  # above 2.8 m
 
 
 def test_geofence_pushed_outside_returns_inside(rig):

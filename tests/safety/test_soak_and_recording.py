@@ -3,9 +3,11 @@ MCAP recording of a faulted run holding every failsafe alert."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from groundstation.app.commands.soak import SoakConfig, run_soak
 from groundstation.bus import messages as msg
+from groundstation.core.errors import UserError
 from groundstation.loop.statemachine import State
 from groundstation.recording.reader import read_messages
 from sim.config import FaultSpec
@@ -29,7 +31,8 @@ def test_recording_of_a_faulted_run_holds_every_failsafe_alert(tmp_path):
         w, f = rig.world, rig.fleet
         w.inject(FaultSpec("mocap_dropout", "cf1", at=rig.t, magnitude=1.0))
         w.inject(FaultSpec("motor_failure", "cf3", at=rig.t + 0.5, magnitude=1.0))
-        f.fly_path(1, np.array([f.estimate.position[1], [2.0, 3.0, 0.5]]))  # straight through the obstacle: geofence
+        with pytest.raises(UserError, match="geofence"):  # straight through the obstacle: refused, alerted
+            f.fly_path(1, np.array([f.estimate.position[1], [2.0, 3.0, 0.5]]))
         rig.run_for(1.0)
         w.inject(FaultSpec("battery_drop", "cf2", at=rig.t, magnitude=0.6))
         rig.run_until(lambda fl: all(s in (State.IDLE, State.EMERGENCY) for s in fl.states), 20)

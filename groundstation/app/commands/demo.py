@@ -94,7 +94,7 @@ def print_summary(station, flog, outcome: str, wall: float, png=None) -> None:
           f"({t / max(wall, 1e-9):.1f}x real time); loop tick p99 {f.stats.p99_ms():.2f} ms", file=out)
     g = station.group
     if g is not None:
-        evs = list(g.dispatcher.events.values())
+        evs = list(g.events.values())
         done = [e for e in evs if e.status.value == "done"]
         failed = [e for e in evs if e.status.value == "failed"]
         w = g.waiting_times()
