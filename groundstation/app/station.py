@@ -22,7 +22,7 @@ from groundstation.core.errors import UserError
 from groundstation.interop.foxglove_schemas import translate
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State
-from groundstation.recording.recorder import McapRecorder, recording_path
+from groundstation.recording.recorder import McapRecorder, describe_os_error, recording_path
 
 if TYPE_CHECKING:  # imported late at run time: only stations that use them pay for them
     from groundstation.console.server import ConsoleServer
@@ -117,19 +117,37 @@ class Station:
     def start_recording(self, folder: str) -> Path:
         if self.outbox.recorder is not None:
             return self.recording  # type: ignore[return-value]
-        path = recording_path(folder)
-        rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
-                           foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None, view=translate)
+        try:
+            path = recording_path(folder)
+            rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
+                               foxglove_offset=self.outbox.epoch_s if self.cfg.recording.foxglove else None,
+                               view=translate, on_error=self._recording_failed)
+        except OSError as exc:
+            raise UserError(f"recording.folder {folder!r}: cannot write a recording there "
+                            f"({describe_os_error(exc)})") from None
         rec.prepare(self._known_keys())  # channels and schemas before the first tick
         self.outbox.recorder = rec
         self.recording = path
-        log.info("recording to %s", path)
+        self.fleet.alert(None, "recording_started", f"recording to {path}", "info")
         return path
+
+    def _recording_failed(self, reason: str) -> None:
+        """The recorder's writer thread after a write error (disk full...): the loop stops handing it
+        messages, the alert goes out from the loop thread; flight goes on as before."""
+        self.outbox.recorder = None
+        self.fleet.enqueue(lambda: self._recording_alert(f"{reason}; the fleet flies on without recording"),
+                           lambda reply: None, origin="recorder")
+
+    def _recording_alert(self, text: str) -> msg.Reply:
+        self.fleet.alert(None, "recording_failed", text, "critical")
+        return msg.Reply(True, text)
 
     def stop_recording(self) -> Path | None:
         rec, self.outbox.recorder = self.outbox.recorder, None
         if rec is not None:
             rec.close()
+            if rec.failed is None:
+                self.fleet.alert(None, "recording_stopped", f"recording stopped: {rec.path}", "info")
         return self.recording
 
     # ---- start / serve --------------------------------------------------------------------
@@ -147,9 +165,9 @@ class Station:
             self.fleet.preflight = self._preflight
         if self.bus is not None:
             keys = self.fleet.keys
-            self.bus.serve_deferred(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd)
-            self.bus.serve_deferred(keys.fleet_cmd, msg.Command, self._on_fleet_cmd)
-            self.bus.serve_deferred(keys.event_new, msg.EventRequest, self._on_event_new)
+            self.bus.serve_deferred(f"{keys.prefix}/drone/*/cmd", msg.Command, self._on_drone_cmd, self._on_refused)
+            self.bus.serve_deferred(keys.fleet_cmd, msg.Command, self._on_fleet_cmd, self._on_refused)
+            self.bus.serve_deferred(keys.event_new, msg.EventRequest, self._on_event_new, self._on_refused)
             self.bus.declare_publishers(self._known_keys())  # not in the loop (~0.2 ms each)
             self.bus.alive_token()
         self.fleet.tick()  # the first tick: compiled kernels loaded, the connected fleet on the bus
@@ -231,6 +249,10 @@ class Station:
             respond(reply)
 
         self.fleet.enqueue(action, done, origin=origin, urgent=urgent)
+
+    def _on_refused(self, req: msg.RefusedRequest, key: str, respond: Respond, origin: str) -> None:
+        """A request that could not be read: nothing runs; recorded and answered in turn like the others."""
+        self._queue_command(key, req, lambda: msg.Reply(False, req.reason), respond, origin)
 
     def _on_drone_cmd(self, cmd: msg.Command, key: str, respond: Respond, origin: str) -> None:
         name = key.split("/")[-2]

@@ -4,38 +4,86 @@ Channels are the bus keys; each channel's schema is the JSON Schema of the key's
 type (`groundstation.bus.keys.Keys.message_type`), so Foxglove and `mcap` tools read the file
 as is. Built for the fleet loop's rate (15,000 messages/s for 50 drones): `write_many`
 packs a tick's message records (a couple of microseconds each) and feeds them to a
-streaming zstd frame; every `flush_interval` seconds the frame becomes one chunk record
-in the file, so a killed process loses at most that much. `close()` adds the summary (schemas,
-channels, chunk indexes, statistics) and the footer; a file without them (a kill) is
-still read by a linear scan (`recording_reader`).
+streaming zstd frame; at least every `flush_interval` seconds the frame becomes one chunk,
+handed to the recorder's writer thread, which adds the chunk's CRC and its message indexes
+(one MessageIndex record per channel) and writes both, so a killed process loses at most
+`flush_interval` of messages. `close()` adds the summary (schemas, channels, statistics,
+chunk indexes, summary offsets), the data-section and summary CRCs and the footer: what
+any conforming reader (the `mcap` package's readers, `@mcap/core` in Foxglove) expects.
+A file without them (a kill) is still read by a linear scan (`recording.reader`) and made
+whole again by `recording.recover`.
+
+Recording never fails flight: all file writes happen in the writer thread. A write error
+(disk full, file system gone) stops the recording there: the recorder drops everything
+after it, `failed` holds the one-line reason and `on_error(reason)` is called once (the
+station turns it into an alert); `write_many` in the loop thread never raises.
 """
 from __future__ import annotations
 
-import io
+import errno
 import json
+import logging
+import os
+import queue
 import struct
+import tempfile
 import threading
 import time
+import zlib
 from pathlib import Path
-from typing import Any, BinaryIO, Callable
+from typing import Any, Callable
 
 import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics
+from mcap.records import Channel, ChunkIndex, DataEnd, Header, Schema, Statistics, SummaryOffset
 
 from groundstation.bus import messages
 from groundstation.bus.keys import Keys
 
+log = logging.getLogger(__name__)
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
+_INDEX_ENTRY = np.dtype([("t", "<u8"), ("off", "<u8")])
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, uncompressed size, crc, len("zstd")
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel id, byte length of the entries
+_FOOTER_HEAD = struct.Struct("<BQQQ")  # opcode, length, summary start, summary offset start (what the CRC covers)
 _NO_VIEW, _POSE_VIEW, _VIEW = 0, 1, 2  # Foxglove view of a key: none, throttled, every message
+CHUNK_EARLY = 0.9  # a chunk ends once 90 % of flush_interval passed: a kill loses at most flush_interval
+MAX_BACKLOG = 256 << 20  # bytes of finished chunks waiting for a slow disk before recording gives up
 
 # (bus key, payload, station->Unix offset s) -> [(topic, schema name, JSON schema, data)], e.g.
 # groundstation.interop.foxglove_schemas.translate: the Foxglove view of a message
 ViewFn = Callable[[str, bytes, float], list[tuple[str, str, Any, bytes]]]
+
+
+def write_all(fd: int, data: bytes | bytearray | memoryview) -> None:
+    """os.write until every byte is out (a write to a nearly full disk may be partial before ENOSPC)."""
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        if n <= 0:
+            raise OSError(errno.EIO, "write returned 0")
+        view = view[n:]
+
+
+def describe_os_error(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror + (f" ({errno.errorcode.get(exc.errno, exc.errno)})" if exc.errno else "")
+    return f"{type(exc).__name__}: {exc}"
+
+
+class _Chunk:
+    """A finished chunk on its way from the loop thread to the writer thread."""
+
+    __slots__ = ("compressed", "pieces", "index", "singles", "t0", "t1", "size")
+
+    def __init__(self, compressed: bytes, pieces: list[bytes], index: list[tuple[np.ndarray, np.ndarray, int]],
+                 singles: list[tuple[int, int, int]], t0: int, t1: int, size: int) -> None:
+        self.compressed, self.pieces, self.index, self.singles = compressed, pieces, index, singles
+        self.t0, self.t1, self.size = t0, t1, size
 
 
 class McapRecorder:
@@ -43,21 +91,33 @@ class McapRecorder:
 
     def __init__(self, path: str | Path, keys: Keys, flush_interval: float = 0.5,
                  foxglove_offset: float | None = None, foxglove_pose_rate: float = 10.0,
-                 view: ViewFn | None = None) -> None:
+                 view: ViewFn | None = None, on_error: Callable[[str], None] | None = None,
+                 write: Callable[[int, bytes | bytearray | memoryview], None] = write_all) -> None:
         """`foxglove_offset` (s, station time -> Unix time): also write the Foxglove-schema view
-        of each message (`groundstation.interop.foxglove_schemas`), poses at most `foxglove_pose_rate` Hz
-        per drone, so a recording shows in Foxglove as the live view does. None: off."""
+        of each message (`view`, e.g. `groundstation.interop.foxglove_schemas.translate`), poses at most
+        `foxglove_pose_rate` Hz per drone, so a recording shows in Foxglove as the live view does. None: off.
+        `on_error(reason)`: called once, from the writer thread, when a write fails and recording stops.
+        `write(fd, data)`: how bytes reach the file (tests inject a failing one). Opening the file and
+        writing its header happen here: an unwritable folder raises OSError to the caller."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: BinaryIO = open(self.path, "wb")
+        self._write_fn = write
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        head = RecordBuilder()
+        Header(profile="", library="groundstation").write(head)
+        first = MAGIC + head.end()
+        try:
+            write(self._fd, first)
+        except BaseException:
+            os.close(self._fd)
+            raise
         self._keys = keys
-        self._lock = threading.Lock()  # buffers, channels, counters, the file
+        self._lock = threading.Lock()  # buffers, channels, counters
         self._buf = bytearray()
         self._meta = bytearray()  # schema and channel records not yet in the file
         self._t0: int | None = None
         self._t1 = 0
         self._schemas: dict[str, Schema] = {}
-        self._schema_of_type: dict[type | None, int] = {}
         self._channels: dict[str, int] = {}
         self._channel_records: list[Channel] = []
         self._route: dict[str, int] = {}  # bus key -> channel id
@@ -66,29 +126,34 @@ class McapRecorder:
         self._view = np.zeros(64, dtype=np.int8)
         self._due = np.full(64, np.nan)
         self._posed = 0  # pose channels seen so far (their view slots)
-        self._chunk_indexes: list[ChunkIndex] = []
         self._seq = 0
         self.count = 0
         self._t_first: int | None = None
         self._t_last = 0
         self._closed = False
+        self.failed: str | None = None  # why recording stopped, once a write failed
+        self._on_error = on_error
         self._fox_offset = foxglove_offset if view is not None else None
         self._translate = view
         self._fox_period = 1.0 / foxglove_pose_rate
         self._zstd = zstandard.ZstdCompressor(level=3)
         self._zc = self._zstd.compressobj()  # the current chunk's zstd frame
         self._zbuf = bytearray()  # its compressed bytes so far
-        self._raw = 0  # its uncompressed size
+        self._raw = 0  # its uncompressed bytes fed to the frame
+        self._pos = 0  # its uncompressed bytes including the buffer not yet fed (message offsets)
+        self._pieces: list[bytes] = []  # its uncompressed bytes (the writer thread computes the CRC)
+        self._index: list[tuple[np.ndarray, np.ndarray, int]] = []  # (channel ids, offsets, log time) per write_many
+        self._singles: list[tuple[int, int, int]] = []  # (channel id, offset, log time) of single records
         self._chunk_started = time.monotonic()
-        head = RecordBuilder()
-        Header(profile="", library="groundstation").write(head)
-        self._file.write(MAGIC + head.end())
-        self._file.flush()
-        self._stop = threading.Event()
+        self._backlog = 0  # bytes queued for the writer thread
+        # writer thread state
+        self._offset = len(first)
+        self._data_crc = zlib.crc32(first)
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._interval = flush_interval
-        self._thread = threading.Thread(target=self._run, name="mcap-flush", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
-
     # ---- channels ---------------------------------------------------------------------------
     def _schema_id(self, name: str, schema: dict) -> int:
         s = self._schemas.get(name)
@@ -129,7 +194,7 @@ class McapRecorder:
 
     def write_many(self, keys: list[str], payloads: list[bytes], log_time_ns: int | None = None) -> None:
         """Messages that share one log time (a tick's), packed under one lock: the record headers
-        of all of them in one numpy array, the buffer grown by one join."""
+        of all of them in one numpy array, the buffer grown by one join. Never raises."""
         t_ns = time.time_ns() if log_time_ns is None else int(log_time_ns)
         n = len(keys)
         if not n:
@@ -137,36 +202,46 @@ class McapRecorder:
         with self._lock:
             if self._closed:
                 return
-            route = self._route
-            chs = [route.get(k) for k in keys]
-            if None in chs:
-                chs = [c if c is not None else self._route_key(k) for k, c in zip(keys, chs)]
-            ch = np.array(chs, dtype=np.int64)
-            head = np.empty(n, _HEAD)
-            head["op"] = Opcode.MESSAGE
-            head["len"] = np.fromiter(map(len, payloads), np.int64, n) + 22
-            head["ch"] = ch
-            head["seq"] = np.arange(self._seq + 1, self._seq + n + 1) & 0xFFFFFFFF
-            head["log"] = t_ns
-            head["pub"] = t_ns
-            hb = head.tobytes()
-            w = _HEAD.itemsize
-            parts = [b""] * (2 * n)
-            parts[0::2] = [hb[j:j + w] for j in range(0, n * w, w)]
-            parts[1::2] = payloads
-            self._buf += b"".join(parts)
-            self._seq += n
-            self.count += n
-            np.add.at(self._per_channel, ch, 1)
-            if self._t0 is None or t_ns < self._t0:
-                self._t0 = t_ns
-            if t_ns > self._t1:
-                self._t1 = t_ns
-            if self._fox_offset is not None:
-                self._write_views(keys, payloads, ch, t_ns)
-            self._feed()
-            if time.monotonic() - self._chunk_started >= self._interval:
-                self._end_chunk()
+            try:
+                self._write_many(keys, payloads, n, t_ns)
+            except Exception as exc:  # a recorder bug must not reach the loop: recording stops instead
+                self._give_up(f"recording stopped: {type(exc).__name__}: {exc}")
+
+    def _write_many(self, keys: list[str], payloads: list[bytes], n: int, t_ns: int) -> None:
+        route = self._route
+        chs = [route.get(k) for k in keys]
+        if None in chs:
+            chs = [c if c is not None else self._route_key(k) for k, c in zip(keys, chs)]
+        ch = np.array(chs, dtype=np.int64)
+        head = np.empty(n, _HEAD)
+        head["op"] = Opcode.MESSAGE
+        lengths = np.fromiter(map(len, payloads), np.int64, n) + 22
+        head["len"] = lengths
+        head["ch"] = ch
+        head["seq"] = np.arange(self._seq + 1, self._seq + n + 1) & 0xFFFFFFFF
+        head["log"] = t_ns
+        head["pub"] = t_ns
+        hb = head.tobytes()
+        w = _HEAD.itemsize
+        parts = [b""] * (2 * n)
+        parts[0::2] = [hb[j:j + w] for j in range(0, n * w, w)]
+        parts[1::2] = payloads
+        self._buf += b"".join(parts)
+        ends = np.cumsum(lengths + 9)  # record = opcode + length + content
+        self._index.append((ch, self._pos + ends - (lengths + 9), t_ns))
+        self._pos += int(ends[-1])
+        self._seq += n
+        self.count += n
+        np.add.at(self._per_channel, ch, 1)
+        if self._t0 is None or t_ns < self._t0:
+            self._t0 = t_ns
+        if t_ns > self._t1:
+            self._t1 = t_ns
+        if self._fox_offset is not None:
+            self._write_views(keys, payloads, ch, t_ns)
+        self._feed()
+        if time.monotonic() - self._chunk_started >= self._interval * CHUNK_EARLY:
+            self._end_chunk()
 
     def prepare(self, keys: list[str]) -> None:
         """Channels (and their schemas) for keys that will be written, ahead of the first message."""
@@ -206,6 +281,8 @@ class McapRecorder:
         self._seq += 1
         self._buf += _MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(data), ch, self._seq & 0xFFFFFFFF, t_ns, t_ns)
         self._buf += data
+        self._singles.append((ch, self._pos, t_ns))
+        self._pos += 31 + len(data)
         self._per_channel[ch] += 1
         self.count += 1
 
@@ -230,88 +307,238 @@ class McapRecorder:
                 ch = self._new_channel(topic, self._schema_id(schema_name, schema))
             self._add(ch, data, t_ns)
 
-    # ---- flushing ---------------------------------------------------------------------------
-    # The writer thread compresses as it goes (a few tens of microseconds per tick) and ends a
-    # chunk once `flush_interval` has passed; a compressor thread would hold the GIL at moments
-    # the fleet loop needs it (seen as 5 ms tick spikes). The background thread only flushes
-    # when nobody has written for a while (the last messages before an idle spell).
+    # ---- chunks (loop side) --------------------------------------------------------------
+    # The writing thread compresses as it goes (a few tens of microseconds per tick) and ends a
+    # chunk once `flush_interval` has (nearly) passed; a compressor thread would hold the GIL at
+    # moments the fleet loop needs it (seen as 5 ms tick spikes). The writer thread gets finished
+    # chunks: it computes their CRC and message indexes and does every file write.
     def _feed(self) -> None:
         if self._buf:
-            self._raw += len(self._buf)
-            self._zbuf += self._zc.compress(bytes(self._buf))
+            piece = bytes(self._buf)
+            self._raw += len(piece)
+            self._zbuf += self._zc.compress(piece)
+            self._pieces.append(piece)
             self._buf = bytearray()
 
     def _end_chunk(self) -> None:
-        """Write pending channel records and the current chunk (caller holds the lock)."""
+        """Hand pending channel records and the current chunk to the writer (caller holds the lock)."""
         self._chunk_started = time.monotonic()
-        if self._file.closed:
-            return
         if self._meta:
-            self._file.write(bytes(self._meta))
+            self._queue(bytes(self._meta))
             self._meta = bytearray()
         if self._raw:
-            compressed = bytes(self._zbuf + self._zc.flush())
-            t0, t1, size = self._t0 or 0, self._t1, self._raw
-            self._zc, self._zbuf, self._raw = self._zstd.compressobj(), bytearray(), 0
+            chunk = _Chunk(bytes(self._zbuf + self._zc.flush()), self._pieces, self._index, self._singles,
+                           self._t0 or 0, self._t1, self._raw)
+            self._zc, self._zbuf, self._raw, self._pos = self._zstd.compressobj(), bytearray(), 0, 0
+            self._pieces, self._index, self._singles = [], [], []
             self._t0, self._t1 = None, 0
-            start = self._file.tell()
-            rb = RecordBuilder()
-            Chunk(compression="zstd", data=compressed, message_start_time=t0, message_end_time=t1,
-                  uncompressed_crc=0, uncompressed_size=size).write(rb)
-            record = rb.end()
-            self._file.write(record)
-            self._chunk_indexes.append(ChunkIndex(
-                chunk_length=len(record), chunk_start_offset=start, compression="zstd",
-                compressed_size=len(compressed), message_end_time=t1, message_index_length=0,
-                message_index_offsets={}, message_start_time=t0, uncompressed_size=size))
-            self._t_first = t0 if self._t_first is None else min(self._t_first, t0)
-            self._t_last = max(self._t_last, t1)
-        self._file.flush()
+            self._t_first = chunk.t0 if self._t_first is None else min(self._t_first, chunk.t0)
+            self._t_last = max(self._t_last, chunk.t1)
+            self._queue(chunk)
 
+    def _queue(self, job: bytes | _Chunk) -> None:
+        size = len(job) if isinstance(job, bytes) else len(job.compressed) + job.size
+        if self._backlog + size > MAX_BACKLOG:
+            self._give_up(f"{self.path}: recording stopped: the disk is too slow ({self._backlog >> 20} MiB waiting)")
+            return
+        self._backlog += size
+        self._jobs.put(job)
+
+    def _give_up(self, reason: str) -> None:
+        """Stop recording (caller holds the lock); the writer thread reports it."""
+        self._closed = True
+        self._jobs.put(("fail", reason))
+
+    # ---- the writer thread ------------------------------------------------------------------
     def _run(self) -> None:
-        while not self._stop.wait(self._interval / 4):
-            with self._lock:
-                if not self._closed and (self._buf or self._raw or self._meta) and \
-                        time.monotonic() - self._chunk_started >= self._interval:
+        while True:
+            try:
+                job = self._jobs.get(timeout=self._interval / 4)
+            except queue.Empty:
+                self._idle_flush()
+                continue
+            if job is None:
+                return
+            if isinstance(job, tuple):  # ("fail", reason) | ("sync", event) | ("finish", summary inputs)
+                if job[0] == "sync":
+                    job[1].set()
+                    continue
+                if job[0] == "fail":
+                    self._fail(job[1])
+                    continue
+            if self.failed is not None:
+                continue
+            try:
+                if isinstance(job, bytes):
+                    self._put(job)
+                elif isinstance(job, _Chunk):
+                    self._write_chunk(job)
+                else:
+                    self._finish(*job[1:])
+            except Exception as exc:
+                self._fail(f"{self.path}: recording stopped: {describe_os_error(exc)}")
+            finally:
+                if isinstance(job, bytes):
+                    self._backlog -= len(job)
+                elif isinstance(job, _Chunk):
+                    self._backlog -= len(job.compressed) + job.size
+
+    def _idle_flush(self) -> None:
+        """The last messages before an idle spell go out after `flush_interval` all the same."""
+        with self._lock:
+            if not self._closed and (self._buf or self._raw or self._meta) and \
+                    time.monotonic() - self._chunk_started >= self._interval * CHUNK_EARLY:
+                try:
                     self._feed()
                     self._end_chunk()
+                except Exception as exc:
+                    self._give_up(f"recording stopped: {type(exc).__name__}: {exc}")
 
-    def flush(self) -> None:
-        """Write what is buffered as one compressed chunk (and pending channel records)."""
+    def _put(self, data: bytes | bytearray) -> None:
+        self._write_fn(self._fd, data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
+        self._offset += len(data)
+
+    def _write_chunk(self, c: _Chunk) -> None:
+        crc = 0
+        for piece in c.pieces:
+            crc = zlib.crc32(piece, crc)
+        content = 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(c.compressed)
+        record = _CHUNK_HEAD.pack(Opcode.CHUNK, content, c.t0, c.t1, c.size, crc, 4) + b"zstd" + \
+            struct.pack("<Q", len(c.compressed)) + c.compressed
+        # message indexes: per channel, (log time, offset in the uncompressed chunk) sorted by time
+        chans = [a for a, _, _ in c.index]
+        offs = [b for _, b, _ in c.index]
+        times = [np.full(len(a), t, dtype=np.uint64) for a, _, t in c.index]
+        if c.singles:
+            single = np.array(c.singles, dtype=np.int64)
+            chans.append(single[:, 0])
+            offs.append(single[:, 1])
+            times.append(single[:, 2].astype(np.uint64))
+        ch = np.concatenate(chans)
+        entries = np.empty(len(ch), _INDEX_ENTRY)
+        entries["t"] = np.concatenate(times)
+        entries["off"] = np.concatenate(offs)
+        order = np.lexsort((entries["off"], entries["t"], ch))
+        ch, entries = ch[order], entries[order]
+        ids, starts = np.unique(ch, return_index=True)
+        bounds = list(starts[1:]) + [len(ch)]
+        start = self._offset
+        index_start = start + len(record)
+        pos = index_start
+        parts = [record]
+        offsets: dict[int, int] = {}
+        for cid, a, b in zip(ids.tolist(), starts.tolist(), bounds):
+            body = entries[a:b].tobytes()
+            parts.append(_MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body)) + body)
+            offsets[cid] = pos
+            pos += len(parts[-1])
+        self._put(b"".join(parts))
+        self._chunk_indexes.append(ChunkIndex(
+            chunk_length=len(record), chunk_start_offset=start, compression="zstd",
+            compressed_size=len(c.compressed), message_end_time=c.t1, message_index_length=pos - index_start,
+            message_index_offsets=offsets, message_start_time=c.t0, uncompressed_size=c.size))
+
+    def _finish(self, schemas: list[Schema], channels: list[Channel], stats: Statistics) -> None:
+        """DataEnd (data-section CRC), the summary (schemas, channels, statistics, chunk indexes),
+        summary offsets, the footer (summary CRC), the closing magic."""
+        rb = RecordBuilder()
+        DataEnd(data_section_crc=self._data_crc).write(rb)
+        self._put(rb.end())
+        summary_start = self._offset
+        rb = RecordBuilder()
+        groups: list[SummaryOffset] = []
+
+        def group(opcode: int, records: list) -> None:
+            if records:
+                at = rb.count
+                for r in records:
+                    r.write(rb)
+                groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + at, group_length=rb.count - at))
+
+        stats.chunk_count = len(self._chunk_indexes)
+        group(Opcode.SCHEMA, schemas)
+        group(Opcode.CHANNEL, channels)
+        group(Opcode.STATISTICS, [stats])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        offset_start = summary_start + rb.count
+        for g in groups:
+            g.write(rb)
+        summary = rb.end()
+        crc = zlib.crc32(_FOOTER_HEAD.pack(Opcode.FOOTER, 20, summary_start, offset_start), zlib.crc32(summary))
+        self._put(summary + _FOOTER_HEAD.pack(Opcode.FOOTER, 20, summary_start, offset_start) + struct.pack("<I", crc)
+                  + MAGIC)
+        os.close(self._fd)
+        self._fd = -1
+
+    def _fail(self, reason: str) -> None:
+        if self.failed is not None:
+            return
+        self.failed = reason
+        self._closed = True
+        log.error("%s", reason)
+        if self._fd >= 0:
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = -1
+        if self._on_error is not None:
+            try:
+                self._on_error(reason)
+            except Exception:
+                log.exception("recording error callback failed")
+
+    # ---- flush and close --------------------------------------------------------------------
+    def flush(self, timeout: float = 10.0) -> None:
+        """Write what is buffered as one compressed chunk (and pending channel records); returns
+        once the writer thread has written it."""
         with self._lock:
-            self._feed()
-            self._end_chunk()
+            if not self._closed:
+                self._feed()
+                self._end_chunk()
+        done = threading.Event()
+        self._jobs.put(("sync", done))
+        done.wait(timeout)
 
-    def close(self) -> None:
-        """Last chunk, then the summary section and the footer."""
+    def close(self, timeout: float = 30.0) -> None:
+        """Last chunk, then the summary section and the footer; waits for the writer thread."""
         with self._lock:
             if self._closed:
-                return
-            self._closed = True
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        with self._lock:
-            self._feed()
-            self._end_chunk()
-            rb = RecordBuilder()
-            DataEnd(data_section_crc=0).write(rb)
-            self._file.write(rb.end())
-            summary_start = self._file.tell()
-            rb = RecordBuilder()
-            for s in self._schemas.values():
-                s.write(rb)
-            for ch in self._channel_records:
-                ch.write(rb)
-            Statistics(attachment_count=0, channel_count=len(self._channel_records), channel_message_counts={
-                           c.id: int(self._per_channel[c.id]) for c in self._channel_records if self._per_channel[c.id]},
-                       chunk_count=len(self._chunk_indexes), message_count=self.count, metadata_count=0,
-                       message_start_time=self._t_first or 0, message_end_time=self._t_last,
-                       schema_count=len(self._schemas)).write(rb)
-            for ci in self._chunk_indexes:
-                ci.write(rb)
-            Footer(summary_start=summary_start, summary_offset_start=0, summary_crc=0).write(rb)
-            self._file.write(rb.end() + MAGIC)
-            self._file.close()
+                finish = None
+            else:
+                self._closed = True
+                self._feed()
+                self._end_chunk()
+                counts = {c.id: int(self._per_channel[c.id]) for c in self._channel_records if self._per_channel[c.id]}
+                stats = Statistics(attachment_count=0, channel_count=len(self._channel_records),
+                                   channel_message_counts=counts, chunk_count=0, message_count=self.count,
+                                   metadata_count=0, message_start_time=self._t_first or 0,
+                                   message_end_time=self._t_last, schema_count=len(self._schemas))
+                finish = ("finish", list(self._schemas.values()), list(self._channel_records), stats)
+        if finish is not None:
+            self._jobs.put(finish)
+        self._jobs.put(None)
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+
+def folder_problem(folder: str | Path) -> str | None:
+    """Why no recording can be written in `folder` (None: one can). Leaves nothing behind: it probes
+    the folder with a temporary file, or, when the folder does not exist yet, the nearest existing
+    parent (where the recorder would create it)."""
+    probe = Path(folder)
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"{probe} is not a folder"
+    try:
+        fd, name = tempfile.mkstemp(dir=probe, prefix=".groundstation-probe-")
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        return f"cannot write in {probe} ({describe_os_error(exc)})"
+    return None
 
 
 def recording_path(folder: str | Path, stem: str = "run") -> Path:
@@ -326,4 +553,4 @@ def recording_path(folder: str | Path, stem: str = "run") -> Path:
     return p
 
 
-__all__ = ["McapRecorder", "recording_path", "io"]
+__all__ = ["McapRecorder", "describe_os_error", "folder_problem", "recording_path", "write_all"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 
 from groundstation.app.config import load_config
+from groundstation.core.errors import UserError
+from groundstation.recording.recorder import folder_problem
 
 NAME = "check"
 HELP = "validate a station config file and print what it describes"
@@ -15,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
+    problem = folder_problem(cfg.recording.folder) if cfg.recording.enabled else None
+    if problem:
+        raise UserError(f"{args.config}: recording.folder {cfg.recording.folder!r}: {problem}")
     a = cfg.arena
     kinds = sorted({d.driver for d in cfg.drones})
     print(f"{args.config}: OK")

@@ -4,8 +4,11 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 
 from groundstation.app.config import load_config
+from groundstation.core.errors import UserError
+from groundstation.recording.recorder import folder_problem
 
 NAME = "run"
 HELP = "connect the fleet of CONFIG and serve commands on the bus until Ctrl-C"
@@ -27,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from groundstation.app.station import Station
     cfg = load_config(args.config)
+    problem = folder_problem(cfg.recording.folder) if cfg.recording.enabled and not args.no_record else None
+    if problem:
+        raise UserError(f"{args.config}: recording.folder {cfg.recording.folder!r}: {problem} (or --no-record)")
     station = Station(cfg, args.config, listen=args.listen, record=False if args.no_record else None,
                       realtime=not args.lockstep)
     stop = {"now": False}
@@ -47,8 +53,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"station running: {len(cfg.drones)} drone(s), bus {', '.join(args.listen or cfg.bus.listen)}, "
               f"prefix {cfg.bus.prefix!r}" + (f", recording {station.recording}" if station.recording else ""),
               flush=True)
-        station.run(lambda f: stop["now"] or (t_end is not None and station.clock.now() >= t_end))
+        try:
+            station.run(lambda f: stop["now"] or (t_end is not None and station.clock.now() >= t_end))
+        except UserError:
+            raise
+        except Exception as exc:  # the loop cannot go on: land what flies, stop, leave the bus, exit non-zero
+            log.error("the station loop failed", exc_info=True)
+            failure = f"{type(exc).__name__}: {exc}"
+        else:
+            failure = ""
     finally:
         station.shutdown()
+    if failure:
+        print(f"groundstation run: error: the station loop stopped ({failure}); it landed what it could, "
+              "stopped every motor and left the bus", file=sys.stderr, flush=True)
+        return 1
     print("station stopped; all drones landed or stopped", flush=True)
     return 0
