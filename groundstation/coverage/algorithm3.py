@@ -11,7 +11,8 @@ sweep runs once per UAV and each cell takes argmin_k g_k / speed_k: identical to
 multi-source sweep for equal speeds. The regions of Algorithm 3 lines 7-24 are the m-th
 closest sets (`tessellation.recursive_tessellation` is that construction; its equality
 with the rank order is tested). Line 26: p_k' = argmax over graph neighbours u of
-unit(u - p_k) . I_k. The step always moves, so the run ends when a configuration
+unit(u - p_k) . I_k (objective "mean", f(x) = x: I(q) = z phi(q), the derivative of f
+being 1 instead of 2g). The step always moves, so the run ends when a configuration
 repeats (a limit cycle at grid resolution); the result is the cheapest configuration of
 that cycle by the exact J.
 """
@@ -100,7 +101,8 @@ def position_computation(graph: GridGraph, problem: CoverageProblem, v: np.ndarr
     rows = np.arange(g.shape[1])
     for m, W in zip(problem.levels, problem.weights):
         k = rk[:, min(m, n) - 1]
-        contrib = g[k, rows][:, None] * z[k, rows] * W[:, None]      # line 26: g z phi
+        lever = g[k, rows] if problem.objective == "squared" else np.ones(len(rows))   # f'(g) / 2, f = x^2 or x
+        contrib = lever[:, None] * z[k, rows] * W[:, None]      # line 26: g z phi (mean: z phi)
         contrib[~np.isfinite(contrib)] = 0.0
         for a in range(problem.dim):
             I[:, a] += np.bincount(k, contrib[:, a], n)

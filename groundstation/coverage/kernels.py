@@ -223,8 +223,15 @@ def visibility_kernel(points, nodes, lo, hi):
 
 
 @nb.njit(cache=True)
-def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi):
+def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi,
+                 power=2, leg_floor=0.0):
     """One serial pass over the cells: the M closest UAVs in travel time, J, grad, mass.
+
+    `power` 2: J = sum W t^2 (FORMAT.md's squared cost, eq. 1 with f(x) = x^2), grad eq. 18d,
+    mass = sum W / s^2 (so p - grad / (2 mass) is the Lloyd centroid). `power` 1: J = sum W t
+    (the mean, f(x) = x), grad = sum W / s * u (u the unit last leg), mass = sum W / (s *
+    max(last leg, leg_floor)) (so p - grad / mass is the Weiszfeld step towards the weighted
+    geometric median of the last bends). The squared arithmetic is the same either way.
 
     Euclidean distance bounds the geodesic from below, so per cell the UAVs are visited
     in order of Euclidean time and the (costlier) geodesic stops once the next bound
@@ -237,6 +244,7 @@ def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi
     pts = np.empty((p + 2, dim))
     bend = np.empty(dim)
     inv2 = 1.0 / (speeds * speeds)
+    inv1 = 1.0 / speeds
     ranks = np.empty((N, M), dtype=np.int64)
     grad = np.zeros((n, dim))
     mass = np.zeros(n)
@@ -246,6 +254,7 @@ def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi
     tm = np.empty(M)
     dm = np.empty(M)
     um = np.empty((M, dim))
+    lm = np.empty(M)
     cost = 0.0
     for j in range(N):
         for i in range(n):                        # Euclidean time bounds, insertion-sorted
@@ -293,6 +302,7 @@ def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi
                 tm[pos] = tm[pos - 1]
                 dm[pos] = dm[pos - 1]
                 order[pos] = order[pos - 1]
+                lm[pos] = lm[pos - 1]
                 for ax in range(dim):
                     um[pos, ax] = um[pos - 1, ax]
                 pos -= 1
@@ -304,6 +314,7 @@ def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi
                 um[pos, ax] = uav[i, ax] - bend[ax]
                 lg += um[pos, ax] ** 2
             lg = np.sqrt(lg)
+            lm[pos] = lg
             for ax in range(dim):
                 um[pos, ax] = um[pos, ax] / lg if lg > 0.0 else 0.0
         for r in range(M):
@@ -314,10 +325,18 @@ def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi
                 continue
             r = min(levels[lv], n) - 1
             k = order[r]
-            cost += w * tm[r]
-            if tm[r] < np.inf:
-                c = w * 2.0 * dm[r] * inv2[k]
-                for ax in range(dim):
-                    grad[k, ax] += c * um[r, ax]
-                mass[k] += w * inv2[k]
+            if power == 2:
+                cost += w * tm[r]
+                if tm[r] < np.inf:
+                    c = w * 2.0 * dm[r] * inv2[k]
+                    for ax in range(dim):
+                        grad[k, ax] += c * um[r, ax]
+                    mass[k] += w * inv2[k]
+            else:
+                cost += w * dm[r] * inv1[k]
+                if dm[r] < np.inf:
+                    c = w * inv1[k]
+                    for ax in range(dim):
+                        grad[k, ax] += c * um[r, ax]
+                    mass[k] += c / max(lm[r], leg_floor)
     return cost, grad, mass, ranks

@@ -71,11 +71,13 @@ class FleetSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A whole coverage scenario file."""
+    """A whole coverage scenario file. `objective`: "squared" (E[T^2], the report's, default)
+    or "mean" (E[T]): f(x) = x^2 or x in the report's eq. 1 (FORMAT.md)."""
 
     arena: Arena
     events: list[EventClass]
     fleet: FleetSpec
+    objective: Literal["squared", "mean"] = "squared"
 
     def validate(self) -> None:
         dim, n = self.arena.dim, self.fleet.n
@@ -104,10 +106,14 @@ class Scenario:
         return sorted({ev.m for ev in self.events})
 
     def content(self) -> dict:
-        """Canonical content that determines the coverage problem (for cache keys)."""
+        """Canonical content that determines the coverage problem (for cache keys; the default
+        objective adds nothing, so squared tables keep their keys)."""
         from groundstation.core.schema import to_dict
-        return {"arena": to_dict(self.arena), "events": to_dict(self.events),
-                "speed": [float(s) for s in self.fleet.speeds]}
+        out = {"arena": to_dict(self.arena), "events": to_dict(self.events),
+               "speed": [float(s) for s in self.fleet.speeds]}
+        if self.objective != "squared":
+            out["objective"] = self.objective
+        return out
 
 
 def load_scenario(path: str | Path) -> Scenario:

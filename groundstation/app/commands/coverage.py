@@ -1,7 +1,8 @@
 """`groundstation coverage SCENARIO.toml`: optimal idle positions for a coverage scenario.
 
-`--json` prints exactly FORMAT.md's object {"positions": [...], "cost": J} on stdout;
-progress and notes go to stderr. `--plot out.png` draws Fig. 3/4-like panels; `--table`
+`--json` prints exactly FORMAT.md's object {"positions": [...], "cost": J} on stdout, J
+under the scenario's `objective` ("squared": E[T^2] in s^2, the default; "mean": E[T] in s;
+`--objective` overrides it); progress and notes go to stderr. `--plot out.png` draws Fig. 3/4-like panels; `--table`
 also builds (and caches on disk) the configurations for every number of free UAVs.
 """
 from __future__ import annotations
@@ -28,6 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fast optimiser (default) or the report's Algorithm 3 baseline")
     p.add_argument("--table", action="store_true",
                    help="also build the table of optimal configurations for k = 1..n free UAVs")
+    p.add_argument("--objective", choices=("squared", "mean"), default=None,
+                   help="cost to minimise: E[T^2] (squared) or E[T] (mean); default: the scenario's objective")
     p.add_argument("--seed", type=_int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--restarts", type=_positive_int, default=None,
                    help="number of starts (default: 32 fast, 1 algorithm3)")
@@ -36,9 +39,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from groundstation.coverage import CoverageProblem, CoverageTable, load_scenario, optimise
 
     scenario = load_scenario(args.scenario)
+    if args.objective is not None:
+        scenario = dataclasses.replace(scenario, objective=args.objective)
+    unit = "s^2" if scenario.objective == "squared" else "s"
     speeds = scenario.fleet.speeds
     problem = CoverageProblem.from_scenario(scenario)
     if args.plot:
@@ -64,8 +72,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"positions": result.positions.tolist(), "cost": result.cost}))
         return 0
     print(f"scenario {args.scenario}: {len(problem.points)} free cells, n = {scenario.fleet.n}, "
-          f"levels m = {list(problem.levels)}")
-    print(f"J = {result.cost:.6g} s^2 ({args.method}, {result.iterations} iterations, "
+          f"levels m = {list(problem.levels)}, objective {scenario.objective}")
+    print(f"J = {result.cost:.6g} {unit} ({args.method}, {result.iterations} iterations, "
           f"{result.seconds:.2f} s)")
     for i, (p, s) in enumerate(zip(result.positions, speeds)):
         print(f"  UAV {i}: speed {s:g} m/s at ({', '.join(f'{x:.3f}' for x in p)}) m")
@@ -74,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         for key in sorted(table.entries, key=lambda k: (len(k), k)):
             pos = table.positions_for(key)
             where = "; ".join("(" + ", ".join(f"{x:.2f}" for x in p) + ")" for p in pos)
-            print(f"  k = {len(key)}, speeds {list(key)}: J = {table.cost_for(key):.5g} s^2 at {where}")
+            print(f"  k = {len(key)}, speeds {list(key)}: J = {table.cost_for(key):.5g} {unit} at {where}")
     if args.plot:
         print(f"plot written to {args.plot}")
     return 0
