@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+MAX_FAULT_TIME = 1e6  # s: a fault starts and lasts at most this long (11.6 days), or lasts until the end (inf)
+MIN_GUST_DIRECTION = 1e-3  # a gust direction shorter than this has no reliable direction (its norm underflows)
 FaultKind = Literal["mocap_dropout", "packet_loss", "link_loss", "motor_failure", "battery_drop", "gust"]
 FAULT_KINDS: tuple[str, ...] = ("mocap_dropout", "packet_loss", "link_loss", "motor_failure", "battery_drop", "gust")
 
@@ -44,10 +46,13 @@ class FaultSpec:
     def validate(self) -> None:
         if self.kind not in FAULT_KINDS:
             raise ValueError(f"kind: must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
-        if not (self.at >= 0 and math.isfinite(self.at)):
-            raise ValueError("at: must be a finite time >= 0 s")
-        if not self.duration > 0:
-            raise ValueError("duration: must be > 0 s")
+        if not 0 <= self.at <= MAX_FAULT_TIME:
+            raise ValueError(f"at: must be a time within 0..{MAX_FAULT_TIME:g} s, got {self.at:g}")
+        if not (0 < self.duration <= MAX_FAULT_TIME or self.duration == math.inf):
+            raise ValueError(f"duration: must be within (0, {MAX_FAULT_TIME:g}] s, or inf (until the end), "
+                             f"got {self.duration:g}")
+        if not abs(self.magnitude) <= 30:
+            raise ValueError(f"magnitude: must be within -30..30, got {self.magnitude:g}")
         if self.kind in ("mocap_dropout", "packet_loss", "motor_failure") and not 0 <= self.magnitude <= 1:
             raise ValueError(f"magnitude: a {self.kind} magnitude is a fraction in 0..1, got {self.magnitude}")
         if self.kind == "battery_drop" and not 0 <= self.magnitude <= 4.2:
@@ -56,8 +61,11 @@ class FaultSpec:
             raise ValueError(f"magnitude: gust speed must be within +-30 m/s, got {self.magnitude}")
         if not 1 <= self.motor <= 4:
             raise ValueError(f"motor: must be 1..4, got {self.motor}")
-        if self.kind == "gust" and math.hypot(*self.direction) == 0:
-            raise ValueError("direction: must not be the zero vector")
+        if len(self.direction) != 3 or not all(math.isfinite(v) and abs(v) <= 1e3 for v in self.direction):
+            raise ValueError(f"direction: needs 3 finite numbers within -1000..1000, got {list(self.direction)}")
+        if self.kind == "gust" and not math.hypot(*self.direction) >= MIN_GUST_DIRECTION:
+            raise ValueError(f"direction: a gust direction needs a length of at least {MIN_GUST_DIRECTION:g}, "
+                             f"got {list(self.direction)}")
 
 
 @dataclass(frozen=True)

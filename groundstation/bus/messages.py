@@ -5,12 +5,20 @@ Every message is a JSON object whose fields are the dataclass fields plus `"type
 payload) -> msg` (raises `UserError` with a one-line reason for malformed, mistyped,
 NaN or unknown content). `json_schema(cls)` gives the JSON Schema used for MCAP channels
 and Foxglove. Units: SI (m, m/s, rad, rad/s, N, V, s).
+
+Requests (`Command`, `EventRequest`) are checked whole before anything runs: at most
+`MAX_REQUEST_BYTES` bytes (`decode(..., max_bytes=...)`), nesting at most `MAX_DEPTH`
+arrays/objects deep (every message), every number finite (`1e999` is refused, not read
+as infinity) and integers within +-2^53, booleans only where a boolean is documented,
+and each known action's arguments named, typed and within their documented range
+(`Command.validate`, `EventRequest.validate`; the table in README.md).
 """
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+import re
 import types
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Union, get_args, get_origin, get_type_hints
@@ -19,6 +27,13 @@ from groundstation.core import schema
 from groundstation.core.errors import UserError
 
 SCHEMA_VERSION = 1
+MAX_REQUEST_BYTES = 65536  # a bus request (command, event); real ones are < 1 kB
+MAX_DEPTH = 16  # nested arrays / objects in any message (the deepest message, Path, needs 3)
+MAX_INT = 2**53  # integers beyond this lose precision as JSON numbers elsewhere
+MAX_NAME = 64  # characters of an action, a drone name or a fault kind in a request
+MAX_HEIGHT = 10.0  # m: no arena is higher (the fleet checks heights against its own ceiling)
+MAX_SERVICE_TIME = 3600.0  # s an event may keep its UAVs (dispatch.events enforces the same)
+MAX_EVENT_M = 64  # UAVs one event may ask for (the fleet checks its own size)
 
 
 @dataclass(frozen=True)
@@ -82,8 +97,10 @@ class Path:
 class Command:
     """Request to a `.../cmd` queryable.
 
-    action: takeoff | land | goto | estop | hover | gains | fault | group | recording | event.
+    action: takeoff | land | goto | estop | hover | reset | release | gains | fault | group | recording.
     `position` for goto (m), `gains` for gains, `args` for anything else (strings/numbers).
+    `validate()` checks the arguments of every action in `COMMAND_ARGS` (names, types,
+    ranges); other actions are left to the station, which refuses the ones it does not know.
     """
 
     action: str
@@ -91,6 +108,119 @@ class Command:
     yaw: float = 0.0
     gains: dict[str, float] = field(default_factory=dict)
     args: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        if not _ACTION.match(self.action):
+            raise ValueError(f"action: {brief(self.action)} is not a command name (letters, digits, _; "
+                             f"at most {MAX_NAME})")
+        if not abs(self.yaw) <= 2 * math.pi:
+            raise ValueError(f"yaw: must be within -2 pi..2 pi rad, got {number(self.yaw)}")
+        spec = COMMAND_ARGS.get(self.action)
+        if spec is None:
+            return
+        if self.position and self.action != "goto":
+            raise ValueError(f"position: {self.action} takes no position (only goto does)")
+        if self.action == "goto" and len(self.position) != 3:
+            raise ValueError(f"position: goto needs 3 numbers [x, y, z] in metres, got {len(self.position)}")
+        if self.gains and self.action != "gains":
+            raise ValueError(f"gains: {self.action} takes no gains (only the gains action does)")
+        if self.action == "gains" and not self.gains:
+            raise ValueError("gains: the gains action needs at least one gain, e.g. {\"pos_kp_xy\": 2.0}")
+        for name in self.gains:
+            if not _ACTION.match(name):
+                raise ValueError(f"gains: {brief(name)} is not a gain name")
+        check_args(self.action, self.args, spec)
+
+
+@dataclass(frozen=True)
+class ArgSpec:
+    """One argument of a bus command: its JSON type and, for numbers, the documented range."""
+
+    kind: Literal["number", "integer", "boolean", "string", "vector3"]
+    lo: float = -math.inf
+    hi: float = math.inf
+    unit: str = ""
+    required: bool = False
+
+    def describe(self) -> str:
+        rng = "" if math.isinf(self.lo) and math.isinf(self.hi) else f" {number(self.lo)}..{number(self.hi)}"
+        return f"{self.kind}{rng}{' ' + self.unit if self.unit else ''}"
+
+
+# every documented argument of the station's commands (README.md, "Bus command arguments")
+COMMAND_ARGS: dict[str, dict[str, ArgSpec]] = {
+    "takeoff": {"height": ArgSpec("number", 0.1, MAX_HEIGHT, "m")},
+    "land": {}, "hover": {}, "estop": {}, "reset": {}, "release": {}, "goto": {}, "gains": {},
+    "group": {"enabled": ArgSpec("boolean")},
+    "recording": {"on": ArgSpec("boolean")},
+    "fault": {"drone": ArgSpec("string", required=True), "kind": ArgSpec("string", required=True),
+              "duration": ArgSpec("number", 0.0, 3600.0, "s"), "magnitude": ArgSpec("number", -30.0, 30.0),
+              "motor": ArgSpec("integer", 1, 4), "direction": ArgSpec("vector3", -1e3, 1e3),
+              "delay": ArgSpec("number", 0.0, 3600.0, "s")},
+}
+
+
+def check_args(action: str, args: dict[str, Any], spec: dict[str, ArgSpec]) -> None:
+    """Raise ValueError ("args.<name>: ...") unless `args` holds only the arguments of `spec`,
+    each of its JSON type (booleans are booleans, numbers are not booleans) and in range."""
+    for name in args:
+        if name not in spec:
+            allowed = ", ".join(spec) or "none"
+            raise ValueError(f"args.{_key(name)}: {action} takes no such argument (allowed: {allowed})")
+    for name, a in spec.items():
+        if name not in args:
+            if a.required:
+                raise ValueError(f"args.{name}: {action} needs it ({a.describe()})")
+            continue
+        v = args[name]
+        if a.kind == "boolean":
+            if not isinstance(v, bool):
+                raise ValueError(f"args.{name}: expected true or false, got {brief(v)}")
+        elif a.kind == "string":
+            if not isinstance(v, str) or not 0 < len(v) <= MAX_NAME:
+                raise ValueError(f"args.{name}: expected a name (a string of 1..{MAX_NAME} characters), got {brief(v)}")
+        elif a.kind == "vector3":
+            if not (isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v)):
+                raise ValueError(f"args.{name}: expected 3 numbers [x, y, z], got {brief(v)}")
+            if not all(a.lo <= x <= a.hi for x in v):
+                raise ValueError(f"args.{name}: each component must be within {number(a.lo)}..{number(a.hi)}, got {brief(v)}")
+        else:
+            integer = a.kind == "integer"
+            if not (isinstance(v, int) if integer else _is_number(v)) or isinstance(v, bool):
+                raise ValueError(f"args.{name}: expected {'an integer' if integer else 'a number'}"
+                                 f"{' (' + a.unit + ')' if a.unit else ''}, got {brief(v)}")
+            if not a.lo <= v <= a.hi:
+                raise ValueError(f"args.{name}: must be within {number(a.lo)}..{number(a.hi)}"
+                                 f"{' ' + a.unit if a.unit else ''}, got {number(v)}")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def number(v: Any) -> str:
+    """A number for a message: plain Python formatting (never `np.float64(2.0)`)."""
+    try:
+        return f"{float(v):g}"
+    except (TypeError, ValueError, OverflowError):
+        return brief(v)
+
+
+def brief(v: Any, n: int = 40) -> str:
+    """repr of an outside value for a one-line message, cut to `n` characters."""
+    return _cut(repr(v.tolist() if hasattr(v, "tolist") else v), n)
+
+
+def _cut(text: str, n: int) -> str:
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _key(name: str) -> str:
+    """A key from outside as it goes into a message: as is when it is a plain name, else its repr."""
+    return name if re.match(r"^[A-Za-z0-9_.-]{1,40}$", name) else brief(name)
+
+
+_ACTION = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,%d}$" % (MAX_NAME - 1))
 
 
 @dataclass(frozen=True)
@@ -109,6 +239,14 @@ class EventRequest:
     position: list[float]
     m: int = 1
     service: float = 5.0
+
+    def validate(self) -> None:
+        if len(self.position) not in (2, 3):
+            raise ValueError(f"position: expected 2 or 3 numbers [x, y(, z)] in metres, got {len(self.position)}")
+        if not 1 <= self.m <= MAX_EVENT_M:
+            raise ValueError(f"m: must be within 1..{MAX_EVENT_M} UAVs (and at most the fleet's size), got {self.m}")
+        if not 0 <= self.service <= MAX_SERVICE_TIME:
+            raise ValueError(f"service: must be within 0..{MAX_SERVICE_TIME:g} s, got {number(self.service)}")
 
 
 @dataclass(frozen=True)
@@ -160,6 +298,20 @@ class Alert:
     severity: Literal["info", "warning", "critical"] = "warning"
 
 
+@dataclass(frozen=True)
+class RefusedRequest:
+    """A request that could not be read (not JSON, too large or deep, a number out of range, a
+    bad argument): recorded on its key in its place, so the recording keeps what was asked."""
+
+    payload: str  # the request as received, its first 1024 characters (bytes that are not UTF-8 replaced)
+    size: int  # bytes received
+    reason: str  # why it was refused (the reply's message)
+
+    @classmethod
+    def of(cls, payload: bytes, reason: str) -> "RefusedRequest":
+        return cls(payload=payload[:1024].decode("utf-8", "replace"), size=len(payload), reason=reason)
+
+
 def type_name(cls: type) -> str:
     """The wire name of a message class: `gs.<WIRE_NAME or class name>` (fixed by the schema, not the code)."""
     return f"gs.{getattr(cls, 'WIRE_NAME', cls.__name__)}"
@@ -167,7 +319,8 @@ def type_name(cls: type) -> str:
 
 MESSAGE_TYPES: dict[str, type] = {
     type_name(cls): cls
-    for cls in (DronePose, DroneState, Setpoint, Path, Command, Reply, EventRequest, EventStatus, Coverage, ClockStatus, Alert)
+    for cls in (DronePose, DroneState, Setpoint, Path, Command, Reply, EventRequest, EventStatus, Coverage, ClockStatus, Alert,
+                RefusedRequest)
 }
 
 
@@ -189,12 +342,21 @@ def _plain(msg: Any) -> dict:
     return out
 
 
-def decode(cls: type, payload: bytes | str, where: str = "message") -> Any:
-    """JSON bytes -> message of type `cls`; any problem raises UserError naming it."""
+def decode(cls: type, payload: bytes | str, where: str = "message", max_bytes: int | None = None) -> Any:
+    """JSON bytes -> message of type `cls`; any problem raises UserError naming it. `max_bytes`
+    (requests from the bus: `MAX_REQUEST_BYTES`) refuses larger payloads before parsing."""
+    if max_bytes is not None and len(payload) > max_bytes:
+        raise UserError(f"{where}: request of {len(payload)} bytes is larger than the limit of {max_bytes} bytes")
     try:
-        data = json.loads(payload, parse_constant=_reject_constant)
+        data = json.loads(payload, parse_constant=_reject_constant, parse_float=_finite_float, parse_int=_bounded_int)
+    except _OutOfRange as exc:
+        raise UserError(f"{where}: {exc}") from None
+    except RecursionError:
+        raise UserError(f"{where}: nested more than {MAX_DEPTH} arrays/objects deep") from None
     except (ValueError, UnicodeDecodeError) as exc:
-        raise UserError(f"{where}: not valid JSON ({exc})") from None
+        raise UserError(f"{where}: not valid JSON ({_cut(str(exc), 120)})") from None
+    if _too_deep(data, payload):
+        raise UserError(f"{where}: nested more than {MAX_DEPTH} arrays/objects deep")
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a JSON object")
     data = dict(data)
@@ -209,6 +371,42 @@ def decode(cls: type, payload: bytes | str, where: str = "message") -> Any:
 
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not allowed")
+
+
+class _OutOfRange(ValueError):
+    """A JSON number no field can hold (overflows a double, or an integer beyond 2^53)."""
+
+
+def _finite_float(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v):
+        raise _OutOfRange(f"number {_cut(text, 24)} is out of range (finite numbers only)")
+    return v
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > 16:
+        raise _OutOfRange(f"integer {_cut(text, 24)} is out of range (+-2^53)")
+    v = int(text)
+    if abs(v) > MAX_INT:
+        raise _OutOfRange(f"integer {text} is out of range (+-2^53)")
+    return v
+
+
+def _too_deep(data: Any, payload: bytes | str) -> bool:
+    """True when `data` nests more than MAX_DEPTH arrays/objects (walked only when the payload
+    has that many brackets at all, so flat messages cost one count)."""
+    opens = payload.count(b"[") + payload.count(b"{") if isinstance(payload, bytes) else \
+        payload.count("[") + payload.count("{")
+    if opens <= MAX_DEPTH:
+        return False
+    level = [data]
+    for _ in range(MAX_DEPTH):
+        level = [c for v in level for c in (v.values() if isinstance(v, dict) else v if isinstance(v, list) else ())
+                 if isinstance(c, (dict, list))]
+        if not level:
+            return False
+    return True
 
 
 def json_schema(cls: type) -> dict:

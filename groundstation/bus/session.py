@@ -3,7 +3,10 @@
 Default: peer mode, listening on loopback only, multicast scouting off (an embedded
 default that needs no router). Client mode connects to a router (`groundstation router`).
 Commands are queryables: the handler gets the decoded request and returns a `Reply`;
-malformed requests get an error reply naming the problem and never reach the handler.
+malformed requests (larger than `messages.MAX_REQUEST_BYTES`, nested too deep, a number out
+of range, a mistyped or out-of-range argument: `messages.decode`) get an error reply naming
+the problem and never reach the handler; `serve_deferred` can hand them to a `refused`
+callback instead (the station records them, in order with the other commands).
 """
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from typing import Any, Callable
 import zenoh
 
 from groundstation.bus import messages
-from groundstation.bus.config import BusSection
+from groundstation.bus.config import BusSection, zenoh_reason
 from groundstation.bus.keys import Keys
 from groundstation.core.errors import UserError
 
@@ -40,8 +43,16 @@ def zenoh_config(bus: BusSection, mode: str | None = None, listen: list[str] | N
         try:
             conf.insert_json5(key, value)
         except Exception as exc:  # zenoh raises its own error type for bad json5
-            raise UserError(f"bus.zenoh.{key}: zenoh refused {value!r}: {exc}") from None
+            raise UserError(f"bus.zenoh.{key}: zenoh refused {value!r}: {zenoh_reason(exc)}") from None
     return conf
+
+
+def _origin(query: Any) -> str:
+    """The querier's attachment (our clients send their session id), printable, at most 64 characters."""
+    if query.attachment is None:
+        return ""
+    text = query.attachment.to_bytes()[:64].decode("utf-8", "replace")
+    return "".join(c for c in text if c.isprintable())
 
 
 class Bus:
@@ -52,7 +63,9 @@ class Bus:
         try:
             self.session = zenoh.open(zenoh_config(bus, mode=mode, listen=listen))
         except Exception as exc:
-            raise UserError(f"bus: cannot open zenoh session ({exc}); is the listen port free?") from None
+            eps = ", ".join(listen if listen is not None else bus.listen) or "none"
+            raise UserError(f"bus: cannot open the zenoh session ({zenoh_reason(exc)}); is the listen endpoint "
+                            f"({eps}) free and an address of this machine?") from None
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
         self._lock = threading.Lock()
@@ -106,7 +119,7 @@ class Bus:
             qkey = str(query.key_expr)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b"{}"
-                request = messages.decode(request_type, payload, where=qkey)
+                request = messages.decode(request_type, payload, where=qkey, max_bytes=messages.MAX_REQUEST_BYTES)
                 reply = handler(request, qkey)
             except UserError as exc:
                 reply = messages.Reply(ok=False, message=str(exc))
@@ -120,24 +133,37 @@ class Bus:
         return q
 
     def serve_deferred(self, key: str, request_type: type,
-                       handler: Callable[[Any, str, Callable[[messages.Reply], None], str], None]) -> Any:
+                       handler: Callable[[Any, str, Callable[[messages.Reply], None], str], None],
+                       refused: Callable[[messages.RefusedRequest, str, Callable[[messages.Reply], None], str], None]
+                       | None = None) -> Any:
         """Declare a queryable whose replies come later: `handler(request, key, respond, origin)`
         returns at once and `respond(reply)` is called from any thread when the answer is known
         (the bus's replier thread sends it). `origin` is the querier's attachment (a session id
-        our clients send), "" when absent. Bad payloads get an error reply at once."""
+        our clients send), "" when absent. A payload that cannot be read (or whose request breaks
+        its documented bounds) never reaches `handler`: it goes to `refused(RefusedRequest, key,
+        respond, origin)`, which must answer it (e.g. after recording it), or without `refused`
+        gets its error reply at once."""
 
         def on_query(query: zenoh.Query) -> None:
             qkey = str(query.key_expr)
+            payload = b""
             try:
+                origin = _origin(query)
                 payload = query.payload.to_bytes() if query.payload is not None else b"{}"
-                request = messages.decode(request_type, payload, where=qkey)
-                origin = query.attachment.to_string()[:64] if query.attachment is not None else ""
+                request = messages.decode(request_type, payload, where=qkey, max_bytes=messages.MAX_REQUEST_BYTES)
             except UserError as exc:
-                query.reply(qkey, messages.encode(messages.Reply(ok=False, message=str(exc))))
-                return
-            except Exception as exc:
-                log.exception("command for %s could not be read", qkey)
-                query.reply(qkey, messages.encode(messages.Reply(ok=False, message=f"internal error: {exc}")))
+                reason = str(exc)
+            except Exception as exc:  # not a bad request: a bug here must still answer, in one line
+                log.error("command for %s could not be read: %s", qkey, exc)
+                reason = f"{qkey}: request could not be read ({type(exc).__name__})"
+            else:
+                reason = ""
+            if reason:
+                if refused is None:
+                    query.reply(qkey, messages.encode(messages.Reply(ok=False, message=reason)))
+                    return
+                refused(messages.RefusedRequest.of(payload, reason), qkey,
+                        lambda reply: self._replies.put((query, qkey, messages.encode(reply))), origin)
                 return
 
             def respond(reply: messages.Reply) -> None:
@@ -174,7 +200,13 @@ class Bus:
     def request(self, key: str, msg: Any, timeout: float = 2.0) -> messages.Reply:
         """Send a command and wait for the reply; raises UserError if nobody answers. The query
         carries this session's id as its attachment: the station gives each origin its turn."""
-        replies = self.session.get(key, payload=messages.encode(msg), timeout=timeout, attachment=self.origin)
+        if not 0 < timeout <= 3600:
+            raise UserError(f"{key}: timeout must be within (0, 3600] s, got {timeout!r}")
+        try:
+            payload = messages.encode(msg)
+        except (ValueError, TypeError) as exc:  # e.g. an infinite number: JSON has none
+            raise UserError(f"{key}: cannot send this request: {exc}") from None
+        replies = self.session.get(key, payload=payload, timeout=timeout, attachment=self.origin)
         for reply in replies:
             if reply.ok is not None:
                 return messages.decode(messages.Reply, reply.ok.payload.to_bytes(), where=key)

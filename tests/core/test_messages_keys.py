@@ -24,6 +24,7 @@ def sample(cls):
         m.Coverage: m.Coverage(t=1.0, uavs=["cf1"], positions=[[1, 1]], cost=1.5),
         m.ClockStatus: m.ClockStatus(t=3.0),
         m.Alert: m.Alert(t=1.0, drone="cf1", kind="link_lost", text="gone"),
+        m.RefusedRequest: m.RefusedRequest.of(b'{"action": 1e999}', "number 1e999 is out of range"),
     }[cls]
 
 

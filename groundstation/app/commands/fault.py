@@ -13,6 +13,7 @@ import math
 from typing import Any, Callable
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
+from groundstation.app.cli_args import TIMEOUT, integer_in, number
 from groundstation.bus import messages as msg
 from groundstation.core import schema
 from groundstation.core.errors import UserError
@@ -21,18 +22,23 @@ NAME = "fault"
 HELP = "inject a simulated fault (mocap dropout, packet/link loss, motor failure, battery drop, gust)"
 KINDS = ("mocap_dropout", "packet_loss", "link_loss", "motor_failure", "battery_drop", "gust")
 ARGS = frozenset({"drone", "kind", "duration", "magnitude", "motor", "direction", "delay"})
+MAX_DELAY = 3600.0  # s from now a fault may start (the bus command's documented bound)
+MAX_DURATION = 3600.0  # s a fault from the bus may last (absent: until the station stops)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("drone", help="drone name")
     p.add_argument("kind", choices=KINDS)
-    p.add_argument("--duration", type=float, help="seconds the fault lasts (default: until the station stops)")
-    p.add_argument("--magnitude", type=float, default=1.0,
+    p.add_argument("--duration", type=number(0.0, MAX_DURATION, "s", open_lo=True),
+                   help="seconds the fault lasts (0..3600; default: until the station stops)")
+    p.add_argument("--magnitude", type=number(-30.0, 30.0), default=1.0,
                    help="fraction lost (dropout, packet loss, motor), volts (battery_drop), m/s (gust); default 1")
-    p.add_argument("--motor", type=int, default=1, help="motor_failure: motor 1..4 (default 1)")
-    p.add_argument("--direction", type=float, nargs=3, metavar=("X", "Y", "Z"), help="gust: wind direction")
-    p.add_argument("--delay", type=float, default=0.0, help="start this many station seconds from now")
-    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the reply")
+    p.add_argument("--motor", type=integer_in(1, 4, "motor"), default=1, help="motor_failure: motor 1..4 (default 1)")
+    p.add_argument("--direction", type=number(-1000.0, 1000.0), nargs=3, metavar=("X", "Y", "Z"),
+                   help="gust: wind direction (any length from 0.001)")
+    p.add_argument("--delay", type=number(0.0, MAX_DELAY, "s"), default=0.0,
+                   help="start this many station seconds from now (0..3600)")
+    p.add_argument("--timeout", type=TIMEOUT, default=3.0, help="seconds to wait for the reply (0..600, default 3)")
     add_bus_arguments(p)
 
 
@@ -74,8 +80,12 @@ def fault_spec(args: dict[str, Any], now: float, names: list[str]) -> Any:
     if drone not in names:
         raise UserError(f"fault: unknown drone {drone!r} (known: {', '.join(names)})")
     delay = args.get("delay", 0.0)
-    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay) or delay < 0:
-        raise UserError(f"fault: delay must be a finite number >= 0, got {delay!r}")
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not 0 <= delay <= MAX_DELAY:
+        raise UserError(f"fault: delay must be a number of seconds within 0..{MAX_DELAY:g}, got {msg.brief(delay)}")
+    duration = args.get("duration")
+    if isinstance(duration, (int, float)) and not isinstance(duration, bool) and not 0 < duration <= MAX_DURATION:
+        raise UserError(f"fault: duration must be within (0, {MAX_DURATION:g}] s (leave it out: until the station "
+                        f"stops), got {msg.number(duration)}")
     data = {k: v for k, v in args.items() if k not in ("delay",)}
     data["at"] = float(now) + float(delay)
     return schema.load(FaultSpec, data, "fault command")
