@@ -28,9 +28,15 @@ from drivers.radio import RadioConfig
 log = logging.getLogger(__name__)
 
 # supervisor.info bits (firmware supervisor.h; cflib crazyflie/supervisor.py)
+BIT_CAN_BE_ARMED, BIT_IS_ARMED, BIT_AUTO_ARMED = 1 << 0, 1 << 1, 1 << 2
 BIT_CAN_FLY, BIT_IS_FLYING, BIT_IS_LOCKED, BIT_IS_CRASHED = 1 << 3, 1 << 4, 1 << 6, 1 << 7
+LOC_PORT, LOC_GENERIC_CH, LOC_EMERGENCY_STOP = 6, 1, 3  # crtp_localization_service.h
+SUPERVISOR_PROTOCOL = 12  # CRTP protocol with the supervisor port (arming requests)
+ARM_RETRY_S = 0.5
 WATCHDOG_LEVEL_S, WATCHDOG_CUT_S = 0.5, 2.0  # firmware setpoint watchdog (supervisor)
 BURST = 2  # rate limiter depth: after a scheduling stall up to 2 late packets go back to back
+CONNECT_TIMEOUT_S = 20.0  # an uncached table download takes seconds; cached, a fraction of one
+RESET_WAIT_S = 0.1  # cflib utils/reset_estimator.py: kalman.resetEstimation 1, 0.1 s, then 0
 
 STATE_VARS = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
               "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"]
@@ -64,11 +70,25 @@ def onboard_state(info: int, since_setpoint: float, was_flying: bool, stopped: b
     whether it was flying, and whether we stopped it on purpose since the last setpoint."""
     if info & BIT_IS_CRASHED:
         return "crashed"
+    if stopped:  # our stop: motors off (the supervisor reports "flying" for 2 s more, its hysteresis)
+        return "locked"
     if info & BIT_IS_LOCKED:
         return "watchdog_cut" if was_flying and not stopped and since_setpoint > WATCHDOG_LEVEL_S else "locked"
     if info & BIT_IS_FLYING:
         return "watchdog_level" if since_setpoint > WATCHDOG_LEVEL_S else "flying"
     return "ready" if info & BIT_CAN_FLY else "locked"
+
+
+def _send_emergency_stop(cf) -> None:
+    """The localization port's emergency-stop packet (crtp_localization_service.c): the
+    supervisor locks the motors until a reboot, whatever setpoints follow. Sent as a raw
+    packet, which every firmware with a supervisor understands."""
+    from cflib.crtp.crtpstack import CRTPPacket
+
+    pk = CRTPPacket()
+    pk.port, pk.channel = LOC_PORT, LOC_GENERIC_CH
+    pk.data = bytes((LOC_EMERGENCY_STOP,))
+    cf.send_packet(pk)
 
 
 class _Sender(threading.Thread):
@@ -144,6 +164,10 @@ class _Sender(threading.Thread):
                 try:
                     if fn == "extpose":
                         cf.extpos.send_extpose(*args)
+                    elif fn == "emergency_stop":
+                        _send_emergency_stop(cf)
+                    elif fn == "arm":
+                        cf.supervisor.send_arming_request(True)
                     else:
                         getattr(cf.commander, fn)(*args)
                     self.sent[fn] += 1
@@ -169,10 +193,12 @@ class CrazyflieDriver:
         self._lost_reason = ""
         self._closing = threading.Event()
         self._monitor: threading.Thread | None = None
-        self._connect_timeout = 5.0
+        self._connect_timeout = CONNECT_TIMEOUT_S
         self._unlocked = False
         self._last_setpoint = -math.inf
         self._last_stop = -math.inf
+        self._last_arm = -math.inf
+        self._protocol = 0
         self._was_flying = False
         self._last_log = self._connected_at = -math.inf
         self._log_times: collections.deque = collections.deque(maxlen=256)
@@ -182,16 +208,18 @@ class CrazyflieDriver:
         self.values: dict[str, float] = {"pm.vbat": math.nan, "supervisor.info": 0.0}
 
     # ---- connection -------------------------------------------------------------------
-    def connect(self, timeout: float = 5.0) -> None:
-        """Open the link within `timeout` s. Links without retransmission (udp://) can lose a
-        TOC or parameter reply, which stalls cflib's connection: retry within the budget."""
+    def connect(self, timeout: float = CONNECT_TIMEOUT_S) -> None:
+        """Open the link within `timeout` s. The first connection to a firmware build downloads
+        its whole parameter and log tables (about 1000 entries and 150 persistence queries, a few
+        seconds over a radio): one attempt gets the whole budget, so a slow table download is
+        never cut off and restarted; a failed attempt is retried while time remains."""
         self._connect_timeout = timeout
         t0 = self._clock()
         deadline = time.monotonic() + timeout
         while True:
             remaining = deadline - time.monotonic()
             try:
-                self._open(min(remaining, max(1.5, timeout / 2)))
+                self._open(remaining)
                 break
             except DriverError:
                 if deadline - time.monotonic() < 0.5:
@@ -232,6 +260,7 @@ class CrazyflieDriver:
         with self._lock:
             self._cf = cf
             self._sender.cf = cf
+            self._protocol = int(cf.platform.get_protocol_version())
             self._connected, self._lost_reason = True, ""
             self._last_log = self._connected_at = self._clock()
             self._log_times.clear()
@@ -243,11 +272,15 @@ class CrazyflieDriver:
                                            ("stabilizer.controller", self.cfg.controller)]
         if self.cfg.ext_pos_std > 0:
             wanted.append(("locSrv.extPosStdDev", self.cfg.ext_pos_std))
-        wanted += [("kalman.resetEstimation", 1), ("kalman.resetEstimation", 0)]
         for name, value in wanted:
             cf.param.set_value(name, value)
+        # Kalman reset as cflib's reset_estimator does it: 1, wait 0.1 s, then 0
+        cf.param.set_value("kalman.resetEstimation", 1)
+        time.sleep(RESET_WAIT_S)
+        cf.param.set_value("kalman.resetEstimation", 0)
+        wanted.append(("kalman.resetEstimation", 0))
         deadline = time.monotonic() + timeout
-        for name, value in wanted[-1:] + wanted[:-2]:
+        for name, value in wanted:
             group, var = name.split(".")
             while True:
                 got = cf.param.values.get(group, {}).get(var)
@@ -313,7 +346,7 @@ class CrazyflieDriver:
                 next_try = now + self.cfg.reconnect_interval
             if self.cfg.reconnect_interval > 0 and now >= next_try and not self._closing.is_set():
                 try:
-                    self._open(min(self._connect_timeout, 3.0))
+                    self._open(self._connect_timeout)
                     log.warning("%s: link back (%s)", self.name, self.uri)
                 except DriverError as exc:
                     log.info("%s: reconnect failed: %s", self.name, exc)
@@ -336,8 +369,21 @@ class CrazyflieDriver:
 
     # ---- commands (never block) -------------------------------------------------------
     def _stream(self, fn: str, *args) -> None:
-        self._last_setpoint = self._clock()
+        now = self._last_setpoint = self._clock()
+        self._arm_if_needed(now)
         self._sender.setpoint(fn, *args)
+
+    def _arm_if_needed(self, now: float) -> None:
+        """A platform that needs arming (Crazyflie 2.1 Brushless: no AUTO_ARMED bit) and can
+        be armed gets an arming request before its setpoints (supervisor.c disarms it again
+        after landing)."""
+        info = int(self.values.get("supervisor.info", 0))
+        if info & BIT_AUTO_ARMED or info & BIT_IS_ARMED or not info & BIT_CAN_BE_ARMED:
+            return
+        if now - self._last_arm < ARM_RETRY_S or self._protocol < SUPERVISOR_PROTOCOL:
+            return
+        self._last_arm = now
+        self._sender.urgent("arm")
 
     def send_attitude(self, roll: float, pitch: float, yaw_rate: float, thrust: float) -> None:
         if not self._unlocked or self._clock() - self._last_setpoint > WATCHDOG_LEVEL_S:
@@ -371,6 +417,18 @@ class CrazyflieDriver:
         self._last_stop = self._clock()
         self._sender.clear()
         self._unlocked = False
+        self._sender.urgent("send_stop_setpoint")
+
+    def emergency_stop(self) -> None:
+        """Latched emergency stop: the localization emergency-stop packet, which locks the
+        firmware (a stop setpoint alone does not: the next setpoint restarts the motors), then
+        stop setpoints in case the packet is lost. Recovery needs a reboot of the drone."""
+        self._last_stop = self._clock()
+        self._sender.clear()
+        self._unlocked = False
+        self._sender.urgent("emergency_stop")
+        self._sender.urgent("send_stop_setpoint")
+        self._sender.urgent("emergency_stop")
         self._sender.urgent("send_stop_setpoint")
 
     # ---- telemetry --------------------------------------------------------------------

@@ -33,7 +33,20 @@ from sim.params import P_CAP_AS, P_G, P_I_IDLE, P_I_PER_G, P_RINT
  F_YR_PREV, F_PX_I, F_PY_I, F_PZ_I, F_VX_I, F_VY_I, F_VZ_I, F_YAW_D, F_EP, _1, _2, F_EV, _3, _4,
  F_VPREV, _5, _6, F_BIAS, _7, _8, F_ROLL_D, F_PITCH_D, F_THR_D, F_SOC, F_VBAT, F_CURRENT,
  F_M, _9, _10, _11, F_NOTIFY_REMAIN, F_EXT, _12, _13) = range(43)
-NF = 43
+# controller gains, per drone, in the float state so parameters (`pid_attitude.*`, `pid_rate.*`,
+# `posCtlPid.*`, `velCtlPid.*`) can change them at run time: fw[i, F_GAIN + G_*]
+(G_ROLL_KP, G_ROLL_KI, G_ROLL_KD, G_PITCH_KP, G_PITCH_KI, G_PITCH_KD, G_YAW_KP, G_YAW_KI, G_YAW_KD,
+ G_RR_KP, G_RR_KI, G_RR_KD, G_PR_KP, G_PR_KI, G_PR_KD, G_YR_KP, G_YR_KI, G_YR_KD,
+ G_X_KP, G_X_KI, G_Y_KP, G_Y_KI, G_Z_KP, G_Z_KI, G_VX_KP, G_VX_KI, G_VY_KP, G_VY_KI, G_VZ_KP, G_VZ_KI,
+ G_THRUST_BASE, G_THRUST_MIN, G_R_LIMIT, G_P_LIMIT, G_XY_VMAX, G_Z_VMAX) = range(36)
+NG = 36
+# firmware defaults (attitude_pid_controller.c, position_controller_pid.c, platform_defaults_cf2.h)
+DEFAULT_GAINS = (6.0, 3.0, 0.0, 6.0, 3.0, 0.0, 6.0, 1.0, 0.35,
+                 250.0, 500.0, 2.5, 250.0, 500.0, 2.5, 120.0, 16.7, 0.0,
+                 2.0, 0.0, 2.0, 0.0, 2.0, 0.5, 25.0, 1.0, 25.0, 1.0, 25.0, 15.0,
+                 36000.0, 20000.0, 20.0, 20.0, 1.0, 1.0)
+F_GAIN = 43
+NF = F_GAIN + NG
 # firmware int state columns (fwi[i, I_*])
 (I_STATE, I_MODE, I_LOCKED, I_CUTLOCK, I_LEVEL_SENT, I_EXT_FED, I_EXT_NEW, I_CRASHED,
  I_NOTIFIED, I_SP_STEP, I_NOTIFY_STEP, I_POS_FORCE, I_LOCK_WARNED) = range(13)
@@ -153,17 +166,21 @@ def estimator_update(fw, fwi, i, x, dt):
 @njit(cache=True, error_model="numpy")
 def position_controller(fw, fwi, i, sp, yaw_deg, dt):
     """position_controller_pid.c: position PID -> body velocity setpoint -> velocity PID ->
-    roll, pitch (deg, SI signs) and thrust (PWM); written to F_ROLL_D, F_PITCH_D, F_THR_D."""
+    roll, pitch (deg, SI signs) and thrust (PWM); written to F_ROLL_D, F_PITCH_D, F_THR_D.
+    Gains and limits from fw[i, F_GAIN + G_*] (the posCtlPid / velCtlPid parameters)."""
+    g = F_GAIN
     mode = fwi[i, I_MODE]
     cy = math.cos(math.radians(yaw_deg))
     sy = math.sin(math.radians(yaw_deg))
     ex, ey, ez = fw[i, F_EP], fw[i, F_EP + 1], fw[i, F_EP + 2]
+    vxy_lim = fw[i, g + G_XY_VMAX] * 1.1
+    vz_lim = max(fw[i, g + G_Z_VMAX], 0.5) * 1.1
     if mode == M_POS:
         bx = (sp[i, 0] - ex) * cy + (sp[i, 1] - ey) * sy
         by = -(sp[i, 0] - ex) * sy + (sp[i, 1] - ey) * cy
-        vbx = _pid(fw, i, F_PX_I, -1, bx, 2.0, 0.0, 0.0, 5000.0, VEL_MAX * 1.1, dt)
-        vby = _pid(fw, i, F_PY_I, -1, by, 2.0, 0.0, 0.0, 5000.0, VEL_MAX * 1.1, dt)
-        vz = _pid(fw, i, F_PZ_I, -1, sp[i, 2] - ez, 2.0, 0.5, 0.0, 5000.0, ZVEL_MAX * 1.1, dt)
+        vbx = _pid(fw, i, F_PX_I, -1, bx, fw[i, g + G_X_KP], fw[i, g + G_X_KI], 0.0, 5000.0, vxy_lim, dt)
+        vby = _pid(fw, i, F_PY_I, -1, by, fw[i, g + G_Y_KP], fw[i, g + G_Y_KI], 0.0, 5000.0, vxy_lim, dt)
+        vz = _pid(fw, i, F_PZ_I, -1, sp[i, 2] - ez, fw[i, g + G_Z_KP], fw[i, g + G_Z_KI], 0.0, 5000.0, vz_lim, dt)
     elif mode == M_VEL:
         vbx = sp[i, 0] * cy + sp[i, 1] * sy
         vby = -sp[i, 0] * sy + sp[i, 1] * cy
@@ -171,16 +188,18 @@ def position_controller(fw, fwi, i, sp, yaw_deg, dt):
     else:  # hover: body-frame velocity, absolute z
         vbx = sp[i, 0]
         vby = sp[i, 1]
-        vz = _pid(fw, i, F_PZ_I, -1, sp[i, 3] - ez, 2.0, 0.5, 0.0, 5000.0, ZVEL_MAX * 1.1, dt)
+        vz = _pid(fw, i, F_PZ_I, -1, sp[i, 3] - ez, fw[i, g + G_Z_KP], fw[i, g + G_Z_KI], 0.0, 5000.0, vz_lim, dt)
     evx, evy = fw[i, F_EV], fw[i, F_EV + 1]
     sbx = evx * cy + evy * sy
     sby = -evx * sy + evy * cy
-    pitch = _pid(fw, i, F_VX_I, -1, vbx - sbx, 25.0, 1.0, 0.0, 5000.0, RP_LIMIT * 1.1, dt)
-    roll = -_pid(fw, i, F_VY_I, -1, vby - sby, 25.0, 1.0, 0.0, 5000.0, RP_LIMIT * 1.1, dt)
-    fw[i, F_PITCH_D] = _clamp(pitch, -RP_LIMIT, RP_LIMIT)
-    fw[i, F_ROLL_D] = _clamp(roll, -RP_LIMIT, RP_LIMIT)
-    traw = _pid(fw, i, F_VZ_I, -1, vz - fw[i, F_EV + 2], 25.0, 15.0, 0.0, 5000.0, 65535.0 / 2.0 / THRUST_SCALE, dt)
-    fw[i, F_THR_D] = _clamp(max(traw * THRUST_SCALE + THRUST_BASE, THRUST_MIN), 0.0, 65535.0)
+    p_lim, r_lim = fw[i, g + G_P_LIMIT], fw[i, g + G_R_LIMIT]
+    pitch = _pid(fw, i, F_VX_I, -1, vbx - sbx, fw[i, g + G_VX_KP], fw[i, g + G_VX_KI], 0.0, 5000.0, p_lim * 1.1, dt)
+    roll = -_pid(fw, i, F_VY_I, -1, vby - sby, fw[i, g + G_VY_KP], fw[i, g + G_VY_KI], 0.0, 5000.0, r_lim * 1.1, dt)
+    fw[i, F_PITCH_D] = _clamp(pitch, -p_lim, p_lim)
+    fw[i, F_ROLL_D] = _clamp(roll, -r_lim, r_lim)
+    traw = _pid(fw, i, F_VZ_I, -1, vz - fw[i, F_EV + 2], fw[i, g + G_VZ_KP], fw[i, g + G_VZ_KI], 0.0, 5000.0,
+                65535.0 / 2.0 / THRUST_SCALE, dt)
+    fw[i, F_THR_D] = _clamp(max(traw * THRUST_SCALE + fw[i, g + G_THRUST_BASE], fw[i, g + G_THRUST_MIN]), 0.0, 65535.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -195,13 +214,18 @@ def attitude_rate_control(fw, i, x, roll_d, pitch_d, yaw_mode_abs, yaw_val, thru
         fw[i, F_YAW_D] = _wrap180(yaw_val)
     else:
         fw[i, F_YAW_D] = _wrap180(fw[i, F_YAW_D] + yaw_val * dt)
-    rr_d = _pid(fw, i, F_ROLL_I, -1, roll_d - roll, 6.0, 3.0, 0.0, 20.0, 0.0, dt)
-    pr_d = _pid(fw, i, F_PITCH_I, -1, pitch_d - pitch, 6.0, 3.0, 0.0, 20.0, 0.0, dt)
-    yr_d = _pid(fw, i, F_YAW_I, F_YAW_PREV, _wrap180(fw[i, F_YAW_D] - yaw), 6.0, 1.0, 0.35, 360.0, 0.0, dt)
+    g = F_GAIN
+    rr_d = _pid(fw, i, F_ROLL_I, -1, roll_d - roll, fw[i, g + G_ROLL_KP], fw[i, g + G_ROLL_KI], 0.0, 20.0, 0.0, dt)
+    pr_d = _pid(fw, i, F_PITCH_I, -1, pitch_d - pitch, fw[i, g + G_PITCH_KP], fw[i, g + G_PITCH_KI], 0.0, 20.0, 0.0, dt)
+    yr_d = _pid(fw, i, F_YAW_I, F_YAW_PREV, _wrap180(fw[i, F_YAW_D] - yaw), fw[i, g + G_YAW_KP], fw[i, g + G_YAW_KI],
+                fw[i, g + G_YAW_KD], 360.0, 0.0, dt)
     p, q, r = math.degrees(x[i, 10]), math.degrees(x[i, 11]), math.degrees(x[i, 12])
-    ur = _clamp(_pid(fw, i, F_RR_I, F_RR_PREV, rr_d - p, 250.0, 500.0, 2.5, 33.3, 0.0, dt), -32767.0, 32767.0)
-    up = _clamp(_pid(fw, i, F_PR_I, F_PR_PREV, pr_d - q, 250.0, 500.0, 2.5, 33.3, 0.0, dt), -32767.0, 32767.0)
-    uy = _clamp(_pid(fw, i, F_YR_I, F_YR_PREV, yr_d - r, 120.0, 16.7, 0.0, 166.7, 0.0, dt), -32767.0, 32767.0)
+    ur = _clamp(_pid(fw, i, F_RR_I, F_RR_PREV, rr_d - p, fw[i, g + G_RR_KP], fw[i, g + G_RR_KI], fw[i, g + G_RR_KD],
+                     33.3, 0.0, dt), -32767.0, 32767.0)
+    up = _clamp(_pid(fw, i, F_PR_I, F_PR_PREV, pr_d - q, fw[i, g + G_PR_KP], fw[i, g + G_PR_KI], fw[i, g + G_PR_KD],
+                     33.3, 0.0, dt), -32767.0, 32767.0)
+    uy = _clamp(_pid(fw, i, F_YR_I, F_YR_PREV, yr_d - r, fw[i, g + G_YR_KP], fw[i, g + G_YR_KI], fw[i, g + G_YR_KD],
+                     166.7, 0.0, dt), -32767.0, 32767.0)
     m1 = thrust - 0.5 * ur - 0.5 * up + uy
     m2 = thrust - 0.5 * ur + 0.5 * up - uy
     m3 = thrust + 0.5 * ur + 0.5 * up + uy

@@ -31,6 +31,7 @@ from sim.dynamics import NX, quat_to_euler
 from sim.errors import SimError
 from sim.faults import FaultSchedule, to_steps
 from sim.firmware import (
+    DEFAULT_GAINS,
     E_CRASH_DRONE,
     E_CRASH_FLOOR,
     E_NOTIFY_STOP,
@@ -38,10 +39,13 @@ from sim.firmware import (
     E_WD_LEVEL,
     F_BIAS,
     F_EP,
+    F_EV,
+    F_GAIN,
     F_M,
     F_SOC,
     F_VBAT,
     I_CRASHED,
+    I_CUTLOCK,
     I_EXT_FED,
     I_LOCKED,
     I_MODE,
@@ -125,6 +129,7 @@ class SimWorld:
         self.fwi = np.zeros((n, NI), dtype=np.int64)
         self.sp = np.zeros((n, 4))
         self.fw[:, F_EP:F_EP + 3] = starts
+        self.fw[:, F_GAIN:F_GAIN + len(DEFAULT_GAINS)] = DEFAULT_GAINS
         self.fw[:, F_BIAS:F_BIAS + 3] = rng_bias.normal(0.0, self.params.accel_bias_std, (n, 3))
         self.fw[:, F_SOC] = config.battery_soc
         self.fw[:, F_VBAT] = ocv(config.battery_soc) - self.params.current_idle * self.params.battery_r_internal
@@ -339,6 +344,36 @@ class SimWorld:
         """cflib extpos.send_extpose: position into the onboard estimator (attitude is the IMU's)."""
         self._ext_sent = True
         return self._send((i, P_EXTPOSE, x, y, z, qx, qy, qz, qw))
+
+    # ---- onboard settings (what the CRTP firmware's parameters change) -------------------
+    def set_gain(self, i: int, gain: int, value: float) -> None:
+        """Set controller gain `gain` (a `sim.firmware.G_*` index) of drone i, effective from the
+        next firmware tick (the parameter write of `pid_attitude.roll_kp` and friends)."""
+        self._flush()
+        self.fw[i, F_GAIN + gain] = float(value)
+
+    def gain(self, i: int, gain: int) -> float:
+        return float(self.fw[i, F_GAIN + gain])
+
+    def reset_estimator(self, i: int, position) -> None:
+        """Kalman reset (`kalman.resetEstimation`): the onboard estimate restarts at `position`
+        (`kalman.initialX/Y/Z`) at rest; external poses then pull it to the truth."""
+        self._flush()
+        self.fw[i, F_EP:F_EP + 3] = np.asarray(position, dtype=float)
+        self.fw[i, F_EV:F_EV + 3] = 0.0
+
+    def recover(self, i: int) -> bool:
+        """Crash recovery (supervisor CMD_RECOVER_SYSTEM): a crashed drone lying level is usable
+        again, motors off and thrust locked. False if it was not crashed."""
+        self._flush()
+        if not self.fwi[i, I_CRASHED]:
+            return False
+        self.fwi[i, I_CRASHED] = 0
+        self.fwi[i, I_CUTLOCK] = 0
+        self.fwi[i, I_LOCKED] = 1
+        self.fwi[i, I_MODE] = M_NONE
+        self.fwi[i, I_STATE] = S_LOCKED
+        return True
 
     # ---- read-out ------------------------------------------------------------------------
     @property

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MAX_PAYLOAD = 30
-PROTOCOL_VERSION = 10  # >= 4: TOC v2; > 8: generic-commander types 8/9/10 (no legacy yaw sign flip)
+PROTOCOL_VERSION = 12  # >= 4: TOC v2; > 8: generic types 8/9/10; >= 11: param misc v2; >= 12: supervisor port
 MAGIC = b"Bitcraze Crazyflie"
 
 # ports (crtp.h)
@@ -40,7 +40,7 @@ POSITIONS_PER_PACKET = MAX_PAYLOAD // POSITION_ITEM.size  # 4
 TOC_ITEM_V2, TOC_INFO_V2 = 2, 3
 LOG_CREATE, LOG_APPEND, LOG_DELETE, LOG_START, LOG_STOP, LOG_RESET = 0, 1, 2, 3, 4, 5
 LOG_CREATE_V2, LOG_APPEND_V2 = 6, 7
-ENOENT, E2BIG, ENOMEM, EEXIST, ENOEXEC = 2, 7, 12, 17, 8
+ENOENT, E2BIG, ENOMEM, EEXIST, ENOEXEC, EACCES = 2, 7, 12, 17, 8, 13
 LOG_MAX_BLOCKS, LOG_MAX_PAYLOAD = 16, 26
 
 # log variable types (log.h): id -> (struct code, size)
@@ -49,7 +49,7 @@ LOG_UINT8, LOG_UINT16, LOG_UINT32, LOG_INT8, LOG_INT16, LOG_INT32, LOG_FLOAT, LO
 # param types (param.h): bits 0-3 type, 0x40 read-only
 PARAM_TYPES = {0x08: "B", 0x09: "H", 0x0A: "I", 0x00: "b", 0x01: "h", 0x02: "i", 0x06: "f"}
 PARAM_UINT8, PARAM_UINT16, PARAM_UINT32, PARAM_INT8, PARAM_FLOAT = 0x08, 0x09, 0x0A, 0x00, 0x06
-PARAM_RO = 0x40
+PARAM_RO, PARAM_EXTENDED = 0x40, 0x10
 
 
 def header(port: int, channel: int) -> int:
@@ -74,12 +74,14 @@ def is_null(h: int) -> bool:
 
 @dataclass(frozen=True)
 class TocEntry:
-    """One log variable or parameter: `group.name`, type id, read-only flag (params)."""
+    """One log variable or parameter: `group.name`, type id, read-only and extended-type
+    (persistent) flags (params)."""
 
     group: str
     name: str
     type_id: int
     read_only: bool = False
+    extended: bool = False
 
     @property
     def full(self) -> str:
@@ -88,7 +90,7 @@ class TocEntry:
 
 def toc_crc(entries: list[TocEntry]) -> int:
     """A CRC32 over the table so cflib's TOC cache hits exactly when the table is unchanged."""
-    blob = b"".join(f"{e.group}.{e.name}:{e.type_id}:{int(e.read_only)};".encode() for e in entries)
+    blob = b"".join(f"{e.group}.{e.name}:{e.type_id}:{int(e.read_only)}:{int(e.extended)};".encode() for e in entries)
     return zlib.crc32(blob) & 0xFFFFFFFF
 
 
@@ -103,7 +105,7 @@ def toc_item_v2(entries: list[TocEntry], index: int, log: bool) -> bytes | None:
     if not 0 <= index < len(entries):
         return None
     e = entries[index]
-    type_byte = e.type_id | (PARAM_RO if (e.read_only and not log) else 0)
+    type_byte = e.type_id | (0 if log else (PARAM_RO if e.read_only else 0) | (PARAM_EXTENDED if e.extended else 0))
     return struct.pack("<BHB", TOC_ITEM_V2, index, type_byte) + e.group.encode() + b"\0" + e.name.encode() + b"\0"
 
 

@@ -8,10 +8,18 @@ concurrently by the server; others reading the world take `server.lock`.
 
 An optional `broadcast_port` models the radio's broadcast address: a datagram sent there
 reaches every drone of the server (no reply), which is how packed external poses
-(`EXT_POSE_PACKED`) reach several Crazyflies with one packet.
+(`EXT_POSE_PACKED`) and group commands of the high-level commander reach several
+Crazyflies with one packet.
+
+Each link is paced like a radio: every packet exchange (a request and its acknowledgement,
+which carries at most one packet back) takes one slot of 1/`link_rate` s, and log packets
+take slots too. Requests that arrive faster wait in the link's queue (as in cflib's radio
+out-queue) instead of being answered in one burst, so a client is never flooded with more
+replies than a radio could carry and loses none (cflib's 500-echo bandwidth check).
 """
 from __future__ import annotations
 
+import collections
 import logging
 import selectors
 import socket
@@ -46,13 +54,16 @@ class CrtpServer:
 
     def __init__(self, world, ports: list[int], host: str = "127.0.0.1", tick_rate: float = 100.0,
                  address_ids: list[int] | None = None, broadcast_port: int | None = None,
-                 clock=time.monotonic) -> None:
+                 clock=time.monotonic, link_rate: float = 1000.0, auto_arming: bool = True) -> None:
         self.world = world
         self.host = host
         self.ports = list(ports)
         self.tick = 1.0 / tick_rate
         ids = address_ids if address_ids is not None else [(k + 1) & 0xFF for k in range(len(ports))]
-        self.firmware = [SimFirmware(world, k, ids[k]) for k in range(len(ports))]
+        self.firmware = [SimFirmware(world, k, ids[k], auto_arming=auto_arming) for k in range(len(ports))]
+        self.slot = 1.0 / link_rate  # one packet exchange per slot and link (assumed ~1000/s, Crazyradio 2M)
+        self._queues: list[collections.deque] = [collections.deque() for _ in ports]
+        self._next_slot = [0.0] * len(ports)
         self._by_id: dict[int, list[int]] = {}
         for k, fw in enumerate(self.firmware):
             self._by_id.setdefault(fw.address_id, []).append(k)
@@ -115,6 +126,7 @@ class CrtpServer:
         so the onboard setpoint watchdog levels it out and then cuts the motors)."""
         with self.lock:
             self._alive[k] = False
+            self._queues[k].clear()
             s = self._socks[k]
             if s is not None:
                 self._sel.unregister(s)
@@ -194,15 +206,38 @@ class CrtpServer:
                 self._broadcast(data, now)
                 continue
             self._peers[k] = peer
-            replies = self.firmware[k].handle(data, now)
-            if self._up(k):
-                self._send(k, replies)
+            self._queues[k].append(data)
+
+    def _serve_queues(self) -> float:
+        """Answer queued requests, one per free slot of each link; returns the clock time of
+        the next slot a waiting request needs (inf if none waits)."""
+        wake = float("inf")
+        t = self._clock()
+        for k, q in enumerate(self._queues):
+            if not q:
+                continue
+            now = self.sim_time()
+            while q and self._next_slot[k] <= t:
+                data = q.popleft()
+                self._next_slot[k] = max(self._next_slot[k], t - self.slot) + self.slot
+                replies = self.firmware[k].handle(data, now)
+                if self._up(k):
+                    self._send(k, replies)
+            if q:
+                wake = min(wake, self._next_slot[k])
+        return wake
+
+    def _take_slots(self, k: int, n: int) -> None:
+        """Log packets ride acknowledgements: they use link slots as replies do."""
+        t = self._clock()
+        self._next_slot[k] = max(self._next_slot[k], t - self.slot) + n * self.slot
 
     def _run(self) -> None:
         next_tick = self._clock()
         rows: list | None = None
+        wake = float("inf")
         while not self._stop.is_set():
-            timeout = max(0.0, next_tick - self._clock())
+            timeout = max(0.0, min(next_tick, wake) - self._clock())
             if self._sel.get_map():
                 events = self._sel.select(timeout)
             else:
@@ -214,6 +249,7 @@ class CrtpServer:
                     sock = key.fileobj
                     if isinstance(sock, socket.socket) and sock.fileno() >= 0:  # not closed (killed) since the select
                         self._receive(key.data, now)
+                wake = self._serve_queues()
                 if self._clock() < next_tick:
                     continue
                 next_tick += self.tick
@@ -228,7 +264,7 @@ class CrtpServer:
                 for k, fw in enumerate(self.firmware):
                     if not self._up(k):
                         continue
-                    fw.check_watchdogs(now)
+                    fw.tick(now)
 
                     def row(k=k, fw=fw, now=now):
                         nonlocal rows
@@ -236,7 +272,10 @@ class CrtpServer:
                             rows = self._state_rows()
                         return fw.log_row(now, rows[k])
 
-                    self._send(k, fw.due_logs(now, row))
+                    logs = fw.due_logs(now, row)
+                    if logs:
+                        self._take_slots(k, len(logs))
+                        self._send(k, logs)
 
 
 __all__ = ["CrtpServer", "free_udp_ports", "LOGS"]

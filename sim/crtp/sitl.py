@@ -14,6 +14,10 @@ import numpy as np
 from sim.crtp.server import CrtpServer, free_udp_ports
 
 DEFAULT_PORT = 19850  # cflib's UDP scan probes 19850..19859
+# Floor impacts faster than this break the simulated drone. The firmware itself notices only
+# a tumble (supervisor.c), never a landing: a drop from the few centimetres where cflib's
+# MotionCommander stops its motors (about 1 m/s) is a normal landing, a fall from 0.8 m is not.
+SITL_CRASH_SPEED = 4.0
 
 
 def grid_starts(n: int, spacing: float = 0.5, origin: tuple[float, float] = (0.5, 0.5)) -> np.ndarray:
@@ -28,15 +32,19 @@ class Sitl:
 
     def __init__(self, names: list[str], starts: np.ndarray, sim_config=None, ports: list[int] | None = None,
                  host: str = "127.0.0.1", broadcast_port: int | None = 0, tick_rate: float = 100.0,
-                 seed: int | None = None) -> None:
+                 seed: int | None = None, link_rate: float = 1000.0, auto_arming: bool = True) -> None:
+        from sim.config import SimConfig
         from sim.world import SimWorld
 
+        if sim_config is None:
+            sim_config = SimConfig(crash_speed=SITL_CRASH_SPEED)
         self.world = SimWorld(list(names), np.asarray(starts, dtype=float), sim_config, seed=seed)
         self.world.advance(self.world.dt)  # compile the physics kernel before any link is up
         ports = list(ports) if ports is not None else free_udp_ports(len(names), host)
         if len(ports) != len(names):
             raise ValueError(f"sitl: {len(names)} drones need {len(names)} ports, got {len(ports)}")
-        self.server = CrtpServer(self.world, ports, host, tick_rate=tick_rate, broadcast_port=broadcast_port)
+        self.server = CrtpServer(self.world, ports, host, tick_rate=tick_rate, broadcast_port=broadcast_port,
+                                 link_rate=link_rate, auto_arming=auto_arming)
         self.names = list(names)
 
     @property

@@ -65,8 +65,8 @@ def _fly(world, server, drivers, targets, seconds, z_from=None):
 def test_connect_params_logs_takeoff_hover_land_and_link_loss(fleet):
     world, server, drivers, feeder = fleet
     for d in drivers:
-        d.connect(timeout=5.0)
-        assert d.connect_time < 2.0
+        d.connect(timeout=20.0)
+        assert d.connect_time < 10.0  # uncached: the real firmware tables (~1000 entries) are downloaded
     # parameters the mode needs, as the simulated firmware holds them
     for fw in server.firmware:
         assert fw.param("stabilizer.estimator") == 2 and fw.param("stabilizer.controller") == 1

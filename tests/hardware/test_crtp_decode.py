@@ -56,6 +56,7 @@ def test_extpose_and_extpos_reach_the_estimator(spy_world, capture):
     loc.send_extpos([0.5, -0.5, 1.0])
     world = spy_world(1)
     fw = SimFirmware(world, 0)
+    fw.set_param("stabilizer.estimator", 2)  # only the Kalman filter takes external poses
     _feed(fw, cap.packets)
     name, i, *v = world.calls[0]
     assert name == "send_extpose" and np.allclose(v, [1, 2, 0.5, 0, 0, 0.38268343, 0.92387953], atol=1e-6)
@@ -115,6 +116,7 @@ def test_ext_pose_packed_decoded_by_each_drone_for_itself_only(spy_world):
     world = spy_world(n)
     fws = [SimFirmware(world, k, int(ids[k])) for k in range(n)]
     for fw in fws:
+        fw.set_param("stabilizer.estimator", 2)
         for x in payloads:
             fw.handle(p.packet(p.PORT_LOCALIZATION, p.LOC_GENERIC_CH, x), 0.0)
     got = {c[1]: c[2:] for c in world.calls}

@@ -82,7 +82,7 @@ def test_preflight_refuses_low_battery_and_missing_body(spy_world, tmp_path):
     drivers = [CrazyflieDriver(f"cf{k + 1}", uri, RadioConfig(toc_cache=str(tmp_path))) for k, uri in enumerate(server.uris)]
     try:
         for d in drivers:
-            d.connect(5.0)
+            d.connect(20.0)
         for _ in range(40):  # mocap poses stream to cf1 and cf2 only
             for d in drivers[:2]:
                 d.send_external_pose(Pose(time.monotonic(), np.zeros(3)))
@@ -115,7 +115,7 @@ def test_silent_link_reported_lost_then_reconnected(spy_world, tmp_path):
     server = CrtpServer(world, free_udp_ports(1)).start()
     d = CrazyflieDriver("cf1", server.uris[0], RadioConfig(toc_cache=str(tmp_path), reconnect_interval=0.2))
     try:
-        d.connect(timeout=1.0)
+        d.connect(timeout=20.0)
         time.sleep(0.2)
         assert d.telemetry().connected and d.connects == 1
         up[0] = False
