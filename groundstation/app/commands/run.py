@@ -6,6 +6,7 @@ import logging
 import signal
 import sys
 
+from groundstation.app.cli_args import DURATION, PORT
 from groundstation.app.config import load_config
 from groundstation.core.errors import UserError
 from groundstation.recording.recorder import folder_problem
@@ -19,11 +20,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="bus endpoint (default: the config's)")
     p.add_argument("--no-record", action="store_true")
-    p.add_argument("--duration", type=float, default=0.0, help="stop (landing everything) after this many seconds")
+    p.add_argument("--duration", type=DURATION, default=0.0,
+                   help="stop (landing everything) after this many seconds (0..86400; 0: until Ctrl-C)")
     p.add_argument("--lockstep", action="store_true", help="sim only: run as fast as possible instead of real time")
     p.add_argument("--console", action="store_true", help="serve the operator console (printed URL)")
     p.add_argument("--console-host", default="127.0.0.1", help="console address (default loopback only)")
-    p.add_argument("--console-port", type=int, default=8080, help="console port (default 8080; 0 = any free)")
+    p.add_argument("--console-port", type=PORT, default=8080, help="console port (default 8080; 0 = any free)")
     p.add_argument("--group", action="store_true", help="start with the group system enabled (events are served)")
 
 
@@ -58,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         except UserError:
             raise
         except Exception as exc:  # the loop cannot go on: land what flies, stop, leave the bus, exit non-zero
-            log.error("the station loop failed", exc_info=True)
+            log.debug("the station loop failed", exc_info=True)  # -vv shows where
             failure = f"{type(exc).__name__}: {exc}"
         else:
             failure = ""
