@@ -4,13 +4,15 @@
 is pure and cheap (one `json.loads` per message, cached schemas):
 
     gs.DronePose   -> /drones/<name>/pose  foxglove.PoseInFrame      and /tf foxglove.FrameTransform world -> <name>
-    gs.DroneState  -> /drones/<name>/state gs.DroneState (unchanged: the Plot panel plots its fields)
+    gs.DroneState  -> /drones/<name>/state gs.DroneState (unchanged: the Plot panel plots its fields;
+                                         recordings hold it at the pose view's rate, the live view every message)
     gs.Path        -> /scene/paths         foxglove.SceneUpdate  entity path/<name> (line strip; empty = deleted)
     gs.EventStatus -> /scene/events        foxglove.SceneUpdate  entity event/<id> (cylinder coloured by status + label)
     gs.Coverage    -> /scene/coverage      foxglove.SceneUpdate  entity coverage (spheres at the targets)
     gs.Arena       -> /scene/arena         foxglove.SceneUpdate  entity arena (floor outline, obstacle boxes)
     gs.Regions     -> /scene/regions       foxglove.SceneUpdate  entities regions/z1, regions/z2 (one flat box per run of cells)
-    gs.Alert       -> /alerts              gs.Alert (unchanged)
+    gs.Alert       -> /alerts              foxglove.Log (level INFO, WARNING or ERROR from the severity, name
+                                         "gs.<drone>" or "gs.fleet", message "<kind>: <text>"): the Log panel filters it
 
 Times: station time t (s) + `time_offset` (s) -> {sec, nsec}. Frame: "world" (x, y floor, z up).
 The schemas below are written from the Foxglove schema reference (field names and types
@@ -81,8 +83,14 @@ _DELETION = _o("foxglove.SceneEntityDeletion", {
                                  "oneOf": [{"title": "MATCHING_ID", "const": 0}, {"title": "ALL", "const": 1}]},
     "id": _STR})
 SCENE_UPDATE = _o("foxglove.SceneUpdate", {"deletions": _ARR(_DELETION), "entities": _ARR(_ENTITY)})
+LOG_LEVELS = {"unknown": 0, "debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+LOG = _o("foxglove.Log", {
+    "timestamp": _TIME,
+    "level": {"title": "foxglove.LogLevel", "oneOf": [{"title": k.upper(), "const": v} for k, v in LOG_LEVELS.items()]},
+    "message": _STR, "name": _STR, "file": _STR, "line": {"type": "integer", "minimum": 0}})
+SEVERITY_LEVEL = {"info": LOG_LEVELS["info"], "warning": LOG_LEVELS["warning"], "critical": LOG_LEVELS["error"]}
 
-SCHEMAS: dict[str, dict] = {s["title"]: s for s in (POSE_IN_FRAME, FRAME_TRANSFORM, SCENE_UPDATE)}
+SCHEMAS: dict[str, dict] = {s["title"]: s for s in (POSE_IN_FRAME, FRAME_TRANSFORM, SCENE_UPDATE, LOG)}
 _RAW = {name: messages.json_schema(cls) for name, cls in messages.MESSAGE_TYPES.items()}
 
 # ---- colours ---------------------------------------------------------------------------------
@@ -160,6 +168,27 @@ def translate(key: str, payload: bytes, time_offset: float = 0.0) -> list[Out]:
         return []  # malformed message from the bus: nothing to draw
 
 
+def view_schema(topic: str, payload: bytes) -> tuple[str, dict | None]:
+    """(schema name, JSON schema) of a Foxglove view message already in a recording (`translate`'s
+    topics), so a copy keeps its schema; ("", None) for a topic that is none of them."""
+    if topic == "/tf":
+        return FRAME_TRANSFORM["title"], FRAME_TRANSFORM
+    if topic.startswith("/scene/"):
+        return SCENE_UPDATE["title"], SCENE_UPDATE
+    if topic.startswith("/drones/") and topic.endswith("/pose"):
+        return POSE_IN_FRAME["title"], POSE_IN_FRAME
+    try:
+        d = orjson.loads(payload)
+    except orjson.JSONDecodeError:
+        return "", None
+    kind = d.get("type") if isinstance(d, dict) else None
+    if isinstance(kind, str) and kind in _RAW:  # passthrough views (states; alerts of older recordings)
+        return kind, _RAW[kind]
+    if topic == "/alerts":
+        return LOG["title"], LOG
+    return "", None
+
+
 def pose_quaternion(quaternion: list[float], yaw: float) -> tuple[float, float, float, float]:
     """The mocap quaternion (x, y, z, w) when it agrees with the estimated yaw, else a yaw-only rotation.
 
@@ -195,6 +224,13 @@ def _passthrough(topic_of):
         name = d["type"]
         return [(topic_of(d), name, _RAW[name], payload)]
     return fn
+
+
+def _alert(d: dict, payload: bytes, off: float) -> list[Out]:
+    """An alert as a foxglove.Log line: the Log panel shows and filters it by level."""
+    log = {"timestamp": stamp(float(d["t"]) + off), "level": SEVERITY_LEVEL.get(str(d.get("severity")), LOG_LEVELS["warning"]),
+           "message": f"{d['kind']}: {d['text']}", "name": f"gs.{d.get('drone') or 'fleet'}", "file": "", "line": 0}
+    return [("/alerts", LOG["title"], LOG, _dump(log))]
 
 
 def _path(d: dict, payload: bytes, off: float) -> list[Out]:
@@ -279,7 +315,7 @@ def _regions(d: dict, payload: bytes, off: float) -> list[Out]:
 _TRANSLATORS = {
     "gs.DronePose": _drone_pose,
     "gs.DroneState": _passthrough(lambda d: f"/drones/{d['name']}/state"),
-    "gs.Alert": _passthrough(lambda d: "/alerts"),
+    "gs.Alert": _alert,
     "gs.Path": _path,
     "gs.EventStatus": _event,
     "gs.Coverage": _coverage,

@@ -287,14 +287,15 @@ class McapRecorder:
         self.count += 1
 
     def _view_kind(self, key: str) -> int:
-        """Whether a key gets a Foxglove view: no (state and setpoint plot as they are; commands),
-        throttled (poses), every message (paths, events, coverage, arena...)."""
+        """Whether a key gets a Foxglove view: no (setpoints; commands), throttled to the pose view's
+        rate (poses, states: the layout's plots read /drones/<name>/state in recordings as live),
+        every message (paths, events, coverage, arena, alerts...)."""
         if self._fox_offset is None:
             return _NO_VIEW
         tail = key.rsplit("/", 1)[-1]
-        if tail in ("state", "setpoint") or key.endswith("/cmd") or key.endswith("/reply"):
+        if tail == "setpoint" or key.endswith("/cmd") or key.endswith("/reply"):
             return _NO_VIEW
-        return _POSE_VIEW if tail == "pose" else _VIEW
+        return _POSE_VIEW if tail in ("pose", "state") else _VIEW
 
     def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
         try:

@@ -7,6 +7,7 @@ import struct
 import threading
 import time
 
+import foxglove
 import numpy as np
 import pytest
 import websockets
@@ -174,3 +175,129 @@ def test_export_adds_foxglove_channels_to_a_recording(tmp_path):
     assert s.schemas["/drones/cf1/pose"] == "foxglove.PoseInFrame" and s.schemas["/scene/arena"] == "foxglove.SceneUpdate"
     xs = [json.loads(d)["pose"]["position"]["x"] for t, _, d in read_messages(dst, {"/drones/cf1/pose"})]
     assert xs == pytest.approx([0.1 * k for k in range(20)])
+
+
+def test_alerts_become_foxglove_log_lines_with_a_level_per_severity():
+    levels = {}
+    for sev in ("info", "warning", "critical"):
+        (topic, name, schema, data), = translate("gs/alerts", m.encode(m.Alert(t=2.5, drone="cf2" if sev != "info" else "",
+                                                                                 kind="battery_low", text="3.3 V", severity=sev)), 100.0)
+        log = json.loads(data)
+        assert topic == "/alerts" and name == "foxglove.Log" and schema is SCHEMAS["foxglove.Log"]
+        assert set(schema["required"]) <= set(log) and log["message"] == "battery_low: 3.3 V"
+        assert log["timestamp"] == {"sec": 102, "nsec": 500_000_000}
+        levels[sev] = (log["level"], log["name"])
+    assert levels == {"info": (2, "gs.fleet"), "warning": (3, "gs.cf2"), "critical": (4, "gs.cf2")}  # INFO, WARNING, ERROR
+    consts = {c["title"]: c["const"] for c in SCHEMAS["foxglove.Log"]["properties"]["level"]["oneOf"]}
+    assert consts == {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+
+
+def station_messages(n: int = 30) -> list[tuple[str, bytes, int]]:
+    """A few seconds of what a station publishes: poses, states, a path, an alert, the arena."""
+    out = []
+    for k in range(n):
+        t = k * 0.1
+        out.append(("gs/drone/cf1/pose", pose(t=t, p=(0.1 * k, 1.0, 0.5)), 1_000_000_000 + k * 100_000_000))
+        out.append(("gs/drone/cf1/state", m.encode(m.DroneState(t=t, name="cf1", state="flying", onboard_state="flying",
+                                                                 battery_v=4.0, link_quality=1.0, connected=True,
+                                                                 target=[1.0, 1.0, 0.5], cross_track_error=0.01 * k)), 1_000_000_000 + k * 100_000_000))
+    out.append(("gs/drone/cf1/path", m.encode(m.Path(t=0.5, name="cf1", waypoints=[[0, 0, 0.5], [1, 1, 0.5]], speeds=[0.5])),
+                1_500_000_000))
+    out.append(("gs/alerts", m.encode(m.Alert(t=1.0, drone="cf1", kind="geofence", text="x")), 2_000_000_000))
+    out.append(("gs/group/arena", m.encode(ArenaMap(t=2.0, size=[4.0, 4.0], resolution=0.1)), 3_000_000_000))
+    return out
+
+
+def test_export_never_duplicates_what_a_recording_carries(tmp_path):
+    """A station recording (with its Foxglove view) exports with every topic once and nothing added;
+    a bus recording without the view gets exactly one copy of each view topic."""
+    with_view, without = tmp_path / "station.mcap", tmp_path / "bus.mcap"
+    for path, view in ((with_view, translate), (without, None)):
+        rec = McapRecorder(path, Keys("gs"), foxglove_offset=1000.0 if view else None, view=view)
+        for key, payload, t in station_messages():
+            rec.write(key, payload, t)
+        rec.close()
+    src = summarize(with_view).counts
+    assert "/drones/cf1/pose" in src and "/alerts" in src and "/drones/cf1/state" in src
+    assert export_mcap(with_view, tmp_path / "a.mcap", read_messages) == 0
+    out = summarize(tmp_path / "a.mcap")
+    assert out.counts == src  # the same topics, each message once
+    assert out.schemas["/drones/cf1/pose"] == "foxglove.PoseInFrame" and out.schemas["/alerts"] == "foxglove.Log"
+    added = export_mcap(without, tmp_path / "b.mcap", read_messages)
+    b = summarize(tmp_path / "b.mcap").counts
+    assert added > 0 and b["/alerts"] == 1 and b["/scene/arena"] == 1 and b["/drones/cf1/pose"] == 30 and b["/tf"] == 30
+    assert b["gs/alerts"] == 1 and b["/drones/cf1/state"] == 30
+
+
+def test_shipped_layout_names_topics_that_recordings_and_the_live_view_both_have(tmp_path):
+    from pathlib import Path
+
+    from groundstation.interop.foxglove_live import FoxgloveSink, layout_json
+
+    shipped = Path(__file__).resolve().parents[2] / "config" / "foxglove-layout.json"
+    assert shipped.read_text() == layout_json(["cf1", "cf2", "cf3", "cf4"])  # the file is what the code writes
+    layout = json.loads(layout_json(["cf1"]))
+    panels = {}
+
+    def walk(node):
+        if isinstance(node, dict):
+            if "panelType" in node:
+                panels.setdefault(node["panelType"], []).append(node["config"])
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(layout)
+    wanted = {s["value"].split(".")[0] for p in panels["Plot"] for s in p["paths"]}
+    wanted |= {p["topicToRender"] for p in panels["Log"]}
+    wanted |= {t for p in panels["ThreeDee"] for t in p["topics"]} - {"/scene/regions", "/scene/events", "/scene/coverage"}
+    assert {"/drones/cf1/state", "/alerts", "/drones/cf1/pose", "/scene/arena", "/scene/paths"} <= wanted
+    rec = McapRecorder(tmp_path / "r.mcap", Keys("gs"), foxglove_offset=1000.0, view=translate)
+    for key, payload, t in station_messages():
+        rec.write(key, payload, t)
+    rec.close()
+    recorded = set(summarize(tmp_path / "r.mcap").counts)
+    live = FoxgloveSink(foxglove.Context())
+    for key, payload, _ in station_messages():
+        live.feed(key, payload)
+    assert wanted <= recorded, wanted - recorded
+    assert wanted <= set(live.channels), wanted - set(live.channels)
+    # the plotted fields are numbers in both
+    state = [json.loads(d) for _, _, d in read_messages(tmp_path / "r.mcap", {"/drones/cf1/state"})]
+    assert len(state) >= 20 and all(isinstance(s["cross_track_error"], float) for s in state)  # 10 Hz view of 10 Hz input
+
+
+def test_the_reference_client_offering_only_foxglove_websocket_v1_is_served(station):
+    """@foxglove/ws-protocol's FoxgloveClient (node), which offers only the old protocol name, connects,
+    subscribes and decodes messages; a client offering no Foxglove protocol is refused."""
+    import subprocess
+
+    from tests.console.node_tools import node_tools
+
+    folder = node_tools()
+    bus = Bus(BusSection(listen=[], connect=[station.endpoint], prefix="gs"), listen=[])
+    live = FoxgloveLive(bus, port=0)
+    try:
+        r = subprocess.run(["node", "--experimental-websocket", "--no-warnings", str(folder / "ws_client.mjs"), live.url,
+                            "/drones/cf1/pose,/drones/cf2/state", "3", "30"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+
+        async def refused():
+            with pytest.raises(websockets.exceptions.InvalidStatus):
+                async with websockets.connect(live.url, subprotocols=["something.else"], open_timeout=5):
+                    pass
+            return True
+
+        assert run_in_thread(refused())
+        assert live.front.connections["foxglove.websocket.v1"] >= 1
+    finally:
+        live.close()
+        bus.close()
+    assert out["subprotocol"] == "foxglove.websocket.v1" and out["server"] == "groundstation"
+    assert out["channels"]["/drones/cf1/pose"]["schemaName"] == "foxglove.PoseInFrame"
+    assert out["channels"]["/drones/cf2/state"]["schemaName"] == "gs.DroneState"
+    assert [p["pose"]["position"]["x"] for p in out["received"]["/drones/cf1/pose"]][:3] == pytest.approx([0.5] * 3)
+    assert all(s["name"] == "cf2" for s in out["received"]["/drones/cf2/state"])
