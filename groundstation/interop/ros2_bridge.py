@@ -20,7 +20,6 @@ differs: pass `type_hash="TypeHashNotSupported"` and expect discovery to fail th
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import struct
@@ -29,11 +28,14 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import xxhash
+
 from groundstation.interop.foxglove_schemas import pose_quaternion
 
 POSE_STAMPED_TYPE = "geometry_msgs::msg::dds_::PoseStamped_"
 POSE_STAMPED_HASH = "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"  # REP 2011, Jazzy
-DEFAULT_QOS = "::,:,:,:,,"  # every rmw_qos_profile_default field left at its default (reliable, volatile, keep_last 10)
+# rmw_zenoh's own QoS defaults (rmw_zenoh_cpp/src/detail/qos.cpp): a token field equal to these is left empty
+ZENOH_DEFAULTS = {"reliability": 1, "durability": 2, "history": 1, "depth": 42}  # RELIABLE, VOLATILE, KEEP_LAST, 42
 CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little endian
 
 
@@ -67,6 +69,23 @@ def decode_pose_stamped(data: bytes) -> dict:
             "position": vals[:3], "orientation": vals[3:]}
 
 
+def qos_keyexpr(reliability: int = 1, durability: int = 2, history: int = 1, depth: int = 10) -> str:
+    """The QoS part of a liveliness token as rmw_zenoh's `qos_to_keyexpr` writes it:
+    `<reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:<lifespan s>,<ns>:<liveliness>,<lease s>,<ns>`,
+    each field empty when it equals rmw_zenoh's default (reliable, volatile, keep_last, depth 42,
+    infinite deadline / lifespan / lease, automatic liveliness). Values are the rmw enum numbers
+    (rmw/types.h: reliability 1 reliable, 2 best effort; durability 1 transient local, 2 volatile;
+    history 1 keep last, 2 keep all). rclcpp's default profile (depth 10) is `::,10:,:,:,,`."""
+    def f(name: str, value: int) -> str:
+        return "" if value == ZENOH_DEFAULTS[name] else str(value)
+
+    return (f"{f('reliability', reliability)}:{f('durability', durability)}:{f('history', history)},"
+            f"{f('depth', depth)}:,:,:,,")
+
+
+DEFAULT_QOS = qos_keyexpr()  # rmw_qos_profile_default: reliable, volatile, keep_last 10
+
+
 # ---- keys ------------------------------------------------------------------------------------
 def ros_name(drone: str) -> str:
     """A drone name as a ROS name segment: '-' is not allowed there, '_' is."""
@@ -96,8 +115,10 @@ def publisher_token(domain: int, zid: str, node_id: int, entity_id: int, namespa
 
 
 def gid(token: str) -> bytes:
-    """A 16-byte publisher GID derived from its liveliness key (rmw_zenoh hashes the key too)."""
-    return hashlib.blake2b(token.encode(), digest_size=16).digest()
+    """The 16-byte GID rmw_zenoh gives an entity: XXH3-128 (seed 0) of its liveliness key expression,
+    the low 64 bits then the high 64 bits, each little-endian (`memcpy` of `low64`, `high64` on the
+    little-endian machines ROS runs on) - what `ros2 topic info -v` shows."""
+    return xxhash.xxh3_128_intdigest(token.encode()).to_bytes(16, "little")
 
 
 def attachment(sequence_number: int, timestamp_ns: int, source_gid: bytes) -> bytes:

@@ -14,6 +14,7 @@ import zenoh.ext as ze
 from groundstation.app.config import BusSection
 from groundstation.bus.session import Bus
 from groundstation.interop.ros2_bridge import (
+    DEFAULT_QOS,
     POSE_STAMPED_HASH,
     Ros2Bridge,
     Ros2Options,
@@ -22,8 +23,10 @@ from groundstation.interop.ros2_bridge import (
     encode_pose_stamped,
     parse_attachment,
     publisher_token,
+    qos_keyexpr,
     topic_keyexpr,
 )
+from groundstation.interop.ros2_bridge import gid as gid_of
 from tests.conftest import free_port
 
 KEY = re.compile(r"^(\d+)/((?:[A-Za-z][A-Za-z0-9_]*/)*[A-Za-z][A-Za-z0-9_]*)/geometry_msgs::msg::dds_::PoseStamped_/"
@@ -52,13 +55,39 @@ def test_key_expressions_and_attachment_match_rmw_zenoh():
     assert topic_keyexpr(0, "/cf1/pose") == f"0/cf1/pose/geometry_msgs::msg::dds_::PoseStamped_/{POSE_STAMPED_HASH}"
     tok = publisher_token(3, "abc123", 0, 10, "/lab", "groundstation", "/lab/cf1/pose")
     assert tok == ("@ros2_lv/3/abc123/0/10/MP/%/%lab/groundstation/%lab%cf1%pose/"
-                   f"geometry_msgs::msg::dds_::PoseStamped_/{POSE_STAMPED_HASH}/::,:,:,:,,")
+                   f"geometry_msgs::msg::dds_::PoseStamped_/{POSE_STAMPED_HASH}/::,10:,:,:,,")  # depth 10 spelt out
     gid = bytes(range(16))
     att = attachment(7, 1_700_000_000_123_456_789, gid)
     # the same bytes zenoh-ext's serializer makes for (int64, int64, 16-byte sequence), as rmw_zenoh reads it
     seq, ts, g = ze.z_deserialize(tuple[ze.Int64, ze.Int64, bytes], zenoh.ZBytes(att))
     assert (int(seq), int(ts), g) == (7, 1_700_000_000_123_456_789, gid)
     assert parse_attachment(att) == (7, 1_700_000_000_123_456_789, gid)
+
+
+def test_qos_fields_as_rmw_zenoh_writes_them():
+    """rmw_zenoh's qos_to_keyexpr leaves a field empty when it equals rmw_zenoh's own default (reliable,
+    volatile, keep_last, depth 42, infinite durations, automatic liveliness); its documented examples:
+    the talker (depth 7) `::,7:,:,:,,`, the listener (depth 10) `::,10:,:,:,,`."""
+    assert qos_keyexpr(depth=7) == "::,7:,:,:,,"
+    assert qos_keyexpr() == DEFAULT_QOS == "::,10:,:,:,,"
+    assert qos_keyexpr(depth=42) == "::,:,:,:,,"  # every field at rmw_zenoh's default
+    assert qos_keyexpr(reliability=2, durability=1, history=2, depth=5) == "2:1:2,5:,:,:,,"  # best effort, transient local, keep all
+    for q in (qos_keyexpr(), qos_keyexpr(reliability=2, durability=1, history=2, depth=5)):
+        parts = q.split(":")  # what keyexpr_to_qos expects: 6 groups; history 2, deadline 2, lifespan 2, liveliness 3 fields
+        assert [len(p.split(",")) for p in parts] == [1, 1, 2, 2, 2, 3]
+
+
+def test_gid_is_xxh3_128_of_the_token_low_half_first():
+    """XXH3-128 of the empty string is 99aa06d3014798d8 6001c324468d497f (xxHash's published value,
+    high64 then low64); rmw_zenoh stores low64 then high64, each little-endian."""
+    assert gid_of("") == bytes.fromhex("7f498d4624c30160") + bytes.fromhex("d8984701d306aa99")
+    token = publisher_token(0, "1234567890abcdef1234567890abcdef", 0, 10, "/", "groundstation", "/cf1/pose")
+    assert token == ("@ros2_lv/0/1234567890abcdef1234567890abcdef/0/10/MP/%/%/groundstation/%cf1%pose/"
+                     f"geometry_msgs::msg::dds_::PoseStamped_/{POSE_STAMPED_HASH}/::,10:,:,:,,")
+    import xxhash
+    h = xxhash.xxh3_128(token.encode()).digest()  # canonical: high64 then low64, big-endian
+    assert gid_of(token) == h[8:][::-1] + h[:8][::-1]
+    assert gid_of(token) != gid_of(token.replace("cf1", "cf2"))
 
 
 def test_bridge_publishes_poses_and_liveliness(station):
@@ -114,3 +143,9 @@ def test_bridge_publishes_poses_and_liveliness(station):
     assert f"@ros2_lv/7/{zid}/0/0/NN/%/%lab/groundstation" in tokens
     for n in ("cf1", "cf2", "cf3"):
         assert any(t.startswith(f"@ros2_lv/7/{zid}/0/") and f"/MP/%/%lab/groundstation/%lab%{n}%pose/" in t for t in tokens), tokens
+    # every publisher token ends in rclcpp's default QoS as rmw_zenoh writes it (depth 10 spelt out: rmw_zenoh's
+    # own default is 42), and each sample's GID is the one rmw_zenoh derives from that token
+    pub_tokens = [t for t in tokens if "/MP/" in t]
+    assert len(pub_tokens) == 3 and all(t.endswith(f"/{POSE_STAMPED_HASH}/::,10:,:,:,,") for t in pub_tokens)
+    cf2_token = next(t for t in pub_tokens if "%cf2%" in t)
+    assert cf2[0][1][2] == gid_of(cf2_token)
