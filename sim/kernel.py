@@ -4,6 +4,11 @@
 (sim/dynamics.py), running the firmware model (sim/firmware.py) at 500 Hz, ground contact
 and drone-drone collision checks, and recording true poses into a ring buffer at the mocap
 rate. State lives in arrays owned by `SimWorld`; events go to `ev` (step, drone, code, arg).
+Controller gains are read per drone from the firmware state (`fw[i, F_GAIN + G_*]`).
+
+numba's on-disk cache keys each function on its own file only: after changing a function of
+sim/firmware.py or sim/dynamics.py that this kernel calls, edit this file too (or clear
+`__pycache__`), else the cached kernel keeps the old code.
 """
 from __future__ import annotations
 
