@@ -35,14 +35,17 @@ def test_scan_rejects_bad_ranges(capsys):
 
 def test_sitl_command_serves_cflib(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "groundstation", "sitl", "--drones", "2", "--port", "0",
-                             "--duration", "6"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--duration", "8", "--start", "0.5,0.5", "--start", "2,1.25"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        uris = []
+        uris, lines = [], []
         deadline = time.monotonic() + 30
         while len(uris) < 2 and time.monotonic() < deadline:
             line = proc.stdout.readline()
+            lines.append(line)
             uris += re.findall(r"udp://127\.0\.0\.1:\d+", line) if line.startswith("cf") else []
         assert len(uris) == 2
+        assert "start 0.5,0.5" in lines[0] and "start 2,1.25" in lines[1]
         from cflib.crazyflie import Crazyflie
         from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
@@ -62,3 +65,9 @@ def test_sitl_command_serves_cflib(tmp_path):
 def test_sitl_refuses_bad_arguments(capsys):
     assert main(["sitl", "--drones", "0"]) == 2
     assert "--drones" in capsys.readouterr().err
+    assert main(["sitl", "--drones", "2", "--port", "0", "--start", "1,1"]) == 2
+    assert "--start: give one per drone: 2 drones, 1 --start values" in capsys.readouterr().err
+    assert main(["sitl", "--drones", "1", "--port", "0", "--start", "1;1"]) == 2
+    assert "is not X,Y" in capsys.readouterr().err
+    assert main(["sitl", "--drones", "2", "--port", "0", "--start", "1,1", "--start", "1.05,1"]) == 2
+    assert "start closer than" in capsys.readouterr().err
