@@ -196,6 +196,9 @@ class Station:
 
         self.console = start_console(self.bus, host=host, port=port, options=ConsoleOptions(gain_fields=GAIN_FIELDS))
         self._closers.append(self.console.close)
+        if self.outbox.recorder is not None:  # it started before this console listened: its recording state
+            self.console.feed(self.fleet.keys.alerts, msg.encode(msg.Alert(
+                t=self.clock.now(), drone="", kind="recording_started", text=f"recording to {self.recording}", severity="info")))
         return self.console
 
     # ---- group system ---------------------------------------------------------------------

@@ -12,8 +12,8 @@ let dirty = true;
 
 function colourIndex(name) { const i = st.names.indexOf(name); return i < 0 ? 0 : i; }
 const map = new ArenaMap(document.getElementById("map"), colourIndex);
-const plotXte = new LivePlot(document.getElementById("plot-xte"), { window: HISTORY, unit: "cm", scale: 100, minSpan: 2 });
-const plotBat = new LivePlot(document.getElementById("plot-battery"), { window: HISTORY, unit: "V", minSpan: 0.2 });
+const plotXte = new LivePlot(document.getElementById("plot-xte"), { window: HISTORY, unit: "cm", scale: 100, minSpan: 2, label: "cross-track error" });
+const plotBat = new LivePlot(document.getElementById("plot-battery"), { window: HISTORY, unit: "V", minSpan: 0.2, label: "battery" });
 
 // ---- connection ----------------------------------------------------------------------------
 function connect() {
@@ -76,9 +76,13 @@ function onBus(key, m) {
   switch (m.type) {
     case "gs.DronePose": drone(m.name).pose = m; break;
     case "gs.DroneState": {
-      const d = drone(m.name); d.state = m; st.now = Math.max(st.now, m.t);
-      const h = d.hist; h.t.push(m.t); h.xte.push(m.cross_track_error); h.bat.push(m.battery_v);
-      while (h.t.length && h.t[0] < m.t - HISTORY) { h.t.shift(); h.xte.shift(); h.bat.shift(); }
+      const d = drone(m.name); st.now = Math.max(st.now, m.t);
+      if (!d.state || m.t >= d.state.t) d.state = m;
+      const h = d.hist;
+      let i = h.t.length; // history arrives first and in order; a late sample is put in its place
+      while (i > 0 && h.t[i - 1] > m.t) i--;
+      if (!(i > 0 && h.t[i - 1] === m.t)) { h.t.splice(i, 0, m.t); h.xte.splice(i, 0, m.cross_track_error); h.bat.splice(i, 0, m.battery_v); }
+      while (h.t.length && h.t[0] < st.now - HISTORY) { h.t.shift(); h.xte.shift(); h.bat.shift(); }
       updateRow(m.name);
       break;
     }
@@ -91,9 +95,20 @@ function onBus(key, m) {
     case "gs.Regions": map.setRegions(m); break;
     case "gs.Arena": map.setArena(m); break;
     case "gs.Clock": st.now = Math.max(st.now, m.t); document.getElementById("clock").textContent = `t = ${m.t.toFixed(1)} s, tick p99 ${m.tick_p99_ms} ms`; break;
-    case "gs.Alert": logLine(`alert ${m.severity} ${m.drone || "fleet"} ${m.kind}: ${m.text}`, "alert"); break;
+    case "gs.Alert":
+      if (m.kind.startsWith("recording_")) setRecording(m);
+      if (!key.endsWith("/alerts/recording")) logLine(`${m.severity} ${m.drone || "fleet"} ${m.kind}: ${m.text}`, `alert alert-${m.severity}`);
+      break;
     default: break;
   }
+}
+
+function setRecording(m) {
+  const el = document.getElementById("rec-state");
+  const state = { recording_started: "on", recording_stopped: "off", recording_failed: "failed" }[m.kind] || "unknown";
+  el.textContent = state === "on" ? "● on" : state === "failed" ? "FAILED" : state;
+  el.className = `rec-state rec-${state}`;
+  el.title = m.text;
 }
 
 // ---- fleet table ---------------------------------------------------------------------------
@@ -112,24 +127,27 @@ function rebuildTable() {
     const sw = el("span", { class: "swatch" }); sw.style.background = colourOf(colourIndex(name));
     const tdName = el("td", { class: "name" }); tdName.append(sw, name);
     tr.append(tdName);
-    for (const c of ["uri", "body", "state", "battery", "link", "age", "task"]) tr.append(el("td", { class: c }));
+    const ids = el("td", { class: "ids" }); ids.append(el("div", { class: "uri" }), el("div", { class: "body" }));
+    tr.append(ids);
+    for (const c of ["state", "battery", "link", "age", "task"]) tr.append(el("td", { class: c }));
     const act = el("td", { class: "actions" });
     const b = (label, action, cls) => { const x = el("button", { "data-action": action, class: cls || "" }, label); act.append(x); return x; };
     b("Take off", "takeoff").onclick = () => command(name, { action: "takeoff" });
     b("Land", "land").onclick = () => command(name, { action: "land" });
-    const xs = ["x", "y", "z"].map((a) => { const i = el("input", { type: "number", step: "0.1", class: `goto-${a}`, placeholder: a }); act.append(i); return i; });
+    b("E-stop", "estop", "estop").onclick = () => command(name, { action: "estop" });
+    b("Gains", "gains-toggle").onclick = () => { const g = tbody.querySelector(`tr.gains[data-drone="${name}"]`); g.hidden = !g.hidden; };
+    act.append(el("br"));
+    const xs = ["x", "y", "z"].map((a) => { const i = el("input", { type: "number", step: "0.1", class: `goto-${a}`, placeholder: a, title: `${a} (m)` }); act.append(i); return i; });
     b("Go to", "goto").onclick = () => {
       const p = xs.map((i) => parseFloat(i.value));
       if (p.some((v) => !isFinite(v))) { showReply(`${name}: goto`, { ok: false, message: "enter x, y and z in metres" }); return; }
       command(name, { action: "goto", position: p });
     };
-    b("E-stop", "estop", "estop").onclick = () => command(name, { action: "estop" });
-    b("Gains", "gains-toggle").onclick = () => { const g = tbody.querySelector(`tr.gains[data-drone="${name}"]`); g.hidden = !g.hidden; };
     tr.append(act);
     tr.querySelector("td.name").onclick = () => select(name);
     tbody.append(tr);
     const gtr = el("tr", { class: "gains", "data-drone": name }); gtr.hidden = true;
-    const gtd = el("td", { colspan: "9" });
+    const gtd = el("td", { colspan: "8" });
     for (const g of gains) {
       const lab = el("label", {}, g + " ");
       lab.append(el("input", { type: "number", step: "any", "data-gain": g }));
@@ -161,7 +179,7 @@ function updateRow(name) {
   const d = st.drones[name];
   if (!tr || !d || !d.state) return;
   const s = d.state;
-  const set = (c, v) => { const td = tr.querySelector(`td.${c}`); if (td.textContent !== v) td.textContent = v; };
+  const set = (c, v) => { const td = tr.querySelector(`.${c}`); if (td.textContent !== v) td.textContent = v; };
   set("uri", s.uri); set("body", s.mocap_body); set("state", s.state); set("task", s.task || "");
   tr.querySelector("td.state").className = `state state-${s.state}`;
   set("battery", `${s.battery_v.toFixed(2)} V`);
@@ -246,4 +264,5 @@ fetch("api/info").then((r) => r.json()).then((info) => { gains = info.gains || [
 connect();
 requestAnimationFrame(render);
 window.consoleState = st;
+window.consolePlots = { xte: plotXte, battery: plotBat };
 window.consoleMap = map;

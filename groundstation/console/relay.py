@@ -6,18 +6,24 @@ keep only their latest payload with a sequence number; each browser's sender pic
 what changed since its last send at `rate` Hz (so <= 20 Hz per drone per topic per
 browser however fast the station ticks). Everything else (paths, events, coverage,
 regions, arena, alerts, clock) goes into each client's ring (`deque(maxlen)`), which drops
-the oldest entries when a browser is slow. A new browser first gets the latest value of
-every sticky key so the map fills at once.
+the oldest entries when a browser is slow. A new browser first gets the last minute of
+every drone's state (one sample every `HISTORY_PERIOD` s: the plots start full), the latest
+value of every sticky key (so the map fills at once), the recent alerts and the latest
+recording alert (the recording state), then the live values.
 """
 from __future__ import annotations
 
 import itertools
 import threading
+import time
 from collections import deque
 
 THROTTLED = ("pose", "state")  # per-tick drone topics
 DROPPED = ("setpoint", "cmd", "reply")  # never forwarded: high-rate or command echoes
 ALERT_HISTORY = 50
+HISTORY = 60.0  # s of state history a new browser gets
+HISTORY_PERIOD = 0.5  # s between two kept states of a drone
+RECORDING_ALERT = b'"kind":"recording_'  # recording_started / recording_stopped / recording_failed
 
 
 class ClientQueue:
@@ -45,6 +51,9 @@ class Relay:
         self.latest: dict[str, tuple[int, bytes]] = {}  # throttled key -> (seq, payload)
         self.sticky: dict[str, bytes] = {}  # key -> latest payload (paths, events, regions, ...)
         self.alerts: deque[tuple[str, bytes]] = deque(maxlen=ALERT_HISTORY)
+        self.history: dict[str, deque[bytes]] = {}  # state key -> its last minute, one per HISTORY_PERIOD
+        self._history_due: dict[str, float] = {}
+        self.recording: bytes | None = None  # the latest recording alert
         self.clients: set[ClientQueue] = set()
         self._seq = itertools.count(1)
         self._clients_lock = threading.Lock()  # only guards add/remove against iteration copies
@@ -72,11 +81,21 @@ class Relay:
         k = self.kind(key)
         if k == "throttled":
             self.latest[key] = (next(self._seq), payload)
+            if key.endswith("/state"):
+                now = time.monotonic()
+                if now >= self._history_due.get(key, 0.0):
+                    self._history_due[key] = now + HISTORY_PERIOD
+                    h = self.history.get(key)
+                    if h is None:
+                        h = self.history[key] = deque(maxlen=int(HISTORY / HISTORY_PERIOD))
+                    h.append(payload)
             return
         if k == "dropped":
             return
         if k == "alert":
             self.alerts.append((key, payload))
+            if RECORDING_ALERT in payload:
+                self.recording = payload
         else:
             self.sticky[key] = payload
         for c in self._clients_view:
@@ -84,7 +103,10 @@ class Relay:
 
     def add_client(self) -> ClientQueue:
         c = ClientQueue(self.ring_size)
-        c.snapshot = list(self.sticky.items()) + list(self.alerts)  # the first state is never cut by the ring
+        history = [(key, p) for key, h in list(self.history.items()) for p in list(h)]
+        recording = [(f"{self.prefix}/alerts/recording", self.recording)] if self.recording is not None else []
+        # the first state is never cut by the ring; history first, so plots get it in time order
+        c.snapshot = history + list(self.sticky.items()) + list(self.alerts) + recording
         with self._clients_lock:
             self.clients.add(c)
             self._clients_view = tuple(self.clients)
@@ -96,15 +118,15 @@ class Relay:
             self._clients_view = tuple(self.clients)
 
     def collect(self, c: ClientQueue, max_items: int = 5000) -> list[tuple[str, bytes]]:
-        """What to send to `c` now: changed throttled keys, then its ring (oldest first)."""
+        """What to send to `c` now: its snapshot (once), changed throttled keys, then its ring (oldest first)."""
         out: list[tuple[str, bytes]] = []
+        if c.snapshot:
+            out.extend(c.snapshot)
+            c.snapshot = []
         for key, (seq, payload) in list(self.latest.items()):
             if c.sent.get(key, 0) < seq:
                 c.sent[key] = seq
                 out.append((key, payload))
-        if c.snapshot:
-            out.extend(c.snapshot)
-            c.snapshot = []
         ring = c.ring
         while ring and len(out) < max_items:
             out.append(ring.popleft())

@@ -66,8 +66,8 @@ def test_console_loads_and_lists_every_drone(page, station):
     assert names == ["cf1", "cf2", "cf3"]
     wait_state(page, "cf2", "idle")
     r = row(page, "cf2")
-    assert r.locator("td.uri").inner_text() == "radio://0/80/2M/E7E7E7E702"
-    assert r.locator("td.body").inner_text() == "body2"
+    assert r.locator("td.ids .uri").inner_text() == "radio://0/80/2M/E7E7E7E702"
+    assert r.locator("td.ids .body").inner_text() == "body2"
     assert r.locator("td.battery").inner_text().endswith(" V")
     assert r.locator("td.link").inner_text() == "97 %"
     assert r.locator("td.age").inner_text() == "10 ms"
