@@ -15,6 +15,7 @@ import collections
 import logging
 import math
 import os
+import re
 import threading
 import time
 from typing import Callable
@@ -57,10 +58,92 @@ def close_cf(cf) -> None:
         log.debug("close_link: %s", exc)
 
 
+UDEV_HINT = ("on Linux give your user the Crazyradio with the udev rule of README.md 'Radio setup' "
+             "(/etc/udev/rules.d/99-bitcraze.rules, group plugdev) and re-plug it")
+
+
+def link_failure(name: str, uri: str, message: str, timeout: float) -> tuple[str, bool]:
+    """cflib's reason for a failed connection (often a whole traceback) as one actionable line, and
+    whether trying again within the connect timeout can help (a lost packet on a udp:// link can;
+    a missing, busy or inaccessible Crazyradio cannot)."""
+    text = " ".join(message.split())
+    dongle = uri.split("/")[2] if uri.startswith("radio://") and uri.count("/") >= 2 else ""
+    if re.search(r"Cannot find a Crazyradio Dongle|No Crazyradio", text, re.I):
+        return f"{name}: no Crazyradio found for {uri}: plug one in; {UDEV_HINT}", False
+    if re.search(r"Cannot find radio with serial|Cannot find Crazyradio ", text):
+        return f"{name}: no Crazyradio with serial {dongle} is plugged in ({uri}); `groundstation scan` lists them", False
+    if re.search(r"Errno 13|Access denied|insufficient permissions|LIBUSB_ERROR_ACCESS", text, re.I):
+        return f"{name}: no permission to open the Crazyradio for {uri}: {UDEV_HINT}", False
+    if re.search(r"Errno 16|Resource busy|LIBUSB_ERROR_BUSY", text, re.I):
+        return (f"{name}: the Crazyradio for {uri} is busy: another program (cfclient, a second station, "
+                "a scan) has it open; close it and start again"), False
+    if re.search(r"No backend available|NoBackendError", text, re.I):
+        return f"{name}: cannot use USB for {uri}: libusb is missing (install libusb-1.0)", False
+    if re.search(r"No driver found or malformed URI|WrongUriType", text, re.I):
+        return f"{name}: {uri} is not a link URI cflib can open (e.g. radio://0/80/2M/E7E7E7E701)", False
+    if not text or re.search(r"Too many packets lost|No answer|not answering|timed out|Connection refused", text, re.I):
+        where = ("is it switched on, on the URI's channel, data rate and address, and in range?" if dongle else
+                 "is the (simulated) Crazyflie running at that address?")
+        return f"{name}: no answer from the Crazyflie at {uri} within {timeout:g} s: {where}", True
+    first = message.strip().splitlines()[0]
+    return f"{name}: cannot connect to {uri}: {first[:160]}", True
+
+
+class _OneLine(logging.Filter):
+    """cflib logs a whole traceback for every failed link attempt (and keeps logging while a link
+    dies): keep the first line of each record and drop a repeat of the same line within `quiet_s`."""
+
+    def __init__(self, quiet_s: float = 10.0) -> None:
+        super().__init__()
+        self.quiet_s = quiet_s
+        self._last: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.name.split(".")[0] not in TAMED_LOGGERS:
+            return True
+        try:
+            text = record.getMessage()
+        except Exception:  # a malformed library log call must not break logging
+            text = str(record.msg)
+        first = (text.strip().splitlines() or [""])[0][:200]
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last.get(first, -math.inf) < self.quiet_s:
+                return False
+            if len(self._last) > 256:
+                self._last.clear()
+            self._last[first] = now
+        record.msg, record.args, record.exc_info, record.exc_text, record.stack_info = first, (), None, None, None
+        return True
+
+
+TAMED_LOGGERS = ("cflib", "usb")
+_ONE_LINE = _OneLine()
+
+
+def tame_cflib_logging() -> None:
+    """cflib's (and pyusb's) log records: silent unless the root logger shows debug output (-vv),
+    and then one line each, a repeat at most every 10 s. The filter sits on every root handler
+    (records of cflib's submodules reach those without passing a filter of the "cflib" logger)
+    and on the "cflib" logger itself; idempotent."""
+    for h in logging.getLogger().handlers:
+        if _ONE_LINE not in h.filters:
+            h.addFilter(_ONE_LINE)
+    debug = logging.getLogger().getEffectiveLevel() <= logging.DEBUG
+    for name in TAMED_LOGGERS:
+        lg = logging.getLogger(name)
+        if _ONE_LINE not in lg.filters:
+            lg.addFilter(_ONE_LINE)
+        if not debug and lg.level == logging.NOTSET:  # the driver reports what matters in its own words
+            lg.setLevel(logging.CRITICAL)
+
+
 def init_cflib() -> None:
-    """Register cflib's link drivers once (cflib keeps them in a module list)."""
+    """Register cflib's link drivers once (cflib keeps them in a module list); tame its logging."""
     import cflib.crtp
 
+    tame_cflib_logging()
     if not cflib.crtp.CLASSES:
         cflib.crtp.init_drivers()
 
@@ -89,6 +172,10 @@ def _send_emergency_stop(cf) -> None:
     pk.port, pk.channel = LOC_PORT, LOC_GENERIC_CH
     pk.data = bytes((LOC_EMERGENCY_STOP,))
     cf.send_packet(pk)
+
+
+class _LinkFailure(DriverError):
+    """A connection failure that trying again cannot mend (no Crazyradio, no permission, busy, bad URI)."""
 
 
 class _Sender(threading.Thread):
@@ -221,9 +308,12 @@ class CrazyflieDriver:
             try:
                 self._open(remaining)
                 break
+            except _LinkFailure as exc:  # nothing a retry can mend (no radio, busy, bad URI): say so now
+                raise DriverError(str(exc)) from None
             except DriverError:
                 if deadline - time.monotonic() < 0.5:
                     raise
+                time.sleep(0.2)  # a failed attempt returns at once on some links: never spin
         self.connect_time = self._clock() - t0
         log.info("%s: connected to %s in %.3f s", self.name, self.uri, self.connect_time)
         if self._monitor is None:
@@ -249,9 +339,9 @@ class CrazyflieDriver:
         cf.link_statistics.link_quality_updated.add_callback(self._on_radio_quality)
         cf.open_link(self.uri)
         if not done.wait(timeout) or failed:
-            why = failed[0].splitlines()[0] if failed else f"no complete answer within {timeout:g} s"
             close_cf(cf)
-            raise DriverError(f"{self.name}: cannot connect to {self.uri}: {why}")
+            why, retry = link_failure(self.name, self.uri, failed[0] if failed else "", timeout)
+            raise DriverError(why) if retry else _LinkFailure(why)
         try:
             self._setup(cf, max(1.0, timeout))
         except Exception as exc:

@@ -14,6 +14,9 @@ from __future__ import annotations
 import collections
 import logging
 import math
+import re
+import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -57,12 +60,93 @@ def _library_connect(kind: str, options: dict[str, str]) -> MocapConnection:
     return motioncapture.connect(kind, options)
 
 
+CONNECT_TIMEOUT_S = 5.0  # the library's connect blocks for minutes on a host that does not answer
+_HINTS = {"optitrack": "Motive running with NatNet streaming on (Up Axis Z)", "vicon": "the Vicon DataStream server "
+          "running", "qualisys": "QTM running with real-time output", "vrpn": "the VRPN server running"}
+
+
+# where each system's server answers first: the library's own connect holds the GIL while it waits
+# (minutes for a silent host), so a probe with a timeout comes first; "host:port" overrides the port
+PROBES = {"optitrack": ("udp", 1510), "vicon": ("tcp", 801), "qualisys": ("tcp", 22222), "vrpn": ("tcp", 3883)}
+NAT_CONNECT = struct.pack("<HH", 0, 5) + b"Ping\0"  # NatNet: a connect request, answered with the server info
+
+
+def probe_server(kind: str, host: str, timeout: float) -> None:
+    """Raise ConnectionError (one line, what to check) unless the mocap server of `kind` at `host`
+    answers within `timeout` s: a TCP connect, or for OptiTrack a NatNet connect request on the
+    command port (UDP) that Motive answers."""
+    if kind not in PROBES or not host:
+        return
+    proto, port = PROBES[kind]
+    name = host
+    m = re.match(r"^(\[[^\]]+\]|[^:]+):(\d{1,5})$", host)
+    if m:
+        name, port = m.group(1).strip("[]"), int(m.group(2))
+    where = f"mocap {kind} at {host}"
+    hint = _HINTS.get(kind, "its server running")
+    try:
+        info = socket.getaddrinfo(name, port, type=socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM)[0]
+    except (socket.gaierror, UnicodeError) as exc:
+        raise ConnectionError(f"{where}: cannot resolve the host ({exc.args[-1] if exc.args else exc}): "
+                              "check [mocap] host") from None
+    family, stype, _, _, addr = info
+    with socket.socket(family, stype) as sock:
+        sock.settimeout(timeout)
+        try:
+            if proto == "tcp":
+                sock.connect(addr)
+                return
+            sock.connect(addr)
+            sock.send(NAT_CONNECT)
+            sock.recv(2048)
+            return
+        except socket.timeout:
+            raise ConnectionError(f"{where}: no answer within {timeout:g} s on {proto} port {port}: is the host right "
+                                  f"([mocap] host), on this network, with {hint}? ([mocap] connect_timeout sets "
+                                  "the wait)") from None
+        except ConnectionRefusedError:
+            raise ConnectionError(f"{where}: refused on {proto} port {port} (no server there): is it the right host, "
+                                  f"with {hint}?") from None
+        except OSError as exc:
+            raise ConnectionError(f"{where}: cannot reach it ({exc.strerror or exc}): check [mocap] host and the "
+                                  "network") from None
+
+
+def _connect_within(connect: Callable[[str, dict[str, str]], MocapConnection], kind: str, opts: dict[str, str],
+                    host: str, timeout: float) -> MocapConnection:
+    """`connect(kind, opts)` in a helper thread, given up after `timeout` s with a ConnectionError
+    saying what to check (the helper stays blocked in the library until it returns, harmlessly:
+    nothing keeps the connection it may make late)."""
+    result: list = []
+    done = threading.Event()
+
+    def attempt() -> None:
+        try:
+            result.append(connect(kind, opts))
+        except Exception as exc:  # the library's own error types
+            result.append(exc)
+        done.set()
+
+    threading.Thread(target=attempt, name=f"mocap-connect-{kind}", daemon=True).start()
+    where = f"mocap {kind} at {host or '-'}"
+    if not done.wait(timeout):
+        raise ConnectionError(f"{where}: no answer within {timeout:g} s: is the host right ([mocap] host), on this "
+                              f"network, with {_HINTS.get(kind, 'its server running')}? ([mocap] connect_timeout "
+                              "sets the wait)")
+    out = result[0]
+    if isinstance(out, Exception):
+        first = (str(out).strip().splitlines() or [type(out).__name__])[0][:160]
+        raise ConnectionError(f"{where}: cannot connect: {first}")
+    return out
+
+
 class MocapPoseSource:
     """`PoseSource` for a motion-capture system; `bodies` maps drone name -> rigid-body name."""
 
     def __init__(self, kind: str, host: str, bodies: dict[str, str], options: dict[str, str] | None = None,
                  dropout: float = 0.1, clock: Callable[[], float] = time.monotonic,
-                 connect: Callable[[str, dict[str, str]], MocapConnection] = _library_connect) -> None:
+                 connect: Callable[[str, dict[str, str]], MocapConnection] = _library_connect,
+                 connect_timeout: float = CONNECT_TIMEOUT_S) -> None:
         if kind not in KINDS:
             raise ValueError(f"mocap kind {kind!r} is not one of {', '.join(KINDS)}")
         opts = {k: str(v) for k, v in (options or {}).items()}
@@ -82,10 +166,9 @@ class MocapPoseSource:
         self._reported: set[str] = set()
         self._stop = threading.Event()
         self.error: str = ""
-        try:
-            self._mc = connect(kind, opts)
-        except Exception as exc:
-            raise ConnectionError(f"mocap {kind} at {host or '-'}: cannot connect: {exc}") from None
+        if connect is _library_connect:
+            probe_server(kind, host, connect_timeout)
+        self._mc = _connect_within(connect, kind, opts, host, connect_timeout)
         self._t_start = clock()
         self._thread = threading.Thread(target=self._run, name=f"mocap-{kind}", daemon=True)
         self._thread.start()

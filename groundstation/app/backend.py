@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.base import Driver, DriverConfigError, DriverGroup, PoseSource
+from drivers.base import Driver, DriverConfigError, DriverError, DriverGroup, PoseSource
 from groundstation.app.config import StationConfig
 from groundstation.core.errors import ConfigError, UserError
 from groundstation.loop.clock import Clock, SimClock, WallClock
@@ -64,7 +64,11 @@ def build_backend(cfg: StationConfig, where: str = "config", realtime: bool | No
         drivers = make_crazyflie_fleet(cfg, where, poses=sitl_poses, sim_ids=sitl.address_ids)
         return Backend(drivers=drivers, poses=sitl_poses, clock=WallClock(), world=None, closers=[sitl_poses.close])
     poses = make_pose_source(cfg)
-    drivers = make_crazyflie_fleet(cfg, where, poses=poses)
+    try:
+        drivers = make_crazyflie_fleet(cfg, where, poses=poses)
+    except BaseException:  # no radio, a bad budget...: the mocap thread must not outlive the error
+        poses.close()
+        raise
     return Backend(drivers=drivers, poses=poses, clock=WallClock(), closers=[poses.close])
 
 
@@ -83,7 +87,15 @@ def make_crazyflie_fleet(cfg: StationConfig, where: str = "config", poses: PoseS
     except DriverConfigError as exc:
         raise ConfigError(str(exc)) from None
     drones = [(d.name, d.uri) for d in cfg.drones if d.driver == "crazyflie"]
-    sinks = broadcasters_for(drones, radio, sim_ids)
+    try:
+        sinks = broadcasters_for(drones, radio, sim_ids)
+    except DriverError as exc:  # the packed-pose broadcaster opens each Crazyradio first
+        import re
+
+        from drivers.crazyflie import link_failure
+
+        m = re.match(r"^(radio://\d+)", str(exc))
+        raise DriverError(link_failure("radio.pack_poses", m.group(1) if m else "radio://0", str(exc), 0.0)[0]) from None
     crazyflies = {n: CrazyflieDriver(n, u, radio, pose_sink=sinks.get(n)) for n, u in drones}
     if poses is not None:
         bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
@@ -110,6 +122,6 @@ def make_pose_source(cfg: StationConfig) -> PoseSource:
             raise UserError(f"mocap.kind = 'sim': {exc}") from None
     bodies = {d.name: d.mocap_body or d.name for d in cfg.drones}
     try:
-        return MocapPoseSource(m.kind, m.host, bodies, dict(m.options))
+        return MocapPoseSource(m.kind, m.host, bodies, dict(m.options), connect_timeout=m.connect_timeout)
     except (ConnectionError, ValueError) as exc:
         raise UserError(str(exc)) from None

@@ -49,11 +49,36 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (UserError, DriverError, SimError) as exc:
-        print(f"groundstation {args.command}: error: {exc}", file=sys.stderr)
+        print(f"groundstation {args.command}: error: {one_line(exc)}", file=sys.stderr)
+        if argv is None:  # a process of its own (not a test calling main): it may end here
+            exit_past_native_threads(2)
         return 2
     except KeyboardInterrupt:
         print(f"groundstation {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+NATIVE_THREADS = ("mocap-",)  # threads that may sit inside a C++ library (motioncapture) when we give up
+
+
+def one_line(exc: BaseException) -> str:
+    """An error for the terminal: its first line (library messages can carry whole tracebacks)."""
+    text = str(exc).strip()
+    return (text.splitlines() or [type(exc).__name__])[0]
+
+
+def exit_past_native_threads(code: int) -> None:
+    """Leave at once (no interpreter shutdown) when a thread still sits in native mocap code: tearing
+    the library's objects down under it aborts the process ("terminate called without an active
+    exception", SIGABRT) instead of exiting with `code`. Returns when no such thread is alive."""
+    import os
+    import threading
+
+    if any(t.is_alive() and t.name.startswith(NATIVE_THREADS) for t in threading.enumerate()):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        logging.shutdown()
+        os._exit(code)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ drivers.radio.RadioConfig); this module composes them. `load_config(path)` raise
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -33,10 +34,15 @@ class MocapSection:
     kind: Literal["sim", "optitrack", "vicon", "qualisys", "vrpn", "mock"] = "sim"
     host: str = ""
     options: dict[str, str] = field(default_factory=dict)  # extra motioncapture connection options
+    connect_timeout: float = 5.0  # s to wait for the mocap server to answer at start-up
 
     def validate(self) -> None:
         if self.kind not in ("sim", "mock") and not self.host:
             raise ValueError(f"host: mocap kind {self.kind!r} needs the host name or address of the mocap server")
+        if self.host and not re.match(r"^[A-Za-z0-9_.:\[\]-]{1,253}(:\d{1,5})?$", self.host):
+            raise ValueError(f"host: {self.host!r} is not a host name or address (e.g. 192.168.1.10)")
+        if not 0.5 <= self.connect_timeout <= 60:
+            raise ValueError(f"connect_timeout: must be within 0.5..60 s, got {self.connect_timeout:g}")
 
 
 @dataclass(frozen=True)
@@ -104,6 +110,17 @@ class StationConfig:
                      fleet=FleetSpec(n=len(self.drones))).validate()
         except ValueError as exc:
             raise ValueError(f"mission.{exc}") from None
+        from groundstation.control.config import P_GAINS
+
+        rate = self.station.rate
+        owners = [("control", self.control.base_gains())] + [(f"drone[{k}].gains", self.control.resolve(d.gains))
+                                                             for k, d in enumerate(self.drones)]
+        for where, gains in owners:
+            for name in P_GAINS:
+                v = getattr(gains, name)
+                if v > rate / 2:
+                    raise ValueError(f"{where}.{name}: {v:g} 1/s is too fast for a loop at station.rate {rate:g} Hz "
+                                     f"(a discrete loop needs gain / rate <= 0.5: at most {rate / 2:g})")
         bodies = [d.mocap_body or d.name for d in self.drones]
         for k, b in enumerate(bodies):
             if bodies.index(b) != k:

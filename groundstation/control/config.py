@@ -62,12 +62,12 @@ class ProfileConfig:
     decel: float = 0.5  # m/s^2: segment speeds are limited so this deceleration reaches the next (0 = off)
 
     def validate(self) -> None:
-        if not 0 < self.v_min <= self.v_max:
-            raise ValueError(f"v_min: need 0 < v_min <= v_max, got v_min={self.v_min}, v_max={self.v_max}")
-        if self.c < 0:
-            raise ValueError("c: must be >= 0")
-        if self.decel < 0:
-            raise ValueError("decel: must be >= 0")
+        if not 0 < self.v_min <= self.v_max <= 3.0:
+            raise ValueError(f"v_min: need 0 < v_min <= v_max <= 3 m/s, got v_min={self.v_min:g}, v_max={self.v_max:g}")
+        if not 0 <= self.c <= 100:
+            raise ValueError(f"c: must be within 0..100 m^2/s, got {self.c:g}")
+        if not 0 <= self.decel <= 20:
+            raise ValueError(f"decel: must be within 0..20 m/s^2, got {self.decel:g}")
 
 
 @dataclass(frozen=True)
@@ -82,11 +82,49 @@ class EstimatorConfig:
     max_pose_age: float = 0.5  # s, estimate is invalid once the last accepted pose is older
 
     def validate(self) -> None:
-        for name in ("meas_std", "accel_std", "max_accel", "gate_margin", "max_pose_age"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name}: must be positive")
-        if self.reacquire_after < 1:
-            raise ValueError("reacquire_after: must be >= 1")
+        for name, hi in (("meas_std", 1.0), ("accel_std", 100.0), ("max_accel", 100.0), ("gate_margin", 5.0),
+                         ("max_pose_age", 10.0)):
+            if not 0 < getattr(self, name) <= hi:
+                raise ValueError(f"{name}: must be within (0, {hi:g}], got {getattr(self, name):g}")
+        if not 1 <= self.reacquire_after <= 10_000:
+            raise ValueError(f"reacquire_after: must be within 1..10000, got {self.reacquire_after}")
+
+
+# Stability bounds of the loop gains (inclusive; units as in DroneGains). Velocity mode is a
+# cascade: the position loop (pos_*) must stay well below the inner velocity loop's bandwidth
+# (vel_kp, default 6 1/s); the simulator rings by 0.1 m at pos_kp_xy = 5 1/s and oscillates by
+# 0.35 m at 10 1/s, so 4 is the bound. The velocity loop acts through the Crazyflie's attitude
+# loop and the radio, about T = 0.07 s of lag: an integrator with a lag T is stable for
+# k < pi / (2 T) = 22 1/s, so vel_kp <= 20 and the integral terms <= half their P bound. The
+# position-mode xy loop (tilt_*, report IV-C1) has no velocity feedback: the simulator's
+# tracking error grows from 0.07 m at the defaults (16, 2, 8) to 0.2 m at twice them, the bound.
+# Every P gain also keeps k / rate <= 0.5 (a discrete loop at `[station] rate`: StationConfig).
+GAIN_BOUNDS: dict[str, float] = {
+    "pos_kp_xy": 4.0, "pos_ki_xy": 2.0, "pos_kd_xy": 1.0, "pos_kp_z": 4.0, "pos_ki_z": 2.0, "pos_kd_z": 1.0,
+    "tilt_kp_xy": 32.0, "tilt_ki_xy": 8.0, "tilt_kd_xy": 16.0,
+    "vel_kp_xy": 20.0, "vel_ki_xy": 10.0, "vel_kp_z": 20.0, "vel_ki_z": 10.0, "yaw_kp": 10.0,
+}
+P_GAINS = ("pos_kp_xy", "pos_kp_z", "vel_kp_xy", "vel_kp_z", "yaw_kp")  # checked against the loop rate
+MASS_RANGE = (0.01, 0.2)  # kg
+
+
+def gain_problem(name: str, value: float) -> str | None:
+    """Why `value` is outside the stability bound of gain `name` (None: inside)."""
+    hi = GAIN_BOUNDS.get(name)
+    if hi is not None and not 0 <= value <= hi:
+        return f"{name}: must be within 0..{hi:g} (its stability bound, groundstation/control/config.py), got {value:g}"
+    return None
+
+
+# upper bounds of the other `[control]` numbers (lower bounds: see ControlConfig.validate), SI units
+CONTROL_LIMITS: dict[str, float] = {
+    "pos_i_limit_xy": 2.0, "pos_i_limit_z": 2.0, "vel_i_limit_xy": 5.0, "vel_i_limit_z": 5.0, "tilt_i_limit_xy": 2.0,
+    "max_speed": 3.0, "max_speed_z": 2.0, "max_yaw_rate": 6.0, "thrust_max": 1.0, "marker_mass": 0.05,
+    "tilt_speed_tau": 20.0, "c_error": 1.0, "arrive_radius": 1.0, "follow_radius": 2.0, "los_reach": 5.0,
+    "lengthen_k": 100.0, "lengthen_r_sharp": 2.0, "avoidance_radius": 3.0, "avoidance_bias": 5.0,
+    "avoidance_passes": 10, "avoidance_predict": 2.0, "avoidance_repulsion": 20.0, "avoidance_uncertainty_rate": 5.0,
+    "avoidance_uncertainty_max": 2.0, "avoidance_floor_height": 1.0,
+}
 
 
 @dataclass(frozen=True)
@@ -112,10 +150,11 @@ class DroneGains:
     def validate(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is not None and v < 0:
-                raise ValueError(f"{f.name}: must be >= 0, got {v}")
-        if self.mass is not None and not 0.01 <= self.mass <= 0.2:
-            raise ValueError(f"mass: must be within 0.01..0.2 kg, got {self.mass}")
+            problem = None if v is None else gain_problem(f.name, float(v))
+            if problem:
+                raise ValueError(problem)
+        if self.mass is not None and not MASS_RANGE[0] <= self.mass <= MASS_RANGE[1]:
+            raise ValueError(f"mass: must be within {MASS_RANGE[0]:g}..{MASS_RANGE[1]:g} kg, got {float(self.mass):g}")
 
 
 GAIN_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(DroneGains))
@@ -191,8 +230,9 @@ class ControlConfig:
 
     def validate(self) -> None:
         for name in GAIN_FIELDS:
-            if name != "mass" and getattr(self, name) < 0:
-                raise ValueError(f"{name}: must be >= 0")
+            problem = gain_problem(name, getattr(self, name)) if name != "mass" else None
+            if problem:
+                raise ValueError(problem)
         positive = ("max_tilt", "max_speed", "max_speed_z", "max_yaw_rate", "thrust_max", "mass",
                     "tilt_speed_tau", "c_error", "arrive_radius", "follow_radius", "los_reach", "lengthen_r_sharp",
                     "avoidance_radius", "pos_i_limit_xy", "pos_i_limit_z", "vel_i_limit_xy", "vel_i_limit_z",
@@ -212,6 +252,12 @@ class ControlConfig:
             raise ValueError("avoidance_safe_distance: must be within 0..avoidance_radius")
         if self.avoidance_passes < 1:
             raise ValueError("avoidance_passes: must be >= 1")
+        for name, hi in CONTROL_LIMITS.items():
+            v = getattr(self, name)
+            if not v <= hi:
+                raise ValueError(f"{name}: must be at most {hi:g}, got {float(v):g}")
+        if not MASS_RANGE[0] <= self.mass <= MASS_RANGE[1]:
+            raise ValueError(f"mass: must be within {MASS_RANGE[0]:g}..{MASS_RANGE[1]:g} kg, got {self.mass:g}")
         if self.thrust_max <= self.total_mass * G:
             raise ValueError(f"thrust_max: {self.thrust_max} N cannot lift {self.total_mass} kg")
 

@@ -10,7 +10,44 @@ from groundstation.control.config import ControlConfig, DroneGains
 from groundstation.core.arena import Arena
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
-_URI = re.compile(r"^(radio|usb|udp|tcp|serial|sim)://\S*$")
+# cflib's link URIs: radio://<dongle>/<channel>/<rate>/<address>[?rate_limit=N] (the last parts optional,
+# the dongle a number or a 10-hex-digit serial), usb://<n>, udp://<host>:<port>, tcp://<host>:<port>, serial://<port>
+_RADIO = re.compile(r"^radio://(\d{1,2}|[0-9A-Fa-f]{10})(?:/(\d{1,3})(?:/(250K|1M|2M)(?:/([0-9A-Fa-f]{1,10}))?)?)?"
+                    r"(?:\?rate_limit=(\d{1,4}))?$")
+_HOST_PORT = re.compile(r"^(udp|tcp)://([A-Za-z0-9_.-]+|\[[0-9A-Fa-f:.]+\]):(\d{1,5})$")
+MAX_DONGLES = 16  # radio://0 .. radio://15
+RADIO_CHANNELS = 125  # Crazyradio channels 0..125 (2400..2525 MHz)
+
+
+def uri_problem(uri: str) -> str | None:
+    """Why `uri` is not a cflib link URI this station can open (None: it is one), in one line."""
+    example = "radio://0/80/2M/E7E7E7E701"
+    if uri.startswith("radio://"):
+        m = _RADIO.match(uri)
+        if not m:
+            return f"{uri!r} is not a radio URI: radio://<dongle>/<channel>/<250K|1M|2M>/<address>, e.g. {example}"
+        dongle, channel = m.group(1), m.group(2)
+        if len(dongle) <= 2 and int(dongle) >= MAX_DONGLES:
+            return f"{uri!r}: Crazyradio number {dongle} is outside 0..{MAX_DONGLES - 1}"
+        if channel is not None and int(channel) > RADIO_CHANNELS:
+            return f"{uri!r}: radio channel {channel} is outside 0..{RADIO_CHANNELS}"
+        return None
+    if uri.startswith("usb://"):
+        m = re.match(r"^usb://(\d{1,2})$", uri)
+        return None if m and int(m.group(1)) < MAX_DONGLES else f"{uri!r} is not a USB URI such as usb://0"
+    if uri.startswith(("udp://", "tcp://")):
+        m = _HOST_PORT.match(uri)
+        if not m:
+            return f"{uri!r} must look like udp://127.0.0.1:19850 (host:port)"
+        if not 1 <= int(m.group(3)) <= 65535:
+            return f"{uri!r}: port {m.group(3)} is outside 1..65535"
+        return None
+    if re.match(r"^serial://\S+$", uri) or re.match(r"^sim://\S*$", uri):
+        return None
+    return f"{uri!r} is not a cflib URI (radio://, usb://, udp://, tcp://, serial://), e.g. {example}"
+
+
+MAX_DURATION = 86400.0  # s: `[station] max_duration` and `run --duration` (a day)
 
 
 @dataclass(frozen=True)
@@ -35,8 +72,10 @@ class StationSection:
             v = getattr(self, name)
             if not 0.05 <= v <= 2.0:
                 raise ValueError(f"{name}: must be within 0.05..2 m/s, got {v}")
-        if self.max_duration < 0:
-            raise ValueError("max_duration: must be >= 0")
+        if not 0 <= self.max_duration <= MAX_DURATION:
+            raise ValueError(f"max_duration: must be within 0..{MAX_DURATION:g} s (0 = no limit), got {self.max_duration:g}")
+        if not 0 <= self.seed < 2**32:
+            raise ValueError(f"seed: must be within 0..2^32-1, got {self.seed}")
 
 
 @dataclass(frozen=True)
@@ -56,8 +95,13 @@ class DroneSection:
             raise ValueError(f"name: {self.name!r} must start with a letter and use only letters, digits, _ and - (max 32)")
         if self.driver == "crazyflie" and not self.uri:
             raise ValueError("uri: a crazyflie drone needs a cflib URI such as radio://0/80/2M/E7E7E7E701")
-        if self.uri and not _URI.match(self.uri):
-            raise ValueError(f"uri: {self.uri!r} is not a cflib URI (radio://, usb://, udp://, ...)")
+        problem = uri_problem(self.uri) if self.uri else None
+        if problem:
+            raise ValueError(f"uri: {problem}")
+        if self.driver == "crazyflie" and self.uri.startswith("sim://"):
+            raise ValueError(f"uri: {self.uri!r} is a simulator name, a crazyflie drone needs a cflib URI")
+        if len(self.mocap_body) > 64:
+            raise ValueError("mocap_body: at most 64 characters")
         if len(self.start) != 3:
             raise ValueError(f"start: needs 3 entries [x, y, z], got {len(self.start)}")
         if not 0.05 <= self.speed <= 3.0:

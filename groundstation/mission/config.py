@@ -6,6 +6,7 @@ from typing import Literal
 
 from groundstation.coverage.scenario import EventClass
 from groundstation.dispatch.dispatcher import DispatchConfig
+from groundstation.dispatch.events import MAX_SERVICE_TIME
 from groundstation.dispatch.geometry import SeparationConfig
 from groundstation.planning.grid import PlannerConfig
 
@@ -33,11 +34,11 @@ class MissionSection:
             raise ValueError("events: at least one [[mission.events]] class is needed")
         if not 0 < self.event_rate <= 100:
             raise ValueError(f"event_rate: must be within (0, 100] events/s, got {self.event_rate}")
-        if self.event_count < 0:
-            raise ValueError("event_count: must be >= 0")
-        if self.service_time < 0:
-            raise ValueError("service_time: must be >= 0 s")
-        if self.first_event < 0:
-            raise ValueError("first_event: must be >= 0 s")
-        if self.coverage_restarts < 1:
-            raise ValueError("coverage_restarts: must be >= 1")
+        if not 0 <= self.event_count <= 100_000:
+            raise ValueError(f"event_count: must be within 0..100000, got {self.event_count}")
+        if not 0 <= self.service_time <= MAX_SERVICE_TIME:
+            raise ValueError(f"service_time: must be within 0..{MAX_SERVICE_TIME:g} s, got {self.service_time:g}")
+        if not 0 <= self.first_event <= 86400:
+            raise ValueError(f"first_event: must be within 0..86400 s, got {self.first_event:g}")
+        if not 1 <= self.coverage_restarts <= 64:
+            raise ValueError(f"coverage_restarts: must be within 1..64, got {self.coverage_restarts}")

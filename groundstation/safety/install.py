@@ -9,6 +9,7 @@ from groundstation.safety.crash import CrashFailsafe
 from groundstation.safety.geofence import GeofenceFailsafe
 from groundstation.safety.hooks import Failsafe, SafetyHooks
 from groundstation.safety.link import LinkFailsafe
+from groundstation.safety.loop_rate import LoopRateMonitor
 from groundstation.safety.mocap_loss import MocapLossFailsafe
 
 
@@ -49,6 +50,8 @@ def install_failsafes(target: Any, config: SafetyConfig | None = None,
     if cfg.link.enabled:
         made.append(LinkFailsafe(fleet, hooks, cfg.link))
     fleet.listeners.extend(made)
+    if not any(isinstance(x, LoopRateMonitor) for x in fleet.listeners):
+        fleet.listeners.append(LoopRateMonitor())  # not a failsafe: it only tells the operator
     return made
 
 

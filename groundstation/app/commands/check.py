@@ -13,6 +13,8 @@ HELP = "validate a station config file and print what it describes"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="station config (TOML)")
+    p.add_argument("--no-timing", action="store_true",
+                   help="skip timing the control loop on this machine (a second or two with the fleet simulated)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +39,56 @@ def run(args: argparse.Namespace) -> int:
     print(f"  recording {'on -> ' + cfg.recording.folder if cfg.recording.enabled else 'off'}")
     for line in _component_checks(cfg, args.config):
         print(f"  {line}")
+    for line in _endpoint_checks(cfg, args.config):
+        print(f"  {line}")
+    if not args.no_timing:
+        print(f"  timing    {_timing_check(cfg, args.config)}")
     return 0
+
+
+def _timing_check(cfg, where: str) -> str:
+    """Refuse a fleet the loop cannot tick at `[station] rate` on this machine; warn when close."""
+    from groundstation.app.timing import REFUSE_AT, WARN_AT, measure_tick
+
+    timing = measure_tick(cfg)
+    n, rate = len(cfg.drones), cfg.station.rate
+    if timing.load > REFUSE_AT:
+        most = max(1, int(n * REFUSE_AT / timing.load))
+        raise UserError(f"{where}: station.rate: the loop cannot tick {n} drone(s) at {rate:g} Hz on this machine: "
+                        f"{timing.describe()}; lower station.rate (to {max(10, int(rate / timing.load)):d} Hz or less) or "
+                        f"fly fewer drones (about {most}) (--no-timing skips this check)")
+    if timing.load > WARN_AT:
+        return f"warning: {timing.describe()}: little margin for the bus, recorder and other programs"
+    return timing.describe()
+
+
+def _endpoint_checks(cfg, where: str) -> list[str]:
+    """What `run` would trip on when it opens the bus: a listen address that is not this machine's
+    (an error), a port some program already listens on (a warning: a station may be running)."""
+    import errno
+    import re
+    import socket
+
+    lines = []
+    for k, ep in enumerate(cfg.bus.listen):
+        m = re.match(r"^tcp/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d+)", ep)
+        if not m:
+            continue
+        host, port = m.group(1).strip("[]"), int(m.group(2))
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((host, port))
+            except socket.gaierror:
+                raise UserError(f"{where}: bus.listen[{k}]: {ep!r}: host {host!r} is not known on this machine") from None
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    lines.append(f"warning   bus.listen[{k}] {ep}: the port is in use now (is a station already running?)")
+                elif exc.errno == errno.EADDRNOTAVAIL:
+                    raise UserError(f"{where}: bus.listen[{k}]: {ep!r}: {host} is not an address of this machine") from None
+                else:
+                    lines.append(f"warning   bus.listen[{k}] {ep}: cannot listen there now ({exc.strerror})")
+    return lines
 
 
 def _component_checks(cfg, where: str) -> list[str]:

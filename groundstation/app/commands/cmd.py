@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
+from groundstation.app.cli_args import COORDINATE, TIMEOUT, number
 from groundstation.bus import messages as msg
 from groundstation.bus.keys import Keys
+from groundstation.bus.messages import MAX_HEIGHT
 from groundstation.core.errors import UserError
 
 NAME = "cmd"
@@ -17,10 +20,10 @@ ACTIONS = ("takeoff", "land", "goto", "hover", "estop", "reset", "gains")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("action", choices=ACTIONS)
     p.add_argument("drone", nargs="?", default="all", help="drone name, or 'all' (default)")
-    p.add_argument("xyz", nargs="*", type=float, help="goto: target x y z in metres")
-    p.add_argument("--height", type=float, help="takeoff height (m)")
+    p.add_argument("xyz", nargs="*", type=COORDINATE, help="goto: target x y z in metres")
+    p.add_argument("--height", type=number(0.1, MAX_HEIGHT, "m"), help="takeoff height (m, 0.1..10 and below the ceiling)")
     p.add_argument("--gains", help='gains: JSON object, e.g. \'{"kp_xy": 2.0}\'')
-    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the reply")
+    p.add_argument("--timeout", type=TIMEOUT, default=3.0, help="seconds to wait for the reply (0..600, default 3)")
     add_bus_arguments(p)
 
 
@@ -37,13 +40,18 @@ def build_command(args: argparse.Namespace) -> msg.Command:
         if args.drone == "all" or not args.gains:
             raise UserError('gains needs a drone and --gains \'{"name": value}\'')
         try:
-            gains = json.loads(args.gains)
-        except ValueError as exc:
-            raise UserError(f"--gains: not JSON ({exc})") from None
-        if not isinstance(gains, dict) or not all(isinstance(v, (int, float)) for v in gains.values()):
-            raise UserError("--gains: must be a JSON object of numbers")
+            gains = json.loads(args.gains, parse_constant=lambda c: float(c))
+        except (ValueError, RecursionError) as exc:
+            raise UserError(f"--gains: not JSON ({str(exc)[:80]})") from None
+        if not isinstance(gains, dict) or not gains or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in gains.values()):
+            raise UserError('--gains: must be a JSON object of finite numbers, e.g. \'{"pos_kp_xy": 2.0}\'')
         return msg.Command(action="gains", gains={k: float(v) for k, v in gains.items()})
+    if args.gains:
+        raise UserError(f"--gains: only for the gains action, not {args.action}")
     extra = {"height": args.height} if args.height is not None else {}
+    if extra and args.action != "takeoff":
+        raise UserError(f"--height: only for takeoff, not {args.action}")
     return msg.Command(action=args.action, args=extra)
 
 

@@ -6,6 +6,7 @@ import signal
 import threading
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
+from groundstation.app.cli_args import DURATION, PORT
 from groundstation.core.errors import UserError
 
 NAME = "console"
@@ -13,9 +14,9 @@ HELP = "serve the operator web console for a running station (loopback only unle
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--port", type=int, default=8080, help="HTTP/WebSocket port (default 8080; 0 = any free port)")
+    p.add_argument("--port", type=PORT, default=8080, help="HTTP/WebSocket port (default 8080; 0 = any free port)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--duration", type=DURATION, default=0.0, help="stop after this many seconds (default: until Ctrl-C)")
     add_bus_arguments(p)
 
 

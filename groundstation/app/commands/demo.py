@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.app.cli_args import PORT, number
 from groundstation.app.config import load_config
 from groundstation.core.errors import UserError
 
@@ -29,9 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
     p.add_argument("--events", type=int, help="number of events in the stream (default: the config's mission.event_count)")
     p.add_argument("--pattern", action="store_true", help="fly the scripted square pattern instead of the mission")
-    p.add_argument("--max-time", type=float, default=900.0, help="give up after this much sim time (s)")
+    p.add_argument("--max-time", type=number(0.0, 86400.0, "s", open_lo=True), default=900.0,
+                   help="give up after this much sim time (s)")
     p.add_argument("--no-console", action="store_true", help="do not serve the operator console")
-    p.add_argument("--console-port", type=int, default=0, help="console port on 127.0.0.1 (default: any free port)")
+    p.add_argument("--console-port", type=PORT, default=0, help="console port on 127.0.0.1 (default: any free port)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -56,6 +56,10 @@ def build_command(args: argparse.Namespace) -> msg.Command:
         raise UserError("--duration: must be > 0 s")
     if args.delay < 0:
         raise UserError("--delay: must be >= 0 s")
+    from sim.config import MIN_GUST_DIRECTION
+
+    if args.direction is not None and not math.hypot(*args.direction) >= MIN_GUST_DIRECTION:
+        raise UserError(f"--direction: needs a length of at least {MIN_GUST_DIRECTION:g}, got {list(args.direction)}")
     return msg.Command(action="fault", args=a)
 
 

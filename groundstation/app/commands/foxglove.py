@@ -5,6 +5,7 @@ import argparse
 from pathlib import Path
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
+from groundstation.app.cli_args import DURATION, PORT, integer_in
 from groundstation.core.errors import UserError
 
 NAME = "foxglove"
@@ -12,16 +13,16 @@ HELP = "serve the bus to the Foxglove app (WebSocket) and optionally ROS 2; or -
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--port", type=int, default=8765, help="Foxglove WebSocket port (default 8765; 0 = any free port)")
+    p.add_argument("--port", type=PORT, default=8765, help="Foxglove WebSocket port (default 8765; 0 = any free port)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--no-foxglove", action="store_true", help="no Foxglove server (with --ros2: only the ROS 2 bridge)")
     p.add_argument("--ros2", action="store_true", help="also publish drone poses as ROS 2 geometry_msgs/PoseStamped (rmw_zenoh)")
-    p.add_argument("--ros2-domain", type=int, default=0, help="ROS_DOMAIN_ID (default 0)")
+    p.add_argument("--ros2-domain", type=integer_in(0, 232, "ROS_DOMAIN_ID"), default=0, help="ROS_DOMAIN_ID (default 0)")
     p.add_argument("--ros2-namespace", default="/", help="ROS namespace of the pose topics (default /: /cf1/pose)")
     p.add_argument("--export", metavar="RECORDING", help="write RECORDING plus its Foxglove channels to --out and exit")
     p.add_argument("--out", help="output MCAP of --export (default RECORDING-foxglove.mcap)")
     p.add_argument("--write-layout", metavar="PATH", help="write a Foxglove layout for the drones of --config to PATH and exit")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--duration", type=DURATION, default=0.0, help="stop after this many seconds (default: until Ctrl-C)")
     add_bus_arguments(p)
 
 

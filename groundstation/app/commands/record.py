@@ -7,6 +7,7 @@ import threading
 import time
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
+from groundstation.app.cli_args import DURATION, number
 from groundstation.recording.recorder import McapRecorder, recording_path
 
 NAME = "record"
@@ -15,8 +16,9 @@ HELP = "record every topic of a running station's bus to an MCAP file"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="output file (default recordings/bus-<time>.mcap)")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
-    p.add_argument("--flush-interval", type=float, default=0.5, help="seconds between flushes (max data lost on a kill)")
+    p.add_argument("--duration", type=DURATION, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
+    p.add_argument("--flush-interval", type=number(0.05, 1.0, "s"), default=0.5,
+                   help="seconds between flushes (max data lost on a kill)")
     add_bus_arguments(p)
 
 

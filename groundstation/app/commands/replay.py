@@ -5,6 +5,7 @@ import argparse
 import time
 
 from groundstation.app.bus_client import add_bus_arguments, bus_section
+from groundstation.app.cli_args import number
 from groundstation.bus.session import Bus
 from groundstation.core.errors import UserError
 from groundstation.recording.reader import read_messages, summarize
@@ -15,7 +16,7 @@ HELP = "re-publish an MCAP recording on the bus (--speed 1 = real time, 0 = as f
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file")
-    p.add_argument("--speed", type=float, default=1.0, help="time factor (default 1; 0 = no pacing)")
+    p.add_argument("--speed", type=number(0.0, 1000.0), default=1.0, help="time factor (default 1; 0 = no pacing)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="listen here so subscribers can connect")
     p.add_argument("--include-commands", action="store_true", help="also replay recorded commands (off: never re-command drones)")
     add_bus_arguments(p)

@@ -6,6 +6,7 @@ import logging
 import signal
 import threading
 
+from groundstation.app.cli_args import DURATION
 from groundstation.app.config import BusSection, load_config
 from groundstation.bus.session import Bus
 from groundstation.core import schema
@@ -19,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help="endpoint(s) to listen on (default tcp/127.0.0.1:7447; tcp/0.0.0.0:7447 for the lab network)")
     p.add_argument("--config", help="station config: its [bus] section supplies zenoh options (TLS, auth, ACL)")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
+    p.add_argument("--duration", type=DURATION, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
 
 
 def bus_of(path: str) -> BusSection:

@@ -10,6 +10,7 @@ import re
 import socket
 import time
 
+from groundstation.app.cli_args import number
 from groundstation.core.errors import UserError
 
 NAME = "scan"
@@ -23,7 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", action="append", default=[],
                    help="radio address to scan for besides the default E7E7E7E7E7 (repeatable), e.g. E7E7E7E701")
     p.add_argument("--no-radio", action="store_true", help="skip the Crazyradio and USB scan")
-    p.add_argument("--timeout", type=float, default=0.3, help="UDP probe timeout in seconds (default 0.3)")
+    p.add_argument("--timeout", type=number(0.0, 60.0, "s", open_lo=True), default=0.3,
+                   help="UDP probe timeout in seconds (default 0.3)")
 
 
 def probe_udp(host: str, ports: list[int], timeout: float = 0.3) -> list[str]:

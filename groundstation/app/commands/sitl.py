@@ -10,6 +10,7 @@ import argparse
 import sys
 import time
 
+from groundstation.app.cli_args import DURATION, number
 from groundstation.core.errors import UserError
 
 NAME = "sitl"
@@ -23,8 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     p.add_argument("--broadcast-port", type=int, default=None,
                    help="UDP port of the simulated radio's broadcast address for packed poses (default PORT-1; 0 = any free)")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
-    p.add_argument("--spacing", type=float, default=0.5, help="start grid spacing in metres (default 0.5)")
+    p.add_argument("--duration", type=DURATION, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
+    p.add_argument("--spacing", type=number(0.2, 10.0, "m"), default=0.5, help="start grid spacing in metres (default 0.5)")
     p.add_argument("--start", action="append", default=[], metavar="X,Y",
                    help="one drone's start position in metres (repeat once per drone, in order; default: a grid "
                         "--spacing apart)")

@@ -6,6 +6,7 @@ import threading
 import time
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
+from groundstation.app.cli_args import number
 from groundstation.bus import messages as msg
 from groundstation.core.errors import UserError
 
@@ -14,7 +15,8 @@ HELP = "print the fleet's state as seen on the bus"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--wait", type=float, default=1.0, help="seconds to listen (default 1)")
+    p.add_argument("--wait", type=number(0.0, 3600.0, "s", open_lo=True), default=1.0,
+                   help="seconds to listen (0..3600, default 1)")
     add_bus_arguments(p)
 
 
