@@ -30,6 +30,13 @@ def check_plot_path(path: str | Path) -> None:
         raise UserError(f"--plot: unknown figure format {p.suffix!r} (use one of {', '.join(sorted(kinds))})")
 
 
+def _title(title: str) -> str:
+    """A figure title never carries a machine path: a scenario file is named by its stem."""
+    if "/" in title or title.endswith((".toml", ".json")):
+        return Path(title).stem
+    return title
+
+
 def _grid(problem: CoverageProblem, values: np.ndarray) -> np.ndarray:
     """Scatter per-free-cell values onto the full grid (NaN in obstacles)."""
     full = np.full(problem.arena.free_mask.size, np.nan)
@@ -44,10 +51,10 @@ def plot_result(problem: CoverageProblem, result: CoverageResult, speeds, path: 
     n = len(P)
     rk = ranks(problem, P, speeds)
     dens = problem.weights.sum(axis=0) / problem.arena.cell_volume
-    panels: list[tuple[str, np.ndarray, int | None]] = [("(a) density and paths", dens, None)]
-    panels.append(("(b) $Z_i^1$", rk[:, 0].astype(float), n))
+    panels: list[tuple[str, np.ndarray, int | None]] = [("(a) event density and optimiser paths", dens, None)]
+    panels.append(("(b) $Z_i^1$: closest UAV", rk[:, 0].astype(float), n))
     if rk.shape[1] >= 2:
-        panels.append(("(c) $Z_i^2$", rk[:, 1].astype(float), n))
+        panels.append(("(c) $Z_i^2$: second closest UAV", rk[:, 1].astype(float), n))
     base = plt.get_cmap("tab10" if n <= 10 else "tab20")
     assert isinstance(base, ListedColormap)  # tab10 / tab20 are listed colour maps
     cmap = ListedColormap(np.asarray(base.colors)[:max(n, 1)])
@@ -58,16 +65,20 @@ def plot_result(problem: CoverageProblem, result: CoverageResult, speeds, path: 
     if dim == 3:
         zs = problem.arena.axes[2]
         layer = int(np.argmin(np.abs(zs - P[:, 2].mean())))
+    unit = {1: "1/m", 2: "1/m$^2$", 3: "1/m$^3$"}[dim]
+    speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
     for ax, (name, vals, ncol) in zip(axes[0], panels):
         grid = _grid(problem, vals)
         kw = dict(cmap=cmap, vmin=-0.5, vmax=ncol - 0.5) if ncol else dict(cmap="viridis")
         if dim == 1:
-            ax.imshow(grid[None, :], extent=(0, size[0], 0, 1), aspect="auto", origin="lower",
-                      interpolation="nearest", **kw)
+            im = ax.imshow(grid[None, :], extent=(0, size[0], 0, 1), aspect="auto", origin="lower",
+                           interpolation="nearest", **kw)
         else:
             img = grid if dim == 2 else grid[:, :, layer]
-            ax.imshow(img.T, extent=(0, size[0], 0, size[1]), origin="lower",
-                      interpolation="nearest", **kw)
+            im = ax.imshow(img.T, extent=(0, size[0], 0, size[1]), origin="lower",
+                           interpolation="nearest", **kw)
+        if ncol is None:  # the density's scale: event probability per unit of arena
+            fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=f"event density ({unit})")
             for box in problem.arena.obstacles:
                 if dim == 3 and not box.min[2] <= zs[layer] <= box.max[2]:
                     continue
@@ -78,8 +89,9 @@ def plot_result(problem: CoverageProblem, result: CoverageResult, speeds, path: 
             for i in range(n):
                 track = result.history[:, i]
                 ax.plot(track[:, 0], ys(track), "w--", lw=1)
-        ax.scatter(P[:, 0], ys(P), c=[cmap(i) for i in range(n)], edgecolors="k", s=60, zorder=3)
         for i in range(n):
+            ax.scatter(P[i:i + 1, 0], ys(P[i:i + 1]), color=cmap(i), edgecolors="k", s=60, zorder=3,
+                       label=f"UAV {i}, {speeds[i]:g} m/s")
             ax.annotate(str(i), (P[i, 0], ys(P[i:i + 1])[0]), xytext=(4, 4), textcoords="offset points",
                         color="w", fontsize=8)
         ax.set_title(name)
@@ -90,9 +102,17 @@ def plot_result(problem: CoverageProblem, result: CoverageResult, speeds, path: 
             ax.set_ylabel("y (m)")
         else:
             ax.set_yticks([])
+    # one legend for the figure: which colour is which UAV, and each UAV's speed
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if result.history is not None and len(result.history) and n:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], color="0.45", ls="--", lw=1))
+        labels.append("optimiser paths (white dashes in (a))")
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
     suffix = f" (slice z = {zs[layer]:.2f} m)" if dim == 3 else ""
-    fig.suptitle(f"{title}  J = {result.cost:.4g} s$^2$ [{result.method}]{suffix}".strip())
-    fig.tight_layout()
+    fig.suptitle(f"{_title(title)}  J = {result.cost:.4g} s$^2$ [{result.method}]{suffix}".strip())
+    fig.tight_layout(rect=(0, 0.08 if dim > 1 else 0.18, 1, 1))
     try:
         fig.savefig(path, dpi=110)
     except (OSError, ValueError) as exc:

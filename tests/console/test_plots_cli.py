@@ -125,3 +125,35 @@ def test_shipped_foxglove_layout_matches_the_demo_fleet(tmp_path):
         assert f"/drones/{name}/state.cross_track_error" in text and f"/drones/{name}/pose" in text
     for topic in ("/scene/arena", "/scene/regions", "/scene/paths", "/scene/events", "/alerts"):
         assert topic in text
+
+
+def test_coverage_figure_has_a_colour_bar_a_uav_legend_and_no_machine_path(tmp_path, monkeypatch, capsys):
+    from matplotlib.figure import Figure
+
+    shown: list = []
+    real = Figure.savefig
+    monkeypatch.setattr(Figure, "savefig", lambda self, *a, **k: (shown.append(self), real(self, *a, **k)))
+    scenario = tmp_path / "two-uavs.toml"
+    scenario.write_text('[arena]\nsize = [4.0, 4.0]\nresolution = 0.2\n[[events]]\nm = 1\nrate = 1.0\n'
+                        'density = "uniform"\n[fleet]\nn = 2\nspeed = [1.0, 0.5]\n')
+    out = tmp_path / "cov.png"
+    rc = main(["coverage", str(scenario), "--plot", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    assert out.stat().st_size > 10_000
+    fig = shown[-1]
+    title = fig._suptitle.get_text()
+    assert title.startswith("two-uavs ") and str(tmp_path) not in title and "/" not in title.split("[")[0]
+    bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert len(bars) == 1 and "event density (1/m$^2$)" in bars[0].get_ylabel()
+    legend = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert "UAV 0, 1 m/s" in legend and "UAV 1, 0.5 m/s" in legend
+    assert all("$" in ax.get_title() for ax in fig.axes[1:] if ax.get_title())  # Z_i^1, Z_i^2 as math text
+
+
+def test_lissajous_writes_its_plots_by_default_and_none_with_no_plot(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["lissajous", "--size", "0.5", "0.5", "--no-plot"]) == 0
+    assert not (tmp_path / "recordings").exists()
+    assert main(["lissajous", "--size", "0.5", "0.5"]) == 0
+    assert sorted(p.name for p in (tmp_path / "recordings").glob("*.png")) == ["lissajous_1_error.png", "lissajous_1_path.png"]
+    assert "wrote recordings/lissajous_1_path.png" in capsys.readouterr().out

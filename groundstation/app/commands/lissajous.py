@@ -24,7 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--laps", type=int, default=1)
     p.add_argument("--obstacles", action="store_true", help="four boxes inside the lobes (Appendix C)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--plot", default=None, metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--plot", default="recordings", metavar="DIR",
+                   help="folder for the PNG plots (default recordings/, created if missing)")
+    p.add_argument("--no-plot", action="store_true", help="print the errors only, write no plots")
 
 
 def control_config(path: str | None):
@@ -64,7 +66,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"closest pair of centres: {res.min_distance:.3f} m")
     if boxes:
         print(f"closest approach to an obstacle: {res.obstacle_clearance:.3f} m")
-    if args.plot:
-        for f in L.plot_run(res, args.plot, f"lissajous_{args.drones}", boxes):
+    if not args.no_plot:
+        try:
+            files = L.plot_run(res, args.plot, f"lissajous_{args.drones}", boxes)
+        except OSError as exc:
+            raise UserError(f"--plot: cannot write plots into {args.plot} ({exc.strerror or exc})") from None
+        for f in files:
             print(f"wrote {f}")
     return 0
