@@ -112,6 +112,7 @@ class Station:
         self._last_clock_pub = -np.inf
         self._closers: list[Callable[[], None]] = []
         self.console: ConsoleServer | None = None
+        self.stopped_by = ""  # "max_duration" when `run` stopped at the station's time limit
 
     # ---- recording ------------------------------------------------------------------------
     def start_recording(self, folder: str) -> Path:
@@ -202,13 +203,15 @@ class Station:
         return self.console
 
     # ---- group system ---------------------------------------------------------------------
-    def enable_group_system(self, enabled: bool = True, progress: bool = True):
-        """Attach the group system (coverage table built on first use) as a fleet listener."""
+    def enable_group_system(self, enabled: bool = True, progress: bool = True, offload: bool | None = None):
+        """Attach the group system as a fleet listener; its coverage table is built here, before
+        it flies. `offload`: decisions in a process of their own (default: when the loop is paced)."""
         if self.group is None:
             from groundstation.mission.group_system import GroupSystem
 
             self.group = GroupSystem(self.fleet, self.cfg.mission, self.outbox, seed=self.cfg.station.seed,
-                                     progress=progress)
+                                     progress=progress, offload=offload)
+            self.group.warm_up()
             self.fleet.listeners.append(self.group)
         self.group.set_enabled(enabled)
         return self.group

@@ -15,7 +15,7 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _blocked(A, ia, B, ib, lo, hi):
     """True when segment A[ia]-B[ib] meets the open interior of any box (lo[k], hi[k]).
     Slab test per box; rows by index, not views (views in hot loops cost refcounting)."""
@@ -159,7 +159,7 @@ def _bent(points, j, uav, i, vis, dp, last, nodes, pred, elo, ehi, refine, seq, 
     return best
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _can_refine(elo, ehi):
     for c in range(elo.shape[0]):
         for ax in range(elo.shape[1]):
@@ -168,7 +168,7 @@ def _can_refine(elo, ehi):
     return False
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def distances_kernel(points, vis, uav, dp, last, nodes, lo, hi, pred, elo, ehi):
     """d (N, n) and unit last-leg vectors u (N, n, dim) pointing from the last bend to p_i.
     Serial on purpose: one flat loop beats thread launches on a shared 2-core machine."""
@@ -222,7 +222,7 @@ def visibility_kernel(points, nodes, lo, hi):
     return (_visibility_par if big else _visibility_ser)(points, nodes, lo, hi)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def fused_kernel(points, vis, uav, speeds, levels, W, M, dp, last, nodes, lo, hi, pred, elo, ehi,
                  power=2, leg_floor=0.0):
     """One serial pass over the cells: the M closest UAVs in travel time, J, grad, mass.

@@ -51,7 +51,7 @@ class DispatchConfig:
     allow_overtake: bool = False     # FCFS by default: no later event overtakes a waiting one
     snap: float | None = None        # m: serve points this close to a free cell; default inflation + 1 cell
     max_tie_combinations: int = 256
-    max_requeues: int = 3            # UAVs taken away from one event before it fails
+    max_requeues: int = 8            # UAVs taken away from one event before it fails
     separation: SeparationConfig = field(default_factory=SeparationConfig)
 
     def validate(self) -> None:

@@ -70,8 +70,9 @@ class Authority:
 
     def may(self, i: int, source: str) -> bool:
         """Would `source` be allowed to command drone i now?"""
+        rank = RANK[check_source(source)]
         cur = self.owner[i]
-        return cur is None or RANK[check_source(source)] <= RANK[cur]
+        return cur is None or rank <= RANK[cur]
 
     def refusal(self, i: int, source: str) -> Refusal | None:
         """None if `source` may command drone i, else the reason."""

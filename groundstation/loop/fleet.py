@@ -302,7 +302,13 @@ class Fleet:
         return msg.Reply(True, f"{self.names[i]} motors stopped")
 
     def reset(self, i: int, *, source: str = "operator") -> msg.Reply:
-        """After an emergency stop or a lost link: idle again, and nobody holds the drone."""
+        """After an emergency stop: idle again, and nobody holds the drone. On a drone standing
+        idle that a failsafe landed and still holds, the operator's reset clears the hold (it
+        was checked: a new battery, a cleared fault) so it may fly again."""
+        holder = self.authority.holder(i)
+        if self.states[i] == State.IDLE and holder is not None and holder.startswith("failsafe:"):
+            self.authority.clear(i)
+            return msg.Reply(True, f"{self.names[i]} released from {holder}: may fly again")
         self._transition(i, "reset")
         self.authority.clear(i)
         return msg.Reply(True, f"{self.names[i]} reset to idle")
@@ -434,6 +440,7 @@ class Fleet:
                 self.states[i] = next_state(s, "estop")
                 self.drivers[i].stop()
                 self.controller.set_idle(i)
+                self.authority.take(i, "estop")
                 self.alert(i, tel.onboard_state, f"drone reports {tel.onboard_state}: motors stopped", "critical")
                 continue
             if s == State.TAKING_OFF and done[i]:

@@ -13,72 +13,54 @@ reassigned to the next closest UAVs; a drone given back in the air rejoins the p
 drone that lands for good leaves the coverage count. No event stays bound to a drone that
 is not flying it.
 
-Decisions run off the loop thread when the clock is paced to the wall clock (a worker
-thread; the path searches are numba kernels that release the GIL): the loop keeps its rate
-while the group system thinks, and applies a decision in the first tick after it is ready.
-In a lockstep simulation the decision is applied in the tick that asked for it
-(deterministic for a seed).
+Decisions run off the loop thread when the clock is paced to the wall clock: in a process
+of their own (mission/decisions.py), so the searches never hold the loop's GIL; the loop
+keeps its rate while the group system thinks and applies a decision in the first tick
+after it is ready. In a lockstep simulation the decision is made and applied in the tick
+that asked for it (deterministic for a seed).
 """
 from __future__ import annotations
 
 import logging
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from groundstation.bus import messages as msg
-from groundstation.core.arena import Arena
 from groundstation.core.errors import UserError
-from groundstation.coverage import CoverageTable, FleetSpec, Scenario
-from groundstation.dispatch import Dispatcher, Event, EventError, GoTo, Notice, StatusChange, poisson_events
+from groundstation.coverage import CoverageTable
+from groundstation.dispatch import Event, EventError, GoTo, Notice, StatusChange, poisson_events
 from groundstation.dispatch.events import FINAL, EventState, validate_event
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import State
 from groundstation.mission.config import MissionSection
+from groundstation.mission.decisions import Decision, InlineDecisions, MakerSpec, ProcessDecisions, coverage_scenario
 from groundstation.planning import PlanningError, PlanningGrid
 
 log = logging.getLogger(__name__)
 
-
-def coverage_scenario(arena: Arena, mission: MissionSection, speeds: np.ndarray) -> Scenario:
-    """The coverage problem of the station's arena: the horizontal plane of a 2-D arena."""
-    return Scenario(arena=arena, events=list(mission.events),
-                    fleet=FleetSpec(n=len(speeds), speed=[float(s) for s in speeds]))
-
-
 MISSION = "mission"  # the command source of the group system (loop/authority.py)
-
-
-@dataclass
-class Decision:
-    """What one decision is made from (a snapshot taken in the loop thread) and what came of it."""
-
-    t: float
-    positions: np.ndarray
-    available: np.ndarray
-    events: list[Event]
-    refused: list[tuple[int, str]]
-    asked: float = field(default_factory=time.perf_counter)  # wall clock, for the decision latency
-    actions: list = field(default_factory=list)
 
 
 class GroupSystem:
     """Events -> dispatch -> paths, and re-coverage of the free UAVs, as a client of the loop."""
 
     def __init__(self, fleet: Fleet, mission: MissionSection, publish, seed: int = 1,
-                 progress: bool = True, threaded: bool | None = None) -> None:
+                 progress: bool = True, offload: bool | None = None) -> None:
         self.fleet = fleet
         self.mission = mission
         self.publish = publish
         cfg = fleet.cfg
         self.speeds = np.array([d.speed for d in cfg.drones], dtype=float)
-        self.grid = PlanningGrid(cfg.arena, mission.planner)
-        self.table = CoverageTable(coverage_scenario(cfg.arena, mission, self.speeds), method=mission.coverage_method,
-                                   restarts=mission.coverage_restarts, seed=seed,
-                                   cache_dir=mission.coverage_cache or None, progress=progress)
-        self.dispatcher = Dispatcher(self.grid, self.speeds, mission.dispatch, coverage=self.table.positions_for)
+        self.grid = PlanningGrid(cfg.arena, mission.planner)  # to check events where they arrive
+        d = mission.dispatch
+        self.snap = self.grid.inflation + self.grid.res if d.snap is None else d.snap
+        self._seed, self._progress = seed, progress
+        spec = MakerSpec(cfg.arena, mission, tuple(float(v) for v in self.speeds), tuple(fleet.names), seed, progress)
+        paced = bool(getattr(fleet.clock, "realtime", False))
+        self.offloaded = paced if offload is None else offload
+        self.decisions: InlineDecisions | ProcessDecisions = (ProcessDecisions(spec) if self.offloaded
+                                                               else InlineDecisions(spec))
         self.enabled = mission.enabled
         self.pending: list[Event] = []  # generated events not yet arrived, by arrival time
         self._stream_seed = seed
@@ -89,15 +71,29 @@ class GroupSystem:
         self._arrived: list[Event] = []  # arrived, not yet handed to the dispatcher
         self._refused: list[tuple[int, str]] = []  # paths the loop refused since the last decision
         self._taken: set[int] = set()  # UAVs taken from the mission since the last decision
-        self._job: Future | None = None
-        self._decision: Decision | None = None
-        paced = bool(getattr(fleet.clock, "realtime", False))
-        self.threaded = paced if threaded is None else threaded
-        self._worker = ThreadPoolExecutor(1, thread_name_prefix="group-decisions") if self.threaded else None
+        self._in_flight = False
+        self._table: CoverageTable | None = None
         self.decision_seconds: list[float] = []  # wall time of each decision that had work
         self.decision_latency: list[float] = []  # event handed in -> its paths sent (wall s)
         self._event_asked: dict[str, float] = {}
         fleet.authority.listeners.append(self._on_owner_change)
+
+    def warm_up(self) -> None:
+        """Build the coverage table of the whole fleet now (before take-off)."""
+        self.decisions.warm_up()
+
+    @property
+    def table(self) -> CoverageTable:
+        """The coverage table (for figures; the decisions have their own, built from the same disk cache)."""
+        if self._table is None:
+            if isinstance(self.decisions, InlineDecisions):
+                self._table = self.decisions.maker.table
+            else:
+                m = self.mission
+                self._table = CoverageTable(coverage_scenario(self.fleet.cfg.arena, m, self.speeds),
+                                            method=m.coverage_method, restarts=m.coverage_restarts, seed=self._seed,
+                                            cache_dir=m.coverage_cache or None, progress=self._progress)
+        return self._table
 
     # ---- inputs ---------------------------------------------------------------------------
     def start_stream(self, t0: float) -> None:
@@ -113,9 +109,9 @@ class GroupSystem:
         t = self.fleet.clock.now()
         eid = f"e{self._ids + 1}"  # the stream's events are p1, p2, ...
         ev = validate_event(Event(id=eid, position=tuple(position), m=m, service_time=service, arrival_time=t),
-                            self.grid.arena, self.dispatcher.n)
+                            self.grid.arena, len(self.speeds))
         try:
-            self.grid.locate(ev.position, f"event {ev.id}", self.dispatcher.snap)
+            self.grid.locate(ev.position, f"event {ev.id}", self.snap)
         except PlanningError as exc:
             raise EventError(f"event {ev.id}: cannot be served safely: {exc}") from None
         self._ids += 1
@@ -131,8 +127,7 @@ class GroupSystem:
             self.fleet.authority.release(i, MISSION)
 
     def close(self) -> None:
-        if self._worker is not None:
-            self._worker.shutdown(wait=True, cancel_futures=True)
+        self.decisions.close()
 
     def _on_owner_change(self, i: int, old: str | None, new: str | None) -> None:
         """The authority's event: a drone taken from the mission leaves the pool at once."""
@@ -156,53 +151,45 @@ class GroupSystem:
             self.start_stream(t)
         while self.pending and self.pending[0].arrival_time <= t:
             self._arrived.append(self.pending.pop(0))
-        if self._job is not None:
-            if not self._job.done():
-                return
-            self._apply(self._job.result())
-            self._job = None
+        if self._in_flight:
+            done = self.decisions.poll()
+            if done is None:
+                return  # still thinking: the loop goes on at its rate
+            self._in_flight = False
+            self._apply(done)
         d = Decision(t, np.array(fleet.estimate.position, dtype=float), self.available(), self._arrived,
                      self._refused)
         self._arrived, self._refused, self._taken = [], [], set()
         for ev in d.events:
             self._event_asked[ev.id] = d.asked
-        if self._worker is None:
-            self._apply(self._decide(d))
-        else:
-            self._job = self._worker.submit(self._decide, d)
-
-    def _decide(self, d: Decision) -> Decision:
-        """The dispatcher's work (the worker thread when threaded; touches only the dispatcher)."""
-        w0 = time.perf_counter()
-        disp = self.dispatcher
-        for ev in d.events:
-            try:
-                disp.submit(ev)
-            except EventError as exc:
-                d.actions.append(Notice(f"event refused: {exc}"))
-        for u, reason in d.refused:
-            disp.refuse(u, reason, d.t)
-        d.actions.extend(disp.tick(d.t, d.positions, d.available))
-        if d.events or d.refused or any(not isinstance(a, StatusChange) for a in d.actions):
-            self.decision_seconds.append(time.perf_counter() - w0)
-        return d
+        self.decisions.submit(d)
+        self._in_flight = True
+        if isinstance(self.decisions, InlineDecisions):  # lockstep: applied in the tick that asked
+            self._in_flight = False
+            done = self.decisions.poll()
+            if done is not None:
+                self._apply(done)
 
     def _apply(self, d: Decision) -> None:
         """Carry a decision out (loop thread): paths as the mission source, statuses on the bus."""
         t = self.fleet.clock.now()
-        coverage_moves = False
+        if d.seconds:
+            self.decision_seconds.append(d.seconds)
         for a in d.actions:
             if isinstance(a, GoTo):
                 self._fly(a)
-                coverage_moves |= a.purpose == "coverage"
                 if a.event_id is not None and a.event_id in self._event_asked:
                     self.decision_latency.append(time.perf_counter() - self._event_asked.pop(a.event_id))
             elif isinstance(a, StatusChange):
                 self._publish_event(a.event, t)
             elif isinstance(a, Notice):
                 self.fleet.alert(None, "group", a.text, "info")
-        if coverage_moves:
-            self._publish_coverage(t, d.available)
+        if d.coverage is not None:
+            self.publish(self.fleet.keys.coverage, msg.Coverage(t=t, uavs=d.coverage.uavs, positions=d.coverage.positions,
+                                                                cost=d.coverage.cost, enabled=self.enabled))
+        if d.regions is not None:
+            from groundstation.bus.regions import regions_key
+            self.publish(regions_key(self.fleet.keys.prefix), d.regions)
 
     def _fly(self, a: GoTo) -> None:
         f = self.fleet
@@ -225,28 +212,6 @@ class GroupSystem:
             arrival=ev.arrival_time, status=ev.status.value, uavs=[names[u] for u in ev.uavs], reason=ev.reason,
             waiting_time=-1.0 if ev.waiting_time is None else round(float(ev.waiting_time), 4)))
 
-    def _publish_coverage(self, t: float, available: np.ndarray) -> None:
-        busy = {u for e in self.history.values() if e.status not in FINAL for u in e.uavs}
-        free = [u for u in range(len(available)) if available[u] and u not in busy]
-        if not free:
-            return
-        goals = np.array([self.goals.get(u, self.fleet.targets[u]) for u in free], dtype=float)
-        cost = self.table.cost_for(self.speeds[free])
-        names = [self.fleet.names[u] for u in free]
-        self.publish(self.fleet.keys.coverage, msg.Coverage(
-            t=t, uavs=names, positions=np.round(goals, 3).tolist(), cost=round(cost, 5), enabled=self.enabled))
-        self._publish_regions(t, goals, names, self.speeds[free])
-
-    def _publish_regions(self, t: float, goals: np.ndarray, names: list[str], speeds: np.ndarray) -> None:
-        """Z^1 and Z^2 of the free UAVs at their new coverage points, for the console's map."""
-        from groundstation.bus.regions import Regions, regions_key
-        from groundstation.coverage import ranks
-
-        arena = self.fleet.cfg.arena
-        r = ranks(self.table.problem, goals[:, : arena.dim], speeds, M=min(2, len(names)))
-        self.publish(regions_key(self.fleet.keys.prefix),
-                     Regions.from_ranks(t, r, arena.free_mask, arena.resolution, names))
-
     # ---- results --------------------------------------------------------------------------
     @property
     def events(self) -> dict[str, Event]:
@@ -256,7 +221,7 @@ class GroupSystem:
     @property
     def finished(self) -> bool:
         """No event left to arrive or to hand in, no decision in flight, every event done or failed."""
-        return (not self.pending and not self._arrived and self._job is None
+        return (not self.pending and not self._arrived and not self._in_flight
                 and all(e.status in FINAL for e in self.history.values()))
 
     def waiting_times(self) -> np.ndarray:

@@ -19,7 +19,7 @@ SQ2 = np.sqrt(2.0)
 SQ3 = np.sqrt(3.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def move_masks(free, offs, req_off, req_cnt):
     """Bit j of cell c is set when the move c -> c + offs[j] is allowed (both free, no
     corner cut). Computed once per grid so the searches test one bit per neighbour."""
@@ -45,7 +45,7 @@ def move_masks(free, offs, req_off, req_cnt):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _heuristic(cell, gc, strides, res):
     """Exact free-space cost on the N-D 3^N-1 connected grid (generalised octile)."""
     dim = strides.shape[0]
@@ -73,12 +73,12 @@ def _heuristic(cell, gc, strides, res):
     return res * (SQ3 * a + SQ2 * (b - a) + (c - b))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _key(f):
     return np.floor(f * 1e9 + 0.5) * 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def astar(moves, offs, costs, strides, start, goal, res):
     """A* from flat `start` to flat `goal`. Returns (cost, parent); cost is inf if unreachable.
 
@@ -173,7 +173,7 @@ def astar(moves, offs, costs, strides, start, goal, res):
     return INF, parent
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dijkstra(moves, offs, costs, source, targets):
     """Distances from flat `source` to every free cell (inf if unreachable) and parents.
 
@@ -256,7 +256,7 @@ def dijkstra(moves, offs, costs, source, targets):
     return dist, parent, settled
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def chain(parent, cell, root):
     """Flat cells from `cell` following parents up to `root` (inclusive); empty if broken."""
     n = 1

@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def turning_points(points):
     """Indices of the points where a grid polyline changes direction (ends included)."""
     n = points.shape[0]
@@ -24,7 +24,7 @@ def turning_points(points):
     return np.nonzero(keep)[0]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segment_clear(a, b, lo, hi):
     """True when segment a-b does not enter the open interior of any box [lo_k, hi_k]."""
     dim = a.shape[0]
@@ -55,7 +55,7 @@ def segment_clear(a, b, lo, hi):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def los_smooth(points, lo, hi):
     """Line-of-sight shortcut (Appendix C-C): from each kept point jump to the furthest
     later point in sight. Returns indices into `points` (first and last included)."""
@@ -75,7 +75,7 @@ def los_smooth(points, lo, hi):
     return out[:m]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def polyline_of_cells(cells, strides, res, start, goal, lo, hi, smooth):
     """Metres polyline start -> cell centres -> goal, duplicates dropped, turning points
     only, then (if `smooth`) line-of-sight shortcuts against boxes [lo, hi]."""
@@ -111,7 +111,7 @@ def polyline_of_cells(cells, strides, res, start, goal, lo, hi, smooth):
     return pts
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def classify(q, size, res, shape, free, strides, wall_lo, wall_hi, box_lo, box_hi, raw_lo, raw_hi):
     """Per point: code 0 usable (flat cell given), 1 not finite, 2 outside the arena,
     3 inside a raw obstacle, 4 blocked (in an inflated obstacle, too near a wall, or its

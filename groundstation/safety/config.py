@@ -74,8 +74,10 @@ class BatteryConfig:
 class GeofenceConfig:
     """Geofence: the arena shrunk by `margin` (walls and ceiling) minus every obstacle grown by
     `margin`. A drone whose stopping point (braking at `brake_decel` after `latency`) leaves
-    the fence, or a new path that crosses it, is stopped and held for `hold_time`, then flown
-    back inside if it is outside."""
+    the fence is stopped and held for `hold_time`, then flown back inside if it is outside; a
+    new path that leaves the fence is refused before it is flown. A drone flying an accepted
+    path within `path_tolerance` of it is on a checked path: its stopping point is not tested
+    (it points off the path at every bend, though the path itself stays inside)."""
 
     enabled: bool = True
     margin: float = 0.2  # m (planned paths keep more: see PlannerConfig)
@@ -83,9 +85,12 @@ class GeofenceConfig:
     latency: float = 0.05  # s
     hold_time: float = 0.5  # s
     sample_step: float = 0.05  # m between checked points along a new path
+    path_tolerance: float = 0.1  # m of cross-track error within which a drone counts as on its checked path
 
     def validate(self) -> None:
         _positive(self, "margin", "brake_decel", "hold_time", "sample_step")
+        if not 0 <= self.path_tolerance <= self.margin:
+            raise ValueError(f"path_tolerance: must be within 0..margin ({self.margin:g} m), got {self.path_tolerance}")
         if not 0 <= self.latency <= 1:
             raise ValueError(f"latency: must be within 0..1 s, got {self.latency}")
 

@@ -96,7 +96,11 @@ class GeofenceFailsafe(Failsafe):
             return None
         wps = np.asarray(waypoints, dtype=float).reshape(-1, 3)
         pts = sample_path(wps, self.cfg.sample_step)
-        bad = np.flatnonzero(self.outside(pts))
+        out = self.outside(pts)
+        inside = np.flatnonzero(~out)
+        if len(inside):  # a path that starts outside (the drone is there now) and goes in is not refused for it
+            out[: inside[0]] = False
+        bad = np.flatnonzero(out)
         if not len(bad):
             return None
         reason = (f"it leaves the geofence at {np.round(pts[bad[0]], 2).tolist()} (walls and ceiling "
@@ -112,6 +116,10 @@ class GeofenceFailsafe(Failsafe):
         if est is None:
             return
         flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
+        if fleet.command is not None:  # on a path the check accepted, tracking it: not tested (config.py)
+            on_path = np.array([s == State.FLYING for s in fleet.states])
+            on_path &= fleet.command.cross_track_error <= self.cfg.path_tolerance
+            flying &= ~on_path
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
         breach = flying & (self.phase == NONE) & self.outside(stop)
         for i in map(int, np.flatnonzero(breach)):

@@ -14,7 +14,7 @@ from groundstation.core.errors import UserError
 
 NAME = "cmd"
 HELP = "send takeoff | land | goto | hover | estop | reset | gains to a running station"
-ACTIONS = ("takeoff", "land", "goto", "hover", "estop", "reset", "gains")
+ACTIONS = ("takeoff", "land", "goto", "hover", "estop", "reset", "release", "gains")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

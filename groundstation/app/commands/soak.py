@@ -1,13 +1,15 @@
-"""`groundstation soak --drones 10 --events 10000`: a long simulated run with random faults.
+"""`groundstation soak --drones 10 --events 10000`: a long simulated run of the real mission with random faults.
 
-Events (a position to reach and serve for `service` s) arrive as a seeded Poisson stream and
-are served first come, first served by the nearest free UAV; random faults (mocap dropout,
-packet and link loss, battery drop, gusts, a few motor failures) hit flying drones all the
-way through, the failsafes react, the work of a drone taken away is handed to another one
-(`SafetyHooks.on_drone_unavailable`), and drones that can fly again are relaunched (the
-crew swaps batteries and resets stopped drones; crashed ones stay out). The run ends when
-every event is served or failed with a reason. Printed: events served / failed (reasons),
-faults injected and handled, min separation, memory growth, crashes, collisions.
+The station's own group system serves a seeded Poisson stream of events (classes m = 1 and
+m = 2): coverage placement, dispatch of the m closest UAVs by path length, re-coverage of
+the free ones. Random faults (mocap dropout, packet and link loss, battery drop, gusts, a
+few motor failures) hit flying drones all the way through; the failsafes take the drones
+they must (the command authority tells the group system, which puts their events back at
+the front of the queue); a crew relaunches drones that can fly again (the lab swaps
+batteries and resets stopped drones; crashed ones stay out). The run ends when every event
+is served or failed with a reason. Printed: events served / failed (reasons), faults
+injected and answered, the longest an event waited while enough healthy free UAVs idled,
+min separation, memory growth, crashes, collisions.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from groundstation.bus import messages as msg
 from groundstation.core import schema
 from groundstation.core.errors import UserError
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
-from groundstation.safety import SafetyConfig, hooks_of, install_failsafes
+from groundstation.safety import SafetyConfig
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +53,7 @@ class SoakConfig:
     motor_failures: int = 2  # at most this many (a crashed drone stays out)
     station_rate: float = 25.0  # Hz: the fast sim runs the fleet loop at this rate
     size: float = 6.0  # m, square arena
-    clearance: float = 0.55  # m: an event waits while another busy drone is this close to it
-    max_attempts: int = 3  # UAVs lost on one event before it is failed
+    pair_share: float = 0.2  # share of events that need two UAVs at once (m = 2)
     relaunch_delay: float = 2.0  # s idle before the crew relaunches a drone
     failsafes: bool = True  # False: the baseline (fleet-level handling only: link loss, onboard faults)
 
@@ -61,7 +62,9 @@ class SoakConfig:
             raise ValueError(f"drones: must be 1..50, got {self.drones}")
         if self.events < 1:
             raise ValueError("events: must be >= 1")
-        for name in ("rate", "service", "fault_interval", "size", "clearance"):
+        if not 0 <= self.pair_share <= 1:
+            raise ValueError(f"pair_share: must be within 0..1, got {self.pair_share}")
+        for name in ("rate", "service", "fault_interval", "size"):
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
                 raise ValueError(f"{name}: must be a positive number, got {v}")
@@ -92,6 +95,9 @@ class SoakResult:
     alerts: dict[str, int] = field(default_factory=dict)
     waiting_p50: float = 0.0
     waiting_p95: float = 0.0
+    idle_wait_max: float = 0.0  # s: longest an event waited while enough healthy free UAVs hovered idle
+    decision_p50_ms: float = 0.0
+    decision_p99_ms: float = 0.0
 
     @property
     def memory_growth(self) -> float:
@@ -101,7 +107,7 @@ class SoakResult:
     def ok(self) -> bool:
         return (self.pending == 0 and self.served + sum(self.failed.values()) == self.events and self.collisions == 0
                 and self.handled == self.needing_reaction and self.uncommanded_ticks == 0
-                and self.memory_growth < 0.10)
+                and self.memory_growth < 0.10 and self.idle_wait_max <= 1.0)
 
     def summary(self) -> str:
         fails = ", ".join(f"{n} {r}" for r, n in sorted(self.failed.items(), key=lambda x: -x[1])) or "none"
@@ -111,7 +117,9 @@ class SoakResult:
             f"({self.wall_time:.0f} s wall, {self.ticks} ticks)",
             f"events served: {self.served}; failed with a reason: {sum(self.failed.values())} ({fails}); "
             f"unresolved: {self.pending}",
-            f"waiting time: median {self.waiting_p50:.2f} s, 95th percentile {self.waiting_p95:.2f} s",
+            f"waiting time: median {self.waiting_p50:.2f} s, 95th percentile {self.waiting_p95:.2f} s; "
+            f"longest wait while enough healthy free UAVs idled: {self.idle_wait_max:.2f} s",
+            f"group system decisions: p50 {self.decision_p50_ms:.2f} ms, p99 {self.decision_p99_ms:.2f} ms",
             f"faults injected: {sum(self.faults.values())} ({faults}); needing a reaction: {self.needing_reaction}, "
             f"handled: {self.handled}"
             + (f"; UNHANDLED: {'; '.join(self.unhandled[:5])}" if self.unhandled else ""),
@@ -142,141 +150,31 @@ def soak_station_config(c: SoakConfig) -> StationConfig:
             "drone": [{"name": f"cf{k + 1}", "start": s} for k, s in enumerate(starts)],
             "station": {"rate": c.station_rate, "seed": c.seed},
             "sim": {"seed": c.seed, "battery_capacity_mah": 1e6},  # batteries swapped off-line; drops are injected
-            "recording": {"enabled": False}}
+            "recording": {"enabled": False},
+            "mission": {"event_rate": c.rate, "event_count": c.events, "first_event": 5.0, "service_time": c.service,
+                        "events": [{"m": 1, "rate": 1.0 - c.pair_share, "density": "uniform"}]
+                        + ([{"m": 2, "rate": c.pair_share, "density": "uniform"}] if c.pair_share > 0 else []),
+                        "coverage_restarts": 2,
+                        # a waiting pair must not hold back single events a free UAV can serve now
+                        "dispatch": {"allow_overtake": True, "separation": {"distance": 0.6}}}}
     if not c.failsafes and "safety" in StationConfig.__dataclass_fields__:
         data["safety"] = {k: {"enabled": False} for k in ("mocap_loss", "battery", "geofence", "crash", "link")}
     return schema.load(StationConfig, data, "soak")
 
 
-class EventServer:
-    """FCFS events served by the nearest free UAV; work of lost UAVs handed on (fleet listener)."""
+class Crew:
+    """The lab crew (fleet listener): relaunches drones that can fly again into the mission
+    (a landed drone nobody holds, a stopped one once reset), never a crashed one."""
 
-    def __init__(self, c: SoakConfig, fleet, hooks, rng: np.random.Generator, world) -> None:
-        self.c, self.fleet, self.hooks, self.world = c, fleet, hooks, world
-        gaps = rng.exponential(1.0 / c.rate, c.events)
-        self.arrivals = np.cumsum(gaps) + 5.0
-        lo, hi = 0.6, c.size - 0.6
-        self.positions = np.column_stack((rng.uniform(lo, hi, (c.events, 2)), rng.uniform(0.4, 0.9, c.events)))
-        self.next = 0
-        self.queue: list[int] = []
-        self.status = ["pending"] * c.events
-        self.reason: dict[int, str] = {}
-        self.attempts = np.zeros(c.events, dtype=int)
-        self.waiting: list[float] = []
-        self.n_final = 0
-        n = len(fleet.names)
-        self.task = np.full(n, -1)  # event each UAV serves
-        self.t_assigned = np.zeros(n)
-        self.t_arrived = np.full(n, np.nan)
-        self.idle_since = np.full(n, np.nan)
+    def __init__(self, c: SoakConfig, world) -> None:
+        self.c, self.world = c, world
+        self.idle_since: dict[int, float] = {}
         self.out: set[int] = set()
-        hooks.on_drone_unavailable.append(self.on_unavailable)
-
-    @property
-    def done(self) -> bool:
-        return self.next >= self.c.events and not self.queue and bool((self.task < 0).all())
-
-    def final(self) -> int:
-        return self.n_final
-
-    def on_unavailable(self, name: str, reason: str) -> None:
-        i = self.fleet.index[name]
-        e = int(self.task[i])
-        if e >= 0:
-            self.task[i] = -1
-            self.attempts[e] += 1
-            if self.attempts[e] >= self.c.max_attempts:
-                self._fail(e, f"{self.attempts[e]} UAVs lost on the way ({reason})")
-            else:
-                self.status[e] = "queued"
-                self.queue.insert(0, e)
-
-    def _fail(self, e: int, reason: str) -> None:
-        self.n_final += 1
-        self.status[e] = "failed"
-        self.reason[e] = re.sub(r"-?\d+(\.\d+)?", "#", reason)  # one class per kind of reason
+        self.relaunches = 0
 
     def __call__(self, fleet) -> None:
         t = fleet.clock.now()
-        while self.next < self.c.events and self.arrivals[self.next] <= t:
-            self.status[self.next] = "queued"
-            self.queue.append(self.next)
-            self.next += 1
-        est = fleet.estimate
-        pos = est.position
-        states = fleet.states
-        for i in np.flatnonzero(self.task >= 0):
-            self._progress(fleet, int(i), t, pos[i])
-        free = [i for i, s in enumerate(states) if s == State.HOVERING and self.task[i] < 0 and est.valid[i]
-                and self.hooks.is_available(fleet.names[i]) and self.hooks.owner[i] is None]
-        if free and self.queue:
-            self._assign(fleet, t, free, pos)
-        self._crew(fleet, t)
-
-    def _progress(self, fleet, i: int, t: float, p: np.ndarray) -> None:
-        e = int(self.task[i])
-        goal = self.positions[e]
-        if np.isnan(self.t_arrived[i]):
-            if fleet.states[i] == State.HOVERING and np.linalg.norm(p - goal) < 0.15:
-                self.t_arrived[i] = t
-                self.waiting.append(t - self.arrivals[e])
-            elif t - self.t_assigned[i] > 8.0 + np.linalg.norm(goal - fleet.targets[i]) / 0.3:
-                self.task[i] = -1
-                self._fail(e, "not reached in time")
-                if fleet.states[i] in (State.FLYING, State.HOVERING):
-                    fleet.hover(i)
-        elif t - self.t_arrived[i] >= self.c.service:
-            self.n_final += 1
-            self.status[e] = "served"
-            self.task[i] = -1
-
-    def _assign(self, fleet, t: float, free: list[int], pos: np.ndarray) -> None:
-        """Oldest assignable event first: nearest free UAV. An event waits while a busy UAV
-        (or one lost by radio, still in the air) works within `clearance` of it; free UAVs hovering there are moved to their
-        parking spot
-        (their start, raised) unless one of them is the one sent."""
-        n = len(fleet.names)
-        # up: flying, or lost (radio) while still in the air - never send another UAV where it is
-        up = np.array([s in AIRBORNE or s == State.LOST for s in fleet.states])
-        spot = np.where(up[:, None], fleet.targets, pos)  # where each UAV is or is going
-        reserved: list[np.ndarray] = []
-        for e in list(self.queue):
-            if not free:
-                break
-            goal = self.positions[e]
-            near = [j for j in range(n) if up[j] and min(np.linalg.norm(spot[j, :2] - goal[:2]),
-                                                          np.linalg.norm(pos[j, :2] - goal[:2])) < self.c.clearance]
-            if any(j not in free for j in near) or any(np.linalg.norm(r[:2] - goal[:2]) < self.c.clearance for r in reserved):
-                continue  # another UAV works there: wait
-            d = np.linalg.norm(pos[free] - goal, axis=1)
-            i = free.pop(int(np.argmin(d)))
-            for j in near:
-                if j != i and j in free:
-                    free.remove(j)
-                    self._park(fleet, j)
-            self.queue.remove(e)
-            try:
-                fleet.goto(i, goal, task=f"event {e}")
-            except (UserError, TransitionError) as exc:
-                self._fail(e, f"refused: {exc}")
-                continue
-            self.status[e] = "assigned"
-            self.task[i] = e
-            self.t_assigned[i] = t
-            self.t_arrived[i] = np.nan
-            reserved.append(goal)
-
-    def _park(self, fleet, j: int) -> None:
-        p = np.array(fleet.cfg.drones[j].start, dtype=float)
-        p[2] = 0.5
-        try:
-            fleet.goto(j, p, task="parking")
-        except (UserError, TransitionError):
-            pass
-
-    def _crew(self, fleet, t: float) -> None:
-        """Relaunch idle drones that can fly; reset stopped ones once their fault is over."""
-        faulted = set(int(f.index) for f in self.world.faults.active(self.world.k))
+        faulted = {int(f.index) for f in self.world.faults.active(self.world.k)}
         crashed = self.world.crashed
         for i, s in enumerate(fleet.states):
             if i in self.out:
@@ -285,20 +183,50 @@ class EventServer:
                 self.out.add(i)
                 continue
             if s not in (State.IDLE, State.EMERGENCY) or i in faulted:
-                self.idle_since[i] = np.nan
+                self.idle_since.pop(i, None)
                 continue
-            if np.isnan(self.idle_since[i]):
-                self.idle_since[i] = t
-            if t - self.idle_since[i] < self.c.relaunch_delay:
+            if t - self.idle_since.setdefault(i, t) < self.c.relaunch_delay:
                 continue
             try:
-                if s == State.EMERGENCY:
-                    fleet.reset(i)
-                elif self.hooks.is_available(fleet.names[i]):
-                    fleet.takeoff(i)
+                holder = fleet.authority.holder(i) or ""
+                if s == State.EMERGENCY or holder.startswith("failsafe:"):
+                    fleet.reset(i, source="operator")  # the crew checks it and clears the stop or the hold
+                elif fleet.authority.may(i, "mission"):
+                    fleet.takeoff(i, source="mission")  # back into the mission's pool once it hovers
+                    self.relaunches += 1
             except (UserError, TransitionError):
                 pass
-            self.idle_since[i] = np.nan
+            self.idle_since.pop(i, None)
+
+
+class IdleWatch:
+    """The longest an event waited while enough healthy free UAVs hovered idle (fleet listener):
+    a queued event of class m with at least m UAVs that the mission may use, hovering, and
+    bound to no event in progress."""
+
+    def __init__(self, group) -> None:
+        self.group = group
+        self.since: dict[str, float] = {}
+        self.longest = 0.0
+        self.worst = ""
+
+    def __call__(self, fleet) -> None:
+        g = self.group
+        if not g.enabled:
+            return
+        t = fleet.clock.now()
+        bound = {u for e in g.history.values() if e.status.value in ("assigned", "in_service") for u in e.uavs}
+        avail = g.available()
+        idle = sum(1 for i, s in enumerate(fleet.states)
+                   if avail[i] and s == State.HOVERING and i not in bound and not fleet.tasks[i].startswith("event"))
+        waiting = {e.id: e for e in g.history.values() if e.status.value == "queued" and e.m <= idle}
+        for eid in list(self.since):
+            if eid not in waiting:
+                del self.since[eid]
+        for eid in waiting:
+            t0 = self.since.setdefault(eid, t)
+            if t - t0 > self.longest:
+                self.longest, self.worst = t - t0, f"{eid} at {t0:.1f} s"
 
 
 class FaultInjector:
@@ -401,41 +329,43 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
     cfg = soak_station_config(c)
     safety = SafetyConfig()
     station = Station(cfg, "soak", bus=False, record=False, realtime=False)
-    rng = np.random.default_rng(c.seed)
+    rng = np.random.default_rng(c.seed + 1000)  # faults: a stream of their own
     fleet, world = station.fleet, station.backend.world
     marks: dict[str, float | None] = {"rss0": None}
     last = [0.0]
     wall0 = time.perf_counter()
     max_time = 60.0 + 3.0 * c.events / c.rate + 20.0 * c.events / c.drones
 
+    def final() -> int:
+        return sum(e.status.value in ("done", "failed") for e in group.history.values())
+
     def until(fl) -> bool:
-        n_final = server.final()
+        n_final = final()
         if marks["rss0"] is None and n_final >= max(1, c.events // 10):
             marks["rss0"] = rss_mb()
         if progress and fl.clock.now() - last[0] >= 60:
             last[0] = fl.clock.now()
             progress(n_final, c.events)
-        return server.done
+        return group.finished and group.started_at is not None
 
     try:
         station.start()  # installs the failsafes of the config's [safety] (all off for the baseline)
-        installed = [f for f in getattr(station, "failsafes", []) if f.hooks is not None]
-        if not installed and c.failsafes:
-            installed = install_failsafes(station, safety)
-        from groundstation.safety import SafetyHooks
-        hooks = hooks_of(installed) if installed else SafetyHooks(fleet.names)
-        server = EventServer(c, fleet, hooks, rng, world)
+        group = station.enable_group_system(False, progress=False)  # the coverage table before take-off
+        crew = Crew(c, world)
         faults = FaultInjector(c, fleet, world, rng, safety)
         monitor = SafetyMonitor(station)
-        fleet.listeners += [server, faults, monitor]
+        idle = IdleWatch(group)
+        fleet.listeners += [crew, faults, monitor, idle]
         station.run(lambda fl: fl.tick_count >= 3)  # first poses in: never take off blind
         for i in range(len(fleet.names)):
-            fleet.takeoff(i)
+            fleet.takeoff(i, source="mission")
+        station.run(lambda fl: all(s != State.TAKING_OFF for s in fl.states), max_time=30.0)
+        group.set_enabled(True)
         try:
             station.run(until, max_time=max_time)
         except UserError:  # out of station time: the unresolved events are counted and fail the soak
             log.warning("soak: station time ran out after %g s; the events still open count as unresolved", max_time)
-        for listener in (server, faults):  # the end: no more relaunches or faults while everyone lands
+        for listener in (crew, faults):  # the end: no more relaunches or faults while everyone lands
             fleet.listeners.remove(listener)
     finally:
         rss_end = rss_mb()
@@ -443,16 +373,22 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
     need, handled, missing = handled_faults(faults.injected, monitor.alerts)
     crashes = [f"{a.drone} at {a.t:.1f} s: {a.text}" for a in monitor.alerts if a.kind == "sim.crash"]
     collisions = sum("collided" in s for s in crashes)
-    failed = Counter(server.reason[e] for e in range(c.events) if server.status[e] == "failed")
-    w = np.array(server.waiting) if server.waiting else np.zeros(1)
+    events = list(group.history.values())
+    failed = Counter(re.sub(r"-?\d+(\.\d+)?", "#", e.reason) for e in events if e.status.value == "failed")
+    w = group.waiting_times()
+    w = w if len(w) else np.zeros(1)
+    dec = np.array(group.decision_seconds) * 1e3 if group.decision_seconds else np.zeros(1)
     return SoakResult(
-        events=c.events, served=server.status.count("served"), failed=dict(failed),
-        pending=c.events - server.final(), faults=dict(Counter(k for _, k, _, _ in faults.injected)),
+        events=c.events, served=sum(e.status.value == "done" for e in events), failed=dict(failed),
+        pending=c.events - sum(e.status.value in ("done", "failed") for e in events),
+        faults=dict(Counter(k for _, k, _, _ in faults.injected)),
         needing_reaction=need, handled=handled, unhandled=missing, min_separation=monitor.min_sep,
         rss_start_mb=marks["rss0"] or rss_end, rss_end_mb=rss_end, crashes=crashes, collisions=collisions,
         uncommanded_ticks=monitor.uncommanded, sim_time=station.clock.now(), wall_time=time.perf_counter() - wall0,
         ticks=fleet.tick_count, alerts=dict(Counter(a.kind for a in monitor.alerts)),
-        waiting_p50=float(np.percentile(w, 50)), waiting_p95=float(np.percentile(w, 95)))
+        waiting_p50=float(np.percentile(w, 50)), waiting_p95=float(np.percentile(w, 95)),
+        idle_wait_max=idle.longest, decision_p50_ms=float(np.percentile(dec, 50)),
+        decision_p99_ms=float(np.percentile(dec, 99)))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
