@@ -148,7 +148,7 @@ def soak_station_config(c: SoakConfig) -> StationConfig:
     starts = [[gap * (1 + k % side), gap * (1 + k // side), 0.0] for k in range(c.drones)]
     data = {"arena": {"size": [c.size, c.size], "resolution": 0.1},
             "drone": [{"name": f"cf{k + 1}", "start": s} for k, s in enumerate(starts)],
-            "station": {"rate": c.station_rate, "seed": c.seed},
+            "station": {"rate": c.station_rate, "seed": c.seed, "max_duration": 0},  # the soak ends on its own
             "sim": {"seed": c.seed, "battery_capacity_mah": 1e6},  # batteries swapped off-line; drops are injected
             "recording": {"enabled": False},
             "mission": {"event_rate": c.rate, "event_count": c.events, "first_event": 5.0, "service_time": c.service,
