@@ -133,8 +133,11 @@ class StationConfig:
     @property
     def loop(self) -> LoopConfig:
         """The part of this config the fleet loop reads."""
+        plan = self.mission.planner
         return LoopConfig(arena=self.arena, drones=self.drones, station=self.station, control=self.control,
-                          prefix=self.bus.prefix, separation=self.mission.dispatch.separation.distance)
+                          prefix=self.bus.prefix, separation=self.mission.dispatch.separation.distance,
+                          wall_clearance=plan.wall_clearance,
+                          obstacle_clearance=max(plan.drone_radius + plan.margin, 0.5 * self.arena.resolution))
 
     @property
     def ceiling(self) -> float:

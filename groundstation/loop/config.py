@@ -118,6 +118,8 @@ class LoopConfig:
     control: ControlConfig
     prefix: str = "gs"  # the bus key prefix
     separation: float = 0.6  # m, spacing of drones sharing a point or landing side by side
+    wall_clearance: float = 0.25  # m, the planner keeps drones this far from the walls ([mission.planner])
+    obstacle_clearance: float = 0.25  # m, and this far from obstacles (drone_radius + margin)
 
     @property
     def ceiling(self) -> float:

@@ -5,6 +5,9 @@ airborne drone is marked unavailable (the group system reassigns its work), flie
 current height to its landing spot (the nearest configured spot no other drone is using, or
 its start position) and lands there. Below `critical_v` it lands where it is, unless an
 obstacle lies underneath. It becomes available again once idle above `recover_v` (a new battery).
+Landing spots are moved clear of drones lying on the floor to a point the planner accepts
+(`landing.clear_spot`); when none is reachable and a drone lies below, the drone holds (phase
+HOLD, the alert says so) and looks again every 0.5 s; it never lands onto another drone.
 """
 from __future__ import annotations
 
@@ -17,7 +20,9 @@ from groundstation.safety.config import BatteryConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
 from groundstation.safety.landing import clear_spot, floor_free_below
 
-NONE, RETURN, LAND, DONE, WAIT = 0, 1, 2, 3, 4  # WAIT: low, but a higher failsafe has the drone
+NONE, RETURN, LAND, DONE, WAIT, HOLD = 0, 1, 2, 3, 4, 5  # WAIT: low, but a higher failsafe has the drone;
+# HOLD: no landing spot clear of the drones on the floor is reachable, and one lies below
+RETRY = 0.5  # s between searches for a landing spot while holding
 ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
 
 
@@ -33,6 +38,7 @@ class LowBatteryFailsafe(Failsafe):
         self.starts = np.array([d.start for d in fleet.cfg.drones], dtype=float)
         self.spots = np.array(cfg.landing_spots, dtype=float).reshape(-1, 2)
         self.resumes = np.zeros(self.n, dtype=int)
+        self.t_try = np.zeros(self.n)
 
     def step(self, fleet: Fleet) -> None:
         v = np.array([t.battery_v for t in self.hooks.telemetry(fleet)], dtype=float)
@@ -61,21 +67,40 @@ class LowBatteryFailsafe(Failsafe):
         self.resumes[i] = 0
         critical = self.filtered[i] < self.cfg.critical_v
         p = fleet.position(i)
-        self.spot[i] = self._choose_spot(i, p)
-        if critical and not self._floor_free(fleet, i, p):
-            critical = False  # a wreck or landed drone below: fly the short way to a free spot first
-            self.spot[i] = np.array([*self._clear_of_floor(i, p[:2]), p[2]])
         s = fleet.states[i]
         volts = f"{self.filtered[i]:.2f} V"
         can_fly = s in (State.HOVERING, State.FLYING)
-        if (critical and self._clear_below(fleet, p)) or not can_fly or not self._go(fleet, i, p):
+        free_below = self._floor_free(fleet, i, p)
+        if not can_fly or (critical and free_below and self._clear_below(fleet, p)):
             self._land_here(fleet, i)
             self.fire(i, "battery_critical" if critical else "battery_low", f"battery {volts}: landing where it is")
             return
-        self.phase[i] = RETURN
-        self.fire(i, "battery_low", f"battery {volts}: returning to {np.round(self.spot[i, :2], 2).tolist()} to land", "warning")
+        # critical over a wreck or landed drone: fly the short way to a free spot first
+        xy = self._clear_of_floor(i, p[:2]) if critical else self._choose_spot(i, p)
+        if xy is not None:
+            self.spot[i] = np.array([xy[0], xy[1], p[2]])
+            if self._go(fleet, i, p):
+                self.phase[i] = RETURN
+                self.fire(i, "battery_low", f"battery {volts}: returning to {np.round(self.spot[i, :2], 2).tolist()} "
+                          "to land", "warning")
+                return
+        self._no_spot(fleet, i, p, f"battery {volts}", "battery_critical" if critical else "battery_low")
 
-    def _choose_spot(self, i: int, p: np.ndarray) -> np.ndarray:
+    def _no_spot(self, fleet: Fleet, i: int, p: np.ndarray, why: str, kind: str) -> None:
+        """No landing spot is reachable: land here if the floor below is clear, else hold (HOLD)."""
+        if self._floor_free(fleet, i, p) and self._clear_below(fleet, p):
+            self._land_here(fleet, i)
+            self.fire(i, kind, f"{why}: no landing spot is reachable; the floor below is clear: landing where it is")
+            return
+        self.hover(fleet, i)
+        self.phase[i] = HOLD
+        self.t_try[i] = fleet.clock.now()
+        self.fire(i, kind, f"{why}: no landing spot clear of the drones on the floor is reachable and one lies "
+                  "below: holding (looking again every 0.5 s)")
+
+    def _choose_spot(self, i: int, p: np.ndarray) -> np.ndarray | None:
+        """The landing spot (x, y) of drone i: the nearest free configured spot or its start, moved
+        clear of drones on the floor to a reachable point; None when none is reachable."""
         xy = self.starts[i, :2]
         if len(self.spots):
             taken = [tuple(self.spot[j, :2]) for j in np.flatnonzero(self.phase != NONE) if j != i]
@@ -83,16 +108,32 @@ class LowBatteryFailsafe(Failsafe):
             if free:
                 free_a = np.array(free)
                 xy = free_a[np.argmin(np.linalg.norm(free_a - p[:2], axis=1))]
-        xy = self._clear_of_floor(i, xy)
-        return np.array([xy[0], xy[1], p[2]])
+        return self._clear_of_floor(i, xy)
 
-    def _clear_of_floor(self, i: int, xy: np.ndarray) -> np.ndarray:
-        """`xy` moved to the nearest point >= the fleet's separation from wrecks and landed drones."""
-        return clear_spot(self.fleet, i, xy)
+    def _clear_of_floor(self, i: int, xy: np.ndarray) -> np.ndarray | None:
+        """`xy` moved to the nearest reachable point >= the fleet's separation from wrecks and landed
+        drones (None: there is none)."""
+        return clear_spot(self.fleet, i, xy, self.source)
 
     def _floor_free(self, fleet: Fleet, i: int, p: np.ndarray) -> bool:
         """No wreck or landed drone within the separation distance of the point below `p`."""
         return floor_free_below(fleet, i, p[:2])
+
+    def _retry(self, fleet: Fleet, i: int) -> None:
+        """HOLD: land once the floor below is clear, or fly to a landing spot once one is reachable."""
+        p = fleet.position(i)
+        if self._floor_free(fleet, i, p) and self._clear_below(fleet, p):
+            self._land_here(fleet, i)
+            self.fire(i, "battery_land", "the floor below is clear now: landing where it is", "warning")
+            return
+        xy = self._choose_spot(i, p)
+        if xy is None:
+            return
+        self.spot[i] = np.array([xy[0], xy[1], p[2]])
+        if self._go(fleet, i, p):
+            self.phase[i] = RETURN
+            self.fire(i, "battery_low", f"a landing spot is reachable now: flying to "
+                      f"{np.round(self.spot[i, :2], 2).tolist()} to land", "warning")
 
     def _go(self, fleet: Fleet, i: int, p: np.ndarray) -> bool:
         """Fly to the spot at the current height; False if the fleet refuses the path."""
@@ -145,9 +186,13 @@ class LowBatteryFailsafe(Failsafe):
             self.resumes[i] += 1
             self.fire(i, "battery_resume", "battery failsafe resumes after a higher-priority failsafe", "info")
             p = fleet.position(i)
-            if ph == RETURN and (self.resumes[i] > 2 and self._clear_below(fleet, p) and self._floor_free(fleet, i, p)
-                                 or not self._go(fleet, i, p)):
-                self._land_here(fleet, i)  # the way back keeps being refused: land here
+            if ph == RETURN:
+                if self.resumes[i] > 2 and self._clear_below(fleet, p) and self._floor_free(fleet, i, p):
+                    self._land_here(fleet, i)  # the way back keeps being taken over: land here
+                elif not self._go(fleet, i, p):
+                    self._no_spot(fleet, i, p, "the way back is refused", "battery_low")
+            elif ph == HOLD:
+                self.hover(fleet, i)
             return
         if ph == RETURN:
             p = fleet.position(i)
@@ -160,6 +205,13 @@ class LowBatteryFailsafe(Failsafe):
                 self.fire(i, "battery_land", "at the landing spot: landing", "info")
             elif not np.allclose(fleet.targets[i], self.spot[i], atol=1e-6):
                 if not self._go(fleet, i, p):  # re-commanded by someone else, or held: resume
-                    self._land_here(fleet, i)
+                    self._no_spot(fleet, i, p, "the way to the landing spot is refused", "battery_low")
+        elif ph == HOLD:
+            if s == State.FLYING:  # someone commanded it: the failsafe keeps it
+                self.hover(fleet, i)
+            t = fleet.clock.now()
+            if t - self.t_try[i] >= RETRY:
+                self.t_try[i] = t
+                self._retry(fleet, i)
         elif ph == LAND and s != State.LANDING:
             self._land_here(fleet, i)

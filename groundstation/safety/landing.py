@@ -1,22 +1,37 @@
-"""Landing-spot clearance: the nearest point on the floor clear of drones lying there.
+"""Landing spots the planner accepts, clear of drones lying on the floor.
 
 A drone in `emergency` (motors stopped, a wreck on the floor) or landed and idle occupies its
 last known floor position; a failsafe that lands a drone picks the free point nearest its
-candidate spot, at least `clearance` (the fleet's separation distance) from every occupant.
-Every failsafe that lands a drone (battery, mocap loss, link loss) uses `clear_spot`.
+candidate spot that is
+- at least `clearance` (the fleet's separation distance) from every occupant,
+- inside the walls by the planner's `wall_clearance` and outside every obstacle grown by the
+  planner's clearance (`LoopConfig.wall_clearance`, `obstacle_clearance`), so the planner and
+  the geofence accept a path there (a spot the planner refuses made the failsafe land in
+  place, onto the drone below),
+- and reachable: the fleet's planner finds a path to it at the flight height and the fleet's
+  path checks (the geofence) accept that path.
+`clear_spot` returns None when no such spot is found: the failsafe then holds the drone and
+its alert says so, instead of landing on another drone. Every failsafe that lands a drone
+(battery, mocap loss, link loss) uses `clear_spot`.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE
 
+MAX_PLANS = 16  # candidate spots tried with the planner per choice (nearest first)
+MIN_FLIGHT_HEIGHT = 0.3  # m: the failsafes fly to a landing spot at least this high
 
-def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,
-                      max_rings: int = 40, samples: int = 24) -> np.ndarray:
-    """Nearest point (2,) to `candidate_xy` inside `arena`, outside obstacles, >= `clearance` from
-    every row of `occupied_xy` (m, 2); the candidate itself if already free (or nothing is free)."""
+
+def landing_candidates(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,
+                       max_rings: int = 40, samples: int = 24, wall_clearance: float = 0.0,
+                       obstacle_clearance: float = 0.0) -> np.ndarray:
+    """Points (k, 2), nearest to `candidate_xy` first (the candidate itself, then rings around it),
+    that lie at least `wall_clearance` inside the arena, outside every obstacle grown by
+    `obstacle_clearance`, and at least `clearance` from every row of `occupied_xy` (m, 2)."""
     c = np.asarray(candidate_xy, dtype=float)[:2]
     occ = np.asarray(occupied_xy, dtype=float).reshape(-1, 2)
     r = ring_step * np.arange(1, max_rings + 1)
@@ -27,11 +42,21 @@ def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_s
     if len(occ):
         ok &= np.linalg.norm(pts[:, None] - occ[None], axis=-1).min(axis=1) >= clearance
     size = np.asarray(arena.size, dtype=float)[:2]
-    ok &= np.all((pts >= 0.0) & (pts <= size), axis=1)
-    if ok.any():
+    ok &= np.all((pts >= wall_clearance - 1e-9) & (pts <= size - wall_clearance + 1e-9), axis=1)
+    if ok.any() and len(arena.obstacles):
         q = pts[ok] if arena.dim == 2 else np.column_stack((pts[ok], np.full(int(ok.sum()), 0.05)))
-        ok[ok] &= ~np.asarray(arena.in_obstacle(q), dtype=bool)
-    return pts[np.argmax(ok)] if ok.any() else c
+        ok[ok] &= ~np.asarray(arena.in_obstacle(q, obstacle_clearance), dtype=bool)
+    return pts[ok]
+
+
+def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,
+                      max_rings: int = 40, samples: int = 24, wall_clearance: float = 0.0,
+                      obstacle_clearance: float = 0.0) -> np.ndarray | None:
+    """Nearest point (2,) to `candidate_xy` of `landing_candidates` (the candidate itself if it is
+    free), None when no point within `max_rings * ring_step` qualifies."""
+    pts = landing_candidates(candidate_xy, occupied_xy, clearance, arena, ring_step, max_rings, samples,
+                             wall_clearance, obstacle_clearance)
+    return pts[0].copy() if len(pts) else None
 
 
 def floor_occupants(fleet: Fleet, skip: int) -> np.ndarray:
@@ -47,18 +72,47 @@ def airborne_spots(fleet: Fleet, skip: int) -> np.ndarray:
     return np.array(pts, dtype=float).reshape(-1, 2)
 
 
-def clear_spot(fleet: Fleet, i: int, xy) -> np.ndarray:
-    """`xy` (2,) moved to the nearest point >= the fleet's separation distance from every
-    drone on the floor (drone i excluded), inside the arena and outside obstacles; where one
-    exists, also that far from the other airborne drones and their targets (so the drone can
-    get there: avoidance keeps flying drones apart)."""
-    clearance = fleet.cfg.separation
+def reachable(fleet: Fleet, i: int, goal: np.ndarray, source: str, floor: np.ndarray, clearance: float) -> bool:
+    """True when the fleet's planner finds a path for drone i to `goal` (3,), the fleet's path
+    checks accept it, and the path's end (the planner may move a goal to a grid cell) still
+    stands `clearance` (less one grid cell) from every drone on the floor."""
+    try:
+        wps = np.asarray(fleet.planner(fleet.position(i), goal), dtype=float)
+    except (UserError, ValueError):
+        return False
+    if wps.ndim != 2 or len(wps) < 2 or fleet.path_refused(i, wps, "landing", source):
+        return False
+    slack = float(fleet.cfg.arena.resolution)
+    return not len(floor) or bool(np.linalg.norm(floor - wps[-1, :2], axis=1).min() >= clearance - slack)
+
+
+def clear_spot(fleet: Fleet, i: int, xy, source: str = "", height: float | None = None) -> np.ndarray | None:
+    """`xy` (2,) moved to the nearest spot drone i can land on: >= the fleet's separation distance
+    from every drone on the floor (drone i excluded), inside the walls and outside obstacles by
+    the planner's clearances, with a path there at `height` (default: the drone's, at least
+    0.3 m) that the planner finds and the fleet's path checks accept; where one exists, also
+    that far from the other airborne drones and their targets. None: no such spot."""
+    cfg = fleet.cfg
+    clearance = cfg.separation
     floor = floor_occupants(fleet, i)
     c = np.asarray(xy, dtype=float)[:2]
-    both = free_landing_spot(c, np.vstack([floor, airborne_spots(fleet, i)]), clearance, fleet.cfg.arena)
-    if len(floor) == 0 or np.linalg.norm(floor - both, axis=1).min() >= clearance:
-        return both
-    return free_landing_spot(c, floor, clearance, fleet.cfg.arena)
+    z = max(float(fleet.position(i)[2]) if height is None else float(height), MIN_FLIGHT_HEIGHT)
+    walls, grown = getattr(cfg, "wall_clearance", 0.0), getattr(cfg, "obstacle_clearance", 0.0)
+    tried: set[tuple[float, float]] = set()
+    for occupied in (np.vstack([floor, airborne_spots(fleet, i)]), floor):
+        pts = landing_candidates(c, occupied, clearance, cfg.arena, wall_clearance=walls, obstacle_clearance=grown)
+        plans = 0
+        for p in pts:
+            key = (round(float(p[0]), 6), round(float(p[1]), 6))
+            if key in tried:
+                continue
+            tried.add(key)
+            if reachable(fleet, i, np.array([p[0], p[1], z]), source, floor, clearance):
+                return p.copy()
+            plans += 1
+            if plans >= MAX_PLANS:
+                break
+    return None
 
 
 def floor_free_below(fleet: Fleet, i: int, xy) -> bool:

@@ -86,7 +86,12 @@ class LinkFailsafe(Failsafe):
             fleet.land(i, source=self.source)
             self.fire(i, "link_restored", f"{outage}: landing it under control (old commands dropped)", "warning")
             return
-        xy = clear_spot(fleet, i, p[:2])
+        xy = clear_spot(fleet, i, p[:2], self.source, height=max(z, 0.3))
+        if xy is None:  # nowhere clear to land: hold, and the operator decides
+            self.hooks.release(i, self.kind)
+            self.fire(i, "link_restored", f"{outage}: a drone lies on the floor below and no landing spot clear of it "
+                      "is reachable: holding at its height, handed to the operator (old commands dropped)", "critical")
+            return
         self.goal[i] = [xy[0], xy[1], max(z, 0.3)]
         self.moving[i] = True
         self.hooks.mark_unavailable(i, "link_landing")
@@ -109,4 +114,30 @@ class LinkFailsafe(Failsafe):
             try:
                 fleet.goto(i, self.goal[i], task="failsafe:link", source=self.source)
             except (UserError, TransitionError, ValueError):
-                fleet.land(i, source=self.source)  # the way is refused: land where it is
+                self._refused(fleet, i)
+
+    def _refused(self, fleet: Fleet, i: int) -> None:
+        """The way to the clear point is refused: another clear point, else land if the floor below is
+        clear, else hold and hand the drone to the operator (never land onto a drone on the floor)."""
+        assert fleet.estimate is not None
+        p = fleet.estimate.position[i]
+        xy = clear_spot(fleet, i, p[:2], self.source, height=float(self.goal[i, 2]))
+        if xy is not None:
+            self.goal[i, :2] = xy
+            try:
+                fleet.goto(i, self.goal[i], task="failsafe:link", source=self.source)
+                return
+            except (UserError, TransitionError, ValueError):
+                pass
+        self.moving[i] = False
+        self.hooks.mark_available(i, "link_landing")
+        if floor_free_below(fleet, i, p[:2]):
+            fleet.land(i, source=self.source)
+            self.hooks.release(i, self.kind)
+            self.fire(i, "link_land", "the way to the clear point is refused; the floor below is clear: landing here",
+                      "warning")
+            return
+        fleet.hover(i, source=self.source)
+        self.hooks.release(i, self.kind)
+        self.fire(i, "link_hold", "no landing spot clear of the drones on the floor is reachable: holding, handed to "
+                  "the operator", "critical")

@@ -11,7 +11,9 @@ hovering drone then lands under mocap). After `max_blind_time` blind and still a
 the motors are cut: the estimate can no longer be trusted.
 It never lands onto a drone lying on the floor (landed, stopped, crashed): if one is within
 the fleet's separation distance of the point below, the drone first flies at its height to
-the nearest clear point (`landing.clear_spot`), then lands there.
+the nearest clear point the planner accepts (`landing.clear_spot`), then lands there; when no
+such point is reachable it holds (phase HOLD, the alert says so), looks again every 0.5 s, and
+once mocap is back it is handed to the operator, still holding.
 """
 from __future__ import annotations
 
@@ -26,7 +28,9 @@ from groundstation.safety.config import MocapLossConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
 from groundstation.safety.landing import clear_spot, floor_free_below
 
-NONE, HOVER, LAND, MOVE = 0, 1, 2, 3  # MOVE: flying to a landing point clear of drones on the floor
+NONE, HOVER, LAND, MOVE, HOLD = 0, 1, 2, 3, 4  # MOVE: flying to a landing point clear of drones on the floor;
+# HOLD: a drone lies on the floor below and no clear landing point is reachable
+RETRY = 0.5  # s between searches for a clear landing point while holding
 ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived
 FRESH = 0.05  # s: the hover thrust is learnt only on fresh poses (not while the filter coasts)
 
@@ -71,6 +75,7 @@ class MocapLossFailsafe(Failsafe):
         self._count = np.zeros(n)
         self.waiting: set[int] = set()  # failsafe over, unavailable until idle with mocap
         self.goal = np.zeros((n, 3))  # MOVE: the clear point (at flight height) it flies to
+        self.t_try = np.zeros(n)  # HOLD: when a clear point was last looked for
 
     def step(self, fleet: Fleet) -> None:
         est, t, c = fleet.estimate, fleet.clock.now(), self.cfg
@@ -127,9 +132,15 @@ class MocapLossFailsafe(Failsafe):
         self.hooks.mark_unavailable(i, self.kind)
         age = float(est.pose_age[i])
         s = fleet.states[i]
-        if s in (State.HOVERING, State.FLYING) and not floor_free_below(fleet, i, self.pos[i, :2]) and self._move(fleet, i):
+        below = s in (State.HOVERING, State.FLYING) and not floor_free_below(fleet, i, self.pos[i, :2])
+        if below and self._move(fleet, i):
             self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: a drone lies on the floor below; flying on the "
                       f"estimate to {np.round(self.goal[i, :2], 2).tolist()} clear of it, then landing")
+        elif below:
+            self._hold(fleet, i, t)
+            self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: a drone lies on the floor below and no landing "
+                      f"spot clear of it is reachable: holding on the estimate (motors cut after "
+                      f"{self.cfg.max_blind_time:g} s blind)")
         elif s in (State.HOVERING, State.FLYING):
             self.hover(fleet, i)
             self.phase[i] = HOVER
@@ -170,8 +181,13 @@ class MocapLossFailsafe(Failsafe):
             return
         if seeing and self.blind[i]:
             self.blind[i] = False
-            if self.phase[i] == HOVER:
-                self._land_clear(fleet, i)
+            if self.phase[i] in (HOVER, HOLD):
+                self._land_clear(fleet, i, t)
+            if self.phase[i] == HOLD:  # still nowhere clear to land: the operator decides, the drone holds
+                self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s; no landing spot clear "
+                          "of the drones on the floor is reachable: holding, handed to the operator", "warning")
+                self._finish(i)
+                return
             self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s: landing under mocap"
                       + (" clear of a drone on the floor" if self.phase[i] == MOVE else ""), "warning")
             return
@@ -181,9 +197,19 @@ class MocapLossFailsafe(Failsafe):
             self._finish(i)
             return
         ph = self.phase[i]
-        if ph == HOVER:
+        if ph == HOLD:
+            if s == State.FLYING:  # someone commanded it: the failsafe keeps it
+                self.hover(fleet, i)
+            if t - self.t_try[i] >= RETRY:
+                self.t_try[i] = t
+                if self._land_clear(fleet, i, t):
+                    self.fire(i, "mocap_land", "the floor below is clear now: landing on the dead-reckoned estimate")
+                elif self.phase[i] == MOVE:
+                    self.fire(i, "mocap_lost", f"a landing spot clear of the drones on the floor is reachable now: "
+                              f"flying on the estimate to {np.round(self.goal[i, :2], 2).tolist()}, then landing")
+        elif ph == HOVER:
             if t - self.t_fire[i] >= self.cfg.hover_time:
-                if self._land_clear(fleet, i):
+                if self._land_clear(fleet, i, t):
                     self.fire(i, "mocap_land", "landing on the dead-reckoned estimate" if self.blind[i] else "landing")
             elif s == State.FLYING:  # someone commanded it: the failsafe keeps it
                 self.hover(fleet, i)
@@ -196,12 +222,11 @@ class MocapLossFailsafe(Failsafe):
                 self.fire(i, "mocap_land", "at a point clear of drones on the floor: landing"
                           + (" on the dead-reckoned estimate" if self.blind[i] else ""))
             elif s in (State.HOVERING, State.FLYING) and not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
-                if not self._move(fleet, i):  # re-commanded by someone else, or held: resume; refused: land
-                    self.land(fleet, i)
-                    self.phase[i] = LAND
+                if not self._move(fleet, i):  # re-commanded by someone else, or held: resume; no way there: hold
+                    self._land_clear(fleet, i, t)
         elif ph == LAND and s != State.LANDING:
             if s in (State.HOVERING, State.FLYING):
-                self._land_clear(fleet, i)
+                self._land_clear(fleet, i, t)
             else:
                 self.land(fleet, i)
 
@@ -210,7 +235,9 @@ class MocapLossFailsafe(Failsafe):
         MOVE); False if the fleet refuses the path."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         p = fleet.estimate.position[i]
-        xy = clear_spot(fleet, i, p[:2])
+        xy = clear_spot(fleet, i, p[:2], self.source)
+        if xy is None:
+            return False
         goal = np.array([xy[0], xy[1], max(float(p[2]), 0.3)])
         try:
             fleet.goto(i, goal, task="failsafe:mocap_loss", source=self.source)
@@ -220,14 +247,26 @@ class MocapLossFailsafe(Failsafe):
         self.phase[i] = MOVE
         return True
 
-    def _land_clear(self, fleet: Fleet, i: int) -> bool:
-        """Land where the drone is if the floor below is clear (True), else fly to a clear point first."""
+    def _land_clear(self, fleet: Fleet, i: int, t: float) -> bool:
+        """Land where the drone is if the floor below is clear (True), else fly to a clear point
+        first (phase MOVE), else hold (phase HOLD: never land onto a drone on the floor)."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
-        if floor_free_below(fleet, i, fleet.estimate.position[i, :2]) or not self._move(fleet, i):
+        if floor_free_below(fleet, i, fleet.estimate.position[i, :2]):
             self.land(fleet, i)
             self.phase[i] = LAND
             return True
+        if self._move(fleet, i):
+            return False
+        if self.phase[i] != HOLD:
+            self._hold(fleet, i, t)
+            self.fire(i, "mocap_hold", "a drone lies on the floor below and no landing spot clear of it is reachable: "
+                      "holding" + (" on the dead-reckoned estimate" if self.blind[i] else ""))
         return False
+
+    def _hold(self, fleet: Fleet, i: int, t: float) -> None:
+        self.hover(fleet, i)
+        self.phase[i] = HOLD
+        self.t_try[i] = t
 
     def _finish(self, i: int) -> None:
         """Failsafe over (landed, cut or taken over); available again once idle and seeing."""
