@@ -44,11 +44,10 @@ from groundstation.bus.keys import Keys
 
 log = logging.getLogger(__name__)
 MAGIC = b"\x89MCAP0\r\n"
-_MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
 _INDEX_ENTRY = np.dtype([("t", "<u8"), ("off", "<u8")])
+_INDEX_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("n", "<u4")])  # a MessageIndex record's 15 bytes
 _CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, uncompressed size, crc, len("zstd")
-_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel id, byte length of the entries
 _FOOTER_HEAD = struct.Struct("<BQQQ")  # opcode, length, summary start, summary offset start (what the CRC covers)
 _NO_VIEW, _POSE_VIEW, _VIEW = 0, 1, 2  # Foxglove view of a key: none, throttled, every message
 CHUNK_EARLY = 0.9  # a chunk ends once 90 % of flush_interval passed: a kill loses at most flush_interval
@@ -78,11 +77,11 @@ def describe_os_error(exc: BaseException) -> str:
 class _Chunk:
     """A finished chunk on its way from the loop thread to the writer thread."""
 
-    __slots__ = ("compressed", "pieces", "index", "singles", "t0", "t1", "size")
+    __slots__ = ("compressed", "pieces", "index", "t0", "t1", "size")
 
     def __init__(self, compressed: bytes, pieces: list[bytes], index: list[tuple[np.ndarray, np.ndarray, int]],
-                 singles: list[tuple[int, int, int]], t0: int, t1: int, size: int) -> None:
-        self.compressed, self.pieces, self.index, self.singles = compressed, pieces, index, singles
+                 t0: int, t1: int, size: int) -> None:
+        self.compressed, self.pieces, self.index = compressed, pieces, index
         self.t0, self.t1, self.size = t0, t1, size
 
 
@@ -126,6 +125,7 @@ class McapRecorder:
         self._view = np.zeros(64, dtype=np.int8)
         self._due = np.full(64, np.nan)
         self._posed = 0  # pose channels seen so far (their view slots)
+        self._passthrough: dict[int, int] = {}  # channel -> its view's channel, where the view is the payload as is
         self._seq = 0
         self.count = 0
         self._t_first: int | None = None
@@ -143,7 +143,6 @@ class McapRecorder:
         self._pos = 0  # its uncompressed bytes including the buffer not yet fed (message offsets)
         self._pieces: list[bytes] = []  # its uncompressed bytes (the writer thread computes the CRC)
         self._index: list[tuple[np.ndarray, np.ndarray, int]] = []  # (channel ids, offsets, log time) per write_many
-        self._singles: list[tuple[int, int, int]] = []  # (channel id, offset, log time) of single records
         self._chunk_started = time.monotonic()
         self._backlog = 0  # bytes queued for the writer thread
         # writer thread state
@@ -213,6 +212,21 @@ class McapRecorder:
         if None in chs:
             chs = [c if c is not None else self._route_key(k) for k, c in zip(keys, chs)]
         ch = np.array(chs, dtype=np.int64)
+        self._pack(ch, payloads, t_ns)
+        if self._t0 is None or t_ns < self._t0:
+            self._t0 = t_ns
+        if t_ns > self._t1:
+            self._t1 = t_ns
+        if self._fox_offset is not None:
+            self._write_views(keys, payloads, ch, t_ns)
+        self._feed()
+        if time.monotonic() - self._chunk_started >= self._interval * CHUNK_EARLY:
+            self._end_chunk()
+
+    def _pack(self, ch: np.ndarray, payloads: list[bytes], t_ns: int) -> None:
+        """Message records of one log time into the buffer: headers as one numpy array, one join;
+        their channels and offsets noted for the chunk's message indexes."""
+        n = len(payloads)
         head = np.empty(n, _HEAD)
         head["op"] = Opcode.MESSAGE
         lengths = np.fromiter(map(len, payloads), np.int64, n) + 22
@@ -233,15 +247,6 @@ class McapRecorder:
         self._seq += n
         self.count += n
         np.add.at(self._per_channel, ch, 1)
-        if self._t0 is None or t_ns < self._t0:
-            self._t0 = t_ns
-        if t_ns > self._t1:
-            self._t1 = t_ns
-        if self._fox_offset is not None:
-            self._write_views(keys, payloads, ch, t_ns)
-        self._feed()
-        if time.monotonic() - self._chunk_started >= self._interval * CHUNK_EARLY:
-            self._end_chunk()
 
     def prepare(self, keys: list[str]) -> None:
         """Channels (and their schemas) for keys that will be written, ahead of the first message."""
@@ -270,21 +275,25 @@ class McapRecorder:
             due[new] = t + slots * period / 10
             self._due[ch[new]] = due[new]
         fire = (kind == _VIEW) | ((kind == _POSE_VIEW) & (t + 1e-6 >= due))
-        for j in np.flatnonzero(fire):
-            c = ch[j]
-            if kind[j] == _POSE_VIEW:
-                nxt = self._due[c] + period
-                self._due[c] = nxt if nxt > t else t + period
-            self._write_foxglove(keys[j], payloads[j], t_ns)
-
-    def _add(self, ch: int, data: bytes, t_ns: int) -> None:
-        self._seq += 1
-        self._buf += _MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(data), ch, self._seq & 0xFFFFFFFF, t_ns, t_ns)
-        self._buf += data
-        self._singles.append((ch, self._pos, t_ns))
-        self._pos += 31 + len(data)
-        self._per_channel[ch] += 1
-        self.count += 1
+        fired = np.flatnonzero(fire)
+        if not len(fired):
+            return
+        throttled = ch[fired[kind[fired] == _POSE_VIEW]]
+        if len(throttled):
+            nxt = self._due[throttled] + period
+            self._due[throttled] = np.where(nxt > t, nxt, t + period)
+        passthrough = self._passthrough
+        out_ch: list[int] = []
+        out_data: list[bytes] = []
+        for j, c in zip(fired.tolist(), ch[fired].tolist()):
+            dst = passthrough.get(c)
+            if dst is not None:  # the view is the message itself under another topic (states): no parsing
+                out_ch.append(dst)
+                out_data.append(payloads[j])
+            else:
+                self._write_foxglove(keys[j], payloads[j], c, out_ch, out_data)
+        if out_ch:
+            self._pack(np.array(out_ch, dtype=np.int64), out_data, t_ns)
 
     def _view_kind(self, key: str) -> int:
         """Whether a key gets a Foxglove view: no (setpoints; commands), throttled to the pose view's
@@ -297,7 +306,7 @@ class McapRecorder:
             return _NO_VIEW
         return _POSE_VIEW if tail in ("pose", "state") else _VIEW
 
-    def _write_foxglove(self, key: str, payload: bytes, t_ns: int) -> None:
+    def _write_foxglove(self, key: str, payload: bytes, source: int, out_ch: list[int], out_data: list[bytes]) -> None:
         try:
             derived = self._translate(key, payload, self._fox_offset)  # type: ignore[misc, arg-type]
         except Exception:  # a view that cannot be drawn must never cost the raw recording
@@ -306,7 +315,10 @@ class McapRecorder:
             ch = self._channels.get(topic)
             if ch is None:
                 ch = self._new_channel(topic, self._schema_id(schema_name, schema))
-            self._add(ch, data, t_ns)
+            out_ch.append(ch)
+            out_data.append(data)
+        if len(derived) == 1 and derived[0][3] is payload and key.endswith("/state"):
+            self._passthrough[source] = self._channels[derived[0][0]]  # a state's view: the state itself
 
     # ---- chunks (loop side) --------------------------------------------------------------
     # The writing thread compresses as it goes (a few tens of microseconds per tick) and ends a
@@ -328,10 +340,10 @@ class McapRecorder:
             self._queue(bytes(self._meta))
             self._meta = bytearray()
         if self._raw:
-            chunk = _Chunk(bytes(self._zbuf + self._zc.flush()), self._pieces, self._index, self._singles,
+            chunk = _Chunk(bytes(self._zbuf + self._zc.flush()), self._pieces, self._index,
                            self._t0 or 0, self._t1, self._raw)
             self._zc, self._zbuf, self._raw, self._pos = self._zstd.compressobj(), bytearray(), 0, 0
-            self._pieces, self._index, self._singles = [], [], []
+            self._pieces, self._index = [], []
             self._t0, self._t1 = None, 0
             self._t_first = chunk.t0 if self._t_first is None else min(self._t_first, chunk.t0)
             self._t_last = max(self._t_last, chunk.t1)
@@ -401,44 +413,52 @@ class McapRecorder:
         self._offset += len(data)
 
     def _write_chunk(self, c: _Chunk) -> None:
+        """CRC, message indexes, one write. Vectorised, and the GIL is given up between the steps
+        (the CRC of each tick's piece releases it too): the loop thread never waits behind this
+        thread for a whole switch interval."""
         crc = 0
         for piece in c.pieces:
             crc = zlib.crc32(piece, crc)
+        time.sleep(0)
         content = 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(c.compressed)
         record = _CHUNK_HEAD.pack(Opcode.CHUNK, content, c.t0, c.t1, c.size, crc, 4) + b"zstd" + \
             struct.pack("<Q", len(c.compressed)) + c.compressed
-        # message indexes: per channel, (log time, offset in the uncompressed chunk) sorted by time
-        chans = [a for a, _, _ in c.index]
-        offs = [b for _, b, _ in c.index]
-        times = [np.full(len(a), t, dtype=np.uint64) for a, _, t in c.index]
-        if c.singles:
-            single = np.array(c.singles, dtype=np.int64)
-            chans.append(single[:, 0])
-            offs.append(single[:, 1])
-            times.append(single[:, 2].astype(np.uint64))
-        ch = np.concatenate(chans)
-        entries = np.empty(len(ch), _INDEX_ENTRY)
-        entries["t"] = np.concatenate(times)
-        entries["off"] = np.concatenate(offs)
-        order = np.lexsort((entries["off"], entries["t"], ch))
-        ch, entries = ch[order], entries[order]
-        ids, starts = np.unique(ch, return_index=True)
-        bounds = list(starts[1:]) + [len(ch)]
+        index, offsets = self._message_indexes(c, self._offset + len(record))
+        time.sleep(0)
         start = self._offset
-        index_start = start + len(record)
-        pos = index_start
-        parts = [record]
-        offsets: dict[int, int] = {}
-        for cid, a, b in zip(ids.tolist(), starts.tolist(), bounds):
-            body = entries[a:b].tobytes()
-            parts.append(_MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body)) + body)
-            offsets[cid] = pos
-            pos += len(parts[-1])
-        self._put(b"".join(parts))
+        self._put(record)
+        self._put(index)
         self._chunk_indexes.append(ChunkIndex(
             chunk_length=len(record), chunk_start_offset=start, compression="zstd",
-            compressed_size=len(c.compressed), message_end_time=c.t1, message_index_length=pos - index_start,
+            compressed_size=len(c.compressed), message_end_time=c.t1, message_index_length=len(index),
             message_index_offsets=offsets, message_start_time=c.t0, uncompressed_size=c.size))
+
+    @staticmethod
+    def _message_indexes(c: _Chunk, at: int) -> tuple[bytes, dict[int, int]]:
+        """The MessageIndex records after a chunk that starts at file offset `at`: one per channel
+        (channel order), entries (log time, offset in the uncompressed chunk) sorted by time."""
+        ch = np.concatenate([a for a, _, _ in c.index])
+        off = np.concatenate([b for _, b, _ in c.index])
+        t = np.repeat(np.array([t for _, _, t in c.index], dtype=np.int64), [len(a) for a, _, _ in c.index])
+        order = np.lexsort((off, t, ch))
+        ch, t, off = ch[order], t[order], off[order]
+        ids, first, counts = np.unique(ch, return_index=True, return_counts=True)
+        n, k = len(ch), len(ids)
+        head_at = first * 16 + np.arange(k) * 15  # byte position of each record in the block
+        out = np.empty(15 * k + 16 * n, dtype=np.uint8)
+        heads = np.empty(k, _INDEX_HEAD)
+        heads["op"] = Opcode.MESSAGE_INDEX
+        heads["len"] = 6 + 16 * counts
+        heads["ch"] = ids
+        heads["n"] = 16 * counts
+        out[(head_at[:, None] + np.arange(15)).ravel()] = heads.view(np.uint8)
+        entries = np.empty(n, _INDEX_ENTRY)
+        entries["t"] = t
+        entries["off"] = off
+        rank = np.arange(n) - np.repeat(first, counts)
+        entry_at = np.repeat(head_at + 15, counts) + rank * 16
+        out[(entry_at[:, None] + np.arange(16)).ravel()] = entries.view(np.uint8)
+        return out.tobytes(), dict(zip(ids.tolist(), (at + head_at).tolist()))
 
     def _finish(self, schemas: list[Schema], channels: list[Channel], stats: Statistics) -> None:
         """DataEnd (data-section CRC), the summary (schemas, channels, statistics, chunk indexes),

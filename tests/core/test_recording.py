@@ -69,9 +69,40 @@ def test_demo_recording_reads_completely_in_every_reader(tmp_path, port, capsys)
     counts = assert_every_reader_reads(path)
     assert counts == ours.counts
     assert counts["gs/drone/cf1/state"] > 1000 and counts["/drones/cf1/pose"] > 100  # bus and Foxglove view
-    with open(path, "rb") as f:  # message indexes point at the messages they name
+    assert message_index_entries(path) == sum(counts.values())  # every message indexed, each entry right
+
+
+def message_index_entries(path: Path) -> int:
+    """Walk every chunk's MessageIndex records and check each entry names a Message record of that
+    channel and log time at that offset of the uncompressed chunk, in time order; returns the entries."""
+    import io
+    import struct
+
+    import zstandard
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import MessageIndex
+
+    n = 0
+    with open(path, "rb") as f:
         chunks = SeekingReader(f).get_summary().chunk_indexes
-    assert len(chunks) > 3
+        assert len(chunks) > 3
+        for ci in chunks:
+            f.seek(ci.chunk_start_offset + 9)
+            body = f.read(ci.chunk_length - 9)
+            size, _crc, clen = struct.unpack_from("<QII", body, 16)
+            dlen, = struct.unpack_from("<Q", body, 32 + clen)
+            data = zstandard.decompress(body[40 + clen:40 + clen + dlen], size)
+            for cid, off in ci.message_index_offsets.items():
+                f.seek(off)
+                op, length = struct.unpack("<BQ", f.read(9))
+                assert op == 0x07
+                mi = MessageIndex.read(ReadDataStream(io.BytesIO(f.read(length))))
+                assert mi.channel_id == cid and [t for t, _ in mi.records] == sorted(t for t, _ in mi.records)
+                for t, o in mi.records:
+                    op, _, ch, _, log_time = struct.unpack_from("<BQHIQ", data, o)
+                    assert (op, ch, log_time) == (0x05, cid, t)
+                    n += 1
+    return n
 
 
 def test_recorder_write_error_stops_recording_without_raising(tmp_path):
