@@ -404,6 +404,11 @@ class SimWorld:
         return self.x[:, 10:13].copy()
 
     @property
+    def rotor_health(self) -> np.ndarray:
+        """(n, 4) thrust fraction each rotor delivers now (1 healthy; the motor faults lower it)."""
+        return self._health
+
+    @property
     def rotor_speeds(self) -> np.ndarray:
         return self.x[:, 13:17].copy()
 

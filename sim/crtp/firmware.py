@@ -343,7 +343,7 @@ class SimFirmware:
         r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
         if x[i, 2] <= 1e-4:
             return (0.0, 0.0, r33)
-        thrust = float(np.sum(rotor_force_np(x[i, 13:17], w.prm) * w._health[i]))
+        thrust = float(np.sum(rotor_force_np(x[i, 13:17], w.prm) * w.rotor_health[i]))
         return (0.0, 0.0, thrust / (w.params.mass * w.params.g))
 
     def log_row(self, now: float, state: LogInputs) -> dict[str, float]:
