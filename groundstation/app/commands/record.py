@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 import threading
 import time
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.app.cli_args import DURATION, number
-from groundstation.recording.recorder import McapRecorder, recording_path
+from groundstation.core.errors import UserError
+from groundstation.recording.recorder import McapRecorder, describe_os_error, recording_path
 
 NAME = "record"
 HELP = "record every topic of a running station's bus to an MCAP file"
@@ -27,7 +29,10 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with open_client(args) as bus:
-        rec = McapRecorder(out, bus.keys, args.flush_interval)
+        try:
+            rec = McapRecorder(out, bus.keys, args.flush_interval, on_error=lambda reason: stop.set())
+        except OSError as exc:
+            raise UserError(f"{out}: cannot write a recording there ({describe_os_error(exc)})") from None
         bus.subscribe(bus.keys.everything, lambda key, payload: rec.write(key, payload))
         print(f"recording {bus.keys.everything} to {out}", flush=True)
         t0 = time.monotonic()
@@ -38,5 +43,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             bus.close()
             rec.close()
+    if rec.failed:
+        print(f"groundstation record: error: {rec.failed}", file=sys.stderr)
+        return 1
     print(f"{rec.count} messages in {time.monotonic() - t0:.1f} s -> {out}")
     return 0
