@@ -27,5 +27,8 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         rc = main(["demo", "config/demo.toml", "--events", "1", "--no-console", "--no-record",
                    "--recording-dir", tmp, "--listen", f"tcp/127.0.0.1:{free_port()}"])
+    from groundstation.dispatch.sequential import warm
+
+    warm()  # the sequential dispatch planner (not used by the demo's FCFS dispatch)
     print(f"numba caches warm in {time.monotonic() - t0:.0f} s (demo exit {rc})", file=sys.stderr)
     sys.exit(0)  # a failing mission is for the tests to report, not the warm-up

@@ -7,12 +7,27 @@ every UAV's path length; the m free UAVs with the shortest travel times go (ties
 non-crossing paths, selection.py). m UAVs cannot share a point, so they are given slots
 around the event at the safe separation (geometry.spread).
 
-Queue policy: strict FCFS, as in the report: an event that cannot get m UAVs waits and
-so do all later ones (no overtaking), so a big event is never starved by small ones.
-`allow_overtake=True` lets later events that can be served now go first.
-Option `use_busy` (the report's recommendation VIII): a UAV in service, whose free time is
-known (service start + service time), is a candidate with travel time = time until free
-+ path length / speed; if chosen it is reserved and flies to the new event when done.
+Queue policy (`policy`):
+- "fcfs" (default), as in the report: an event that cannot get m UAVs waits and so do all
+  later ones (no overtaking), so a big event is never starved by small ones;
+- "overtake" (the deprecated `allow_overtake = true` means the same): later events that can
+  be served now go first (no bound: an event needing many UAVs can wait long);
+- "sequential" (recommendation VIII, sequential.py): at every change the whole queue is
+  planned, each UAV possibly serving a short sequence of events after its current work, to
+  minimise the total waiting time; only the first leg of each UAV's plan is dispatched, the
+  rest is planned again at the next change. Ageing rule: an event may be overtaken (a later
+  event gets UAVs while it waits) during at most `max_overtake` seconds from the first time
+  it was; then it is due: it heads the plan and is assigned at once (its busy UAVs reserved),
+  and while a due event cannot be assigned (fewer than m UAVs free of reservations) no later
+  event is. Its overtaken time (first overtaken -> assigned) is therefore at most
+  `max_overtake` plus, only when reservations hold its UAVs, the end of the work they were
+  reserved after. No event waits while m idle UAVs could start it as early as the plan
+  would (they are sent).
+Option `use_busy` (fcfs / overtake; the report's recommendation VIII): a UAV in service,
+whose free time is known (service start + service time), is a candidate with travel time =
+time until free + path length / speed; if chosen it is reserved and flies to the new event
+when done. The sequential policy always plans with busy UAVs (also those still en route,
+with their estimated end).
 
 Lifecycle: queued -> assigned (UAVs en route) -> in_service (all m arrived; waiting time
 = service start - arrival) -> done after the service time (UAVs free again). A UAV taken
@@ -34,8 +49,9 @@ import numpy as np
 
 from groundstation.dispatch.events import FINAL, Event, EventError, EventState, validate_event
 from groundstation.dispatch.geometry import SeparationConfig, to3
-from groundstation.dispatch.recoverage import CoverageFn, recover
+from groundstation.dispatch.recoverage import CoverageFn, FieldCache, recover
 from groundstation.dispatch.selection import choose
+from groundstation.dispatch.sequential import BIG, Plan, plan_queue, warm
 from groundstation.dispatch.slots import event_slots, path_to_slot
 from groundstation.planning import DistanceField, PlannedPath, PlanningError, PlanningGrid, plan
 from groundstation.planning.path import SpeedsFn
@@ -48,7 +64,12 @@ class DispatchConfig:
     tie_tolerance: float = 0.05      # s: travel times this close to the m-th count as tied
     arrive_tolerance: float = 0.15   # m: a UAV this close to its slot has arrived
     use_busy: bool = False           # recommendation VIII: consider UAVs that will be free sooner
-    allow_overtake: bool = False     # FCFS by default: no later event overtakes a waiting one
+    allow_overtake: bool = False     # deprecated alias of policy = "overtake"
+    policy: Literal["fcfs", "overtake", "sequential"] = "fcfs"
+    max_overtake: float = 30.0       # s: sequential: how long an event may be overtaken before it is due
+    plan_evaluations: int = 2000     # sequential: schedules evaluated per decision at most (deterministic)
+    plan_budget: float = 0.015       # s: sequential: wall-clock guard of one plan
+    plan_seed: int = 0               # sequential: seed of the plan's perturbations
     snap: float | None = None        # m: serve points this close to a free cell; default inflation + 1 cell
     max_tie_combinations: int = 256
     max_requeues: int = 8            # UAVs taken away from one event before it fails
@@ -61,7 +82,23 @@ class DispatchConfig:
             raise ValueError("arrive_tolerance: must be positive")
         if not 0 <= self.max_requeues <= 100:
             raise ValueError(f"max_requeues: must be within 0..100, got {self.max_requeues}")
+        if self.policy not in ("fcfs", "overtake", "sequential"):
+            raise ValueError(f"policy: must be 'fcfs', 'overtake' or 'sequential', got {self.policy!r}")
+        if self.allow_overtake and self.policy == "sequential":
+            raise ValueError("allow_overtake: a deprecated alias of policy = 'overtake'; it contradicts "
+                             "policy = 'sequential' (drop allow_overtake)")
+        if not (self.max_overtake >= 0 and np.isfinite(self.max_overtake)):
+            raise ValueError(f"max_overtake: must be a finite number of seconds >= 0, got {self.max_overtake}")
+        if not 1 <= self.plan_evaluations <= 1_000_000:
+            raise ValueError(f"plan_evaluations: must be within 1..1000000, got {self.plan_evaluations}")
+        if not self.plan_budget > 0:
+            raise ValueError(f"plan_budget: must be positive, got {self.plan_budget}")
         self.separation.validate()
+
+    @property
+    def mode(self) -> Literal["fcfs", "overtake", "sequential"]:
+        """The queue policy in force (`allow_overtake` counts as "overtake")."""
+        return "overtake" if self.allow_overtake else self.policy
 
 
 @dataclass(frozen=True)
@@ -96,12 +133,15 @@ class Dispatcher:
 
     def __init__(self, grid: PlanningGrid, speeds, config: DispatchConfig | None = None,
                  coverage: CoverageFn | None = None, speeds_fn: SpeedsFn | None = None,
-                 home=None, coverage_cost: Callable[[np.ndarray, np.ndarray], float] | None = None):
+                 home=None, coverage_cost: Callable[[np.ndarray, np.ndarray], float] | None = None,
+                 field_cache: FieldCache | None = None):
         self.grid = grid
         self.speeds = np.asarray(speeds, float).reshape(-1)
         self.n = len(self.speeds)
         self.config = config or DispatchConfig()
         self.config.validate()
+        if self.config.mode == "sequential":
+            warm()                  # the planner's kernels compiled now, not at the first decision
         self.coverage = coverage
         self.coverage_cost = coverage_cost    # (points (k, dim), speeds (k,)) -> J, to price separations
         if coverage is not None and home is not None:
@@ -124,6 +164,18 @@ class Dispatcher:
         self._out: list[Action] = []
         self._count = 0
         self._requeues: dict[str, int] = {}   # event -> times its UAVs were taken away
+        self._orphans: set[int] = set()        # reserved UAVs whose current event was stopped
+        self._fields: dict[str, DistanceField] = {}   # sequential: full distance field of each open event
+        # re-coverage: complete distance fields of coverage targets (may be shared by dispatchers on one grid)
+        self.target_fields = FieldCache() if field_cache is None else field_cache
+        self.overtaken: dict[str, float] = {}  # event -> first time a later event got UAVs while it waited
+        self.plan: Plan | None = None           # sequential: the last plan (queue order as in plan_ids)
+        self.plan_ids: list[str] = []
+        self.plan_seconds: list[float] = []     # sequential: wall time of each plan
+        self._decisions = 0
+        self._t_last = -np.inf
+        self._wakes: list[float] = []           # sequential: planned departures of deferred UAVs
+        self.deferred: set[int] = set()         # sequential: free UAVs the last plan sends later
         # (t, total path length, change by separating coincident points, change of coverage cost or None)
         self.recoverage_log: list[tuple[float, float, float, float | None]] = []
 
@@ -146,6 +198,15 @@ class Dispatcher:
     def free_uavs(self, available) -> list[int]:
         avail = np.asarray(available, bool)
         return [u for u in range(self.n) if avail[u] and u not in self._busy and u not in self._reserved]
+
+    def next_wake(self) -> float | None:
+        """The next time the dispatcher must decide although nothing else changes (the
+        sequential policy's ageing: an event becoming due), or None."""
+        if self.config.mode != "sequential":
+            return None
+        times = [self.overtaken[e] + self.config.max_overtake for e in self._queue if e in self.overtaken]
+        times = [w for w in times + self._wakes if w > self._t_last + 1e-9]
+        return min(times) if times else None
 
     def next_id(self) -> str:
         while True:
@@ -229,18 +290,29 @@ class Dispatcher:
         """
         pos = to3(self.grid, positions)
         avail = np.asarray(available, bool).reshape(-1)
+        self._t_last = t
         if len(pos) != self.n or len(avail) != self.n:
             raise ValueError(f"tick: need {self.n} positions and availability flags")
         self._lost(avail, t)
+        self._start_orphans(pos, t)
         self._arrivals(pos, t)
         self._finish(pos, t)
-        self._dispatch(pos, avail, t)
+        if self.config.mode == "sequential":
+            self._dispatch_sequential(pos, avail, t)
+        else:
+            self._dispatch(pos, avail, t)
+        self._start_orphans(pos, t)
         self._recover(pos, avail, t)
         out, self._out = self._out, []
         return out
 
     # ---- lifecycle -----------------------------------------------------------------------
     def _set(self, ev: Event) -> None:
+        if ev.status is EventState.ASSIGNED and ev.id in self._queue:
+            for eid in self._queue[:self._queue.index(ev.id)]:    # every event it overtakes
+                self.overtaken.setdefault(eid, float(ev.assigned_time if ev.assigned_time is not None else 0.0))
+        if ev.status in FINAL:
+            self._fields.pop(ev.id, None)
         self._events[ev.id] = ev
         self._out.append(StatusChange(ev))
 
@@ -250,10 +322,33 @@ class Dispatcher:
                 del self._busy[u]
                 self._slot.pop(u, None)
                 self._moving.pop(u, None)
+                if u in self._reserved:          # its next event is waiting for it: it goes now
+                    self._orphans.add(u)
             if self._reserved.get(u) == ev.id:
                 del self._reserved[u]
                 self._next_slot.pop(u, None)
+                self._orphans.discard(u)
         self._arrived.pop(ev.id, None)
+
+    def _start_orphans(self, pos: np.ndarray, t: float) -> None:
+        for u in sorted(self._orphans):
+            if u in self._reserved and u not in self._busy:
+                self._start_reserved(u, pos, t)
+        self._orphans.clear()
+
+    def _start_reserved(self, u: int, pos: np.ndarray, t: float) -> None:
+        """UAV u (free now) flies to the event it was reserved for."""
+        nxt = self._reserved.pop(u)
+        slot = self._next_slot.pop(u)
+        self._busy[u] = nxt
+        self._slot[u] = slot
+        try:
+            path = plan(self.grid, pos[u], slot, snap=self.snap, speeds_fn=self.speeds_fn)
+        except PlanningError as exc:
+            self.fail(nxt, f"UAV {u} cannot fly to it: {exc}", t)
+            return
+        self._slot[u] = path.goal
+        self._emit_path(u, path, nxt)
 
     def _lost(self, avail: np.ndarray, t: float) -> None:
         for u in range(self.n):
@@ -283,18 +378,9 @@ class Dispatcher:
             self._release(ev, t)
             self._set(ev.with_status(EventState.DONE, end_time=ev.service_start + ev.service_time))
             for u in ev.uavs:
-                nxt = self._reserved.pop(u, None)
-                if nxt is not None:
-                    slot = self._next_slot.pop(u)
-                    self._busy[u] = nxt
-                    self._slot[u] = slot
-                    try:
-                        path = plan(self.grid, pos[u], slot, snap=self.snap, speeds_fn=self.speeds_fn)
-                    except PlanningError as exc:
-                        self.fail(nxt, f"UAV {u} cannot fly to it: {exc}", t)
-                        continue
-                    self._slot[u] = path.goal
-                    self._emit_path(u, path, nxt)
+                self._orphans.discard(u)
+                if u in self._reserved and u not in self._busy:
+                    self._start_reserved(u, pos, t)
 
     def _emit_path(self, u: int, path: PlannedPath, eid: str | None) -> None:
         self._moving[u] = path.waypoints
@@ -307,22 +393,171 @@ class Dispatcher:
             if outcome != "wait":
                 if eid in self._queue:      # fail() already removed it
                     self._queue.remove(eid)
-            elif not self.config.allow_overtake:
+            elif self.config.mode != "overtake":
                 break
 
-    def _try(self, eid: str, pos: np.ndarray, avail: np.ndarray, t: float) -> str:
+    # ---- sequential ----------------------------------------------------------------------
+    def _field(self, eid: str) -> DistanceField:
+        """The event's full distance field (sequential: kept while the event is open)."""
+        f = self._fields.get(eid)
+        if f is None:
+            centre = to3(self.grid, self._events[eid].position)[0]
+            f = DistanceField(self.grid, centre, snap=self.snap, what=f"event {eid}")
+            self._fields[eid] = f
+        return f
+
+    def _end_estimate(self, eid: str, t: float, pos: np.ndarray, memo: dict[str, float], depth: int = 0) -> float:
+        """When event `eid` (assigned or in service) will end: service start + service time,
+        the start estimated for an assigned one from its UAVs' remaining path lengths (and,
+        for reserved UAVs, the end of the event they are finishing first)."""
+        if eid in memo:
+            return memo[eid]
         ev = self._events[eid]
+        if ev.status is EventState.IN_SERVICE and ev.service_start is not None:
+            end = ev.service_start + ev.service_time
+        else:
+            f = self._field(eid)
+            start = t
+            for v in ev.uavs:
+                if self._busy.get(v) == eid:
+                    if v not in self._arrived.get(eid, ()):
+                        start = max(start, t + float(f.lengths(pos[v][None])[0]) / self.speeds[v])
+                elif self._reserved.get(v) == eid:
+                    cur = self._busy.get(v)
+                    if cur is None or depth > 4:
+                        start = max(start, t + float(f.lengths(pos[v][None])[0]) / self.speeds[v])
+                    else:
+                        before = self._end_estimate(cur, t, pos, memo, depth + 1)
+                        start = max(start, before + float(f.lengths(self._slot[v][None])[0]) / self.speeds[v])
+            end = start + ev.service_time
+        memo[eid] = end
+        return end
+
+    def _dispatch_sequential(self, pos: np.ndarray, avail: np.ndarray, t: float) -> None:
+        """Plan the queue (sequential.py) and dispatch the first leg of every UAV's plan."""
+        cfg = self.config
+        if not self._queue:
+            self.plan, self.plan_ids, self._wakes, self.deferred = None, [], [], set()
+            return
         free = self.free_uavs(avail)
-        n_cand = len(free)
+        free_set = set(free)
+        ready = np.full(self.n, np.inf)
+        where = pos.copy()            # where each UAV is when it can leave (busy: its slot)
+        memo: dict[str, float] = {}
+        for u in range(self.n):
+            if not avail[u] or u in self._reserved:
+                continue
+            if u in free_set:
+                ready[u] = t
+            elif u in self._busy:
+                ready[u] = max(t, self._end_estimate(self._busy[u], t, pos, memo))
+                where[u] = self._slot[u]
+        queue = list(self._queue)
+        goals = np.array([self._field(e).goal_point for e in queue]).reshape(-1, 3)
+        pts = np.vstack([pos, where, goals])
+        cells = self.grid.locate_many(pts, max(self.snap, self.grid.inflation + self.grid.res))
+        ok = cells >= 0
+        off = np.full(len(pts), np.inf)
+        off[ok] = np.linalg.norm(self.grid.horizontal(pts[ok]) - self.grid.centres_of_flat(cells[ok]), axis=1)
+        dist = np.empty((len(pts), len(queue)))      # path length of each point to each queued event
+        for k, eid in enumerate(queue):
+            dist[:, k] = self._field(eid).dist[np.where(ok, cells, 0)] + off
+        ids, cols = [], []
+        for k, eid in enumerate(queue):
+            ev = self._events[eid]
+            reach = int((np.isfinite(dist[:self.n, k]) & avail).sum())
+            if reach < ev.m:
+                if avail.sum() >= ev.m:          # the UAVs are there but cannot get to it
+                    self.fail(eid, f"only {reach} UAVs can reach it, it needs {ev.m}", t)
+                continue                         # too few UAVs flying: it waits
+            ids.append(eid)
+            cols.append(k)
+        if not ids:
+            self.plan, self.plan_ids, self._wakes, self.deferred = None, [], [], set()
+            return
+        sel = np.array(cols)
+        evs = [self._events[e] for e in ids]
+        lead = dist[self.n:2 * self.n][:, sel] / self.speeds[:, None]
+        hop = dist[2 * self.n:][sel][:, sel]
+        due = np.array([e in self.overtaken and t >= self.overtaken[e] + cfg.max_overtake - 1e-9 for e in ids])
+        self._decisions += 1
+        plan = plan_queue(ready, lead, hop, self.speeds, [e.m for e in evs], [e.service_time for e in evs],
+                          [e.arrival_time for e in evs], due, max_evals=cfg.plan_evaluations, budget=cfg.plan_budget,
+                          seed=cfg.plan_seed * 1_000_003 + self._decisions)
+        self.plan, self.plan_ids = plan, ids
+        self.plan_seconds.append(plan.seconds)
+        self._wakes = []
+        deferred = self.deferred = set()   # free UAVs the plan sends later (to events that wait for busy ones)
+        touched: set[int] = set()     # UAVs given to events earlier in the plan
+        taken: set[int] = set()       # UAVs assigned in this decision
+        blocked = False               # a due event could not be assigned: nothing later is
+        for k in plan.order:
+            eid, chosen = ids[k], [int(u) for u in plan.uavs[k]]
+            before = set(touched)
+            touched.update(chosen)
+            if blocked or plan.start[k] >= BIG or before & set(chosen):
+                blocked |= bool(due[k])
+                continue             # not the first leg of each of its UAVs: planned again later
+            busy = {u: (float(ready[u]), where[u]) for u in chosen if u not in free_set}
+            if len(busy) == len(chosen) and not due[k]:
+                continue             # nobody would fly now: decided when its UAVs are free
+            if busy and not due[k]:  # free UAVs waiting for busy ones: they leave when they must
+                leave = min(float(plan.start[k] - lead[u, k]) for u in chosen if u in free_set)
+                if leave > t + cfg.tie_tolerance:
+                    self._wakes.append(leave)
+                    deferred.update(u for u in chosen if u in free_set)
+                    continue
+            cand = [u for u in free if u not in taken and u not in before]
+            outcome = self._attempt(eid, pos, avail, t, cand, busy, field=self._fields[eid])
+            if outcome == "assigned":
+                taken.update(self._events[eid].uavs)
+            if outcome != "wait":
+                self._queue.remove(eid)
+            elif due[k]:
+                blocked = True
+        if blocked:
+            return
+        for k in plan.order:          # no event waits while idle UAVs could start it as early as planned
+            eid = ids[k]
+            if eid not in self._queue:
+                continue
+            idle = [u for u in free if u not in taken and u not in deferred]
+            m = self._events[eid].m
+            if len(idle) < m:
+                continue
+            soonest = np.sort(t + lead[idle, k])[m - 1]
+            if np.isfinite(soonest) and soonest <= plan.start[k] + cfg.tie_tolerance:
+                outcome = self._attempt(eid, pos, avail, t, idle, {}, field=self._fields[eid])
+                if outcome == "assigned":
+                    taken.update(self._events[eid].uavs)
+                if outcome != "wait":
+                    self._queue.remove(eid)
+
+    def _try(self, eid: str, pos: np.ndarray, avail: np.ndarray, t: float) -> str:
+        """FCFS / overtake: the m closest free UAVs (and, with use_busy, UAVs in service)."""
+        busy: dict[int, tuple[float, np.ndarray | None]] = {}
         if self.config.use_busy:
-            n_cand += sum(1 for u, b in self._busy.items()
-                          if avail[u] and u not in self._reserved and self._events[b].status == EventState.IN_SERVICE)
-        if n_cand < ev.m:       # cheap test first: a waiting event costs no search per tick
+            for u, b in self._busy.items():
+                bev = self._events[b]
+                if avail[u] and u not in self._reserved and bev.status == EventState.IN_SERVICE:
+                    assert bev.service_start is not None  # in service: it has started
+                    busy[u] = (bev.service_start + bev.service_time, None)
+        return self._attempt(eid, pos, avail, t, self.free_uavs(avail), busy)
+
+    def _attempt(self, eid: str, pos: np.ndarray, avail: np.ndarray, t: float, free: list[int],
+                 busy: dict[int, tuple[float, np.ndarray | None]], field: DistanceField | None = None) -> str:
+        """Assign event `eid` to the m of the candidates that get there first: `free` UAVs
+        fly now; `busy` ones (u -> (time it is free, where it then is; None: where it is now))
+        are reserved and fly when their current event ends. Returns "assigned", "wait" or
+        "failed" (fewer than m UAVs can reach it at all)."""
+        ev = self._events[eid]
+        if len(free) + len(busy) < ev.m:       # cheap test first: a waiting event costs no search per tick
             return "wait"
-        centre = to3(self.grid, ev.position)[0]
         cells = self.grid.locate_many(pos, max(self.snap, self.grid.inflation + self.grid.res))
-        field = DistanceField(self.grid, centre, towards_cells=cells[avail], snap=self.snap,
-                              what=f"event {eid}")
+        if field is None:
+            centre = to3(self.grid, ev.position)[0]
+            field = DistanceField(self.grid, centre, towards_cells=cells[avail], snap=self.snap,
+                                  what=f"event {eid}")
         goal = field.goal_point
         lengths = field.lengths(pos, cells)
         reach = np.isfinite(lengths) & avail
@@ -331,13 +566,11 @@ class Dispatcher:
             return "failed"
         cand = list(free)
         etas = [lengths[u] / self.speeds[u] for u in free]
-        if self.config.use_busy:
-            for u, beid in self._busy.items():
-                bev = self._events[beid]
-                if bev.status == EventState.IN_SERVICE and u not in self._reserved and reach[u]:
-                    assert bev.service_start is not None  # in service: it has started
-                    cand.append(u)
-                    etas.append(max(0.0, bev.service_start + bev.service_time - t) + lengths[u] / self.speeds[u])
+        for u, (ready, where) in busy.items():
+            if reach[u]:
+                length = lengths[u] if where is None else field.lengths(np.asarray(where)[None])[0]
+                cand.append(u)
+                etas.append(max(0.0, ready - t) + length / self.speeds[u])
         if len(cand) < ev.m:
             return "wait"
         paths: dict[int, PlannedPath] = {}
@@ -354,11 +587,12 @@ class Dispatcher:
         if pick is None:
             return "wait"
         chosen = [cand[i] for i in pick]
+        free_set = set(free)
         for i in pick:
             path_of(int(i))
         slots = event_slots(self.grid, self.config.separation, goal, [paths[u] for u in chosen], pos[chosen])
         for u, slot in zip(chosen, slots):
-            if u in free:
+            if u in free_set:
                 self._busy[u] = eid
                 path = path_to_slot(self.grid, paths[u], pos[u], slot, self.snap, self.speeds_fn)
                 self._slot[u] = path.goal        # where it will really end (snapped if need be)
@@ -396,7 +630,7 @@ class Dispatcher:
             coverage_cost = self.coverage_cost
             cost_fn = None if coverage_cost is None else (lambda p: coverage_cost(p, spd))
             rc = recover(self.grid, np.array(free), pos[list(free)], spd, self.coverage,
-                         self.config.separation, self.snap, self.speeds_fn, cost_fn)
+                         self.config.separation, self.snap, self.speeds_fn, cost_fn, self.target_fields)
         except PlanningError as exc:
             self._out.append(Notice(f"re-coverage not possible: {exc}"))
             return

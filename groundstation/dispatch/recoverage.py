@@ -7,10 +7,14 @@ Hungarian method (`scipy.optimize.linear_sum_assignment`) on path lengths from o
 distance field per target point (k searches, not k*k). Coincident optimal positions
 (Fig. 3) are separated first (geometry.spread) and the extra path length this costs is
 reported. Ties between assignments go to the one with the shortest straight-line total,
-which never has crossing straight segments.
+which never has crossing straight segments. A `FieldCache` keeps the (complete) distance
+fields of target points already used: the table's optimal points recur at every change of
+the free set, and a field gives the same lengths and paths whether it is computed again
+or not, so the cache changes nothing but the time.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
@@ -37,6 +41,31 @@ class Recoverage:
     added_length: float         # change of the total path length caused by separating coincident points, m
     separated: int              # how many targets were moved apart
     added_cost: float | None = None   # change of the coverage cost (cost_fn), if a cost_fn was given
+
+
+class FieldCache:
+    """Complete distance fields by exact target point (a point on a cell corner 1e-12 m away
+    may snap to another cell), the least recently used dropped beyond `size`."""
+
+    def __init__(self, size: int = 128):
+        self.size = size
+        self._fields: OrderedDict[tuple, DistanceField] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, grid: PlanningGrid, target: np.ndarray, snap: float) -> DistanceField:
+        key = (tuple(float(v) for v in np.ravel(target)), snap)
+        f = self._fields.get(key)
+        if f is None:
+            self.misses += 1
+            f = DistanceField(grid, target, snap=snap, what="coverage position")
+            self._fields[key] = f
+            if len(self._fields) > self.size:
+                self._fields.popitem(last=False)
+        else:
+            self.hits += 1
+            self._fields.move_to_end(key)
+        return f
 
 
 def clusters(points: np.ndarray, tol: float) -> list[np.ndarray]:
@@ -78,9 +107,10 @@ def separate(targets: np.ndarray, grid: PlanningGrid, sep: SeparationConfig,
     return out, moved
 
 
-def length_matrix(grid: PlanningGrid, positions: np.ndarray, targets3: np.ndarray, snap: float
-                  ) -> tuple[np.ndarray, list[DistanceField], np.ndarray]:
-    """C[i, j]: path length from UAV i to target j (one distance field per distinct target).
+def length_matrix(grid: PlanningGrid, positions: np.ndarray, targets3: np.ndarray, snap: float,
+                  keep: FieldCache | None = None) -> tuple[np.ndarray, list[DistanceField], np.ndarray]:
+    """C[i, j]: path length from UAV i to target j (one distance field per distinct target,
+    taken from `keep` when given).
 
     2-D arenas: horizontal geodesic length L and height change dz combine as
     sqrt(L^2 + dz^2), the length of a path whose height ramps linearly along it.
@@ -95,7 +125,10 @@ def length_matrix(grid: PlanningGrid, positions: np.ndarray, targets3: np.ndarra
         key = tuple(np.round(grid.horizontal(t), 9))
         f = cache.get(key)
         if f is None:
-            f = DistanceField(grid, t, towards_cells=cells, snap=snap, what="coverage position")
+            if keep is not None:
+                f = keep.get(grid, t, snap)
+            else:
+                f = DistanceField(grid, t, towards_cells=cells, snap=snap, what="coverage position")
             cache[key] = f
         fields.append(f)
         L = f.lengths(pos, cells)
@@ -126,7 +159,7 @@ def assign(C: np.ndarray, allowed: np.ndarray | None = None, straight: np.ndarra
 def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
             sep: SeparationConfig | None = None, snap: float | None = None,
             speeds_fn: SpeedsFn | None = None,
-            cost_fn: Callable[[np.ndarray], float] | None = None) -> Recoverage:
+            cost_fn: Callable[[np.ndarray], float] | None = None, keep: FieldCache | None = None) -> Recoverage:
     """Plan the move of free UAVs `uavs` (at `positions`, with `speeds`) to the optimal
     configuration `coverage(speeds)`; see the module docstring. PlanningError if a UAV
     cannot reach any coverage position it may take.
@@ -148,7 +181,7 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
     targets, moved = separate(raw, grid, sep, towards=pos)
     allowed = np.isclose(spd[:, None], spd[None, :], rtol=1e-9, atol=1e-12)
     straight = np.linalg.norm(pos[:, None, :] - targets[None, :, :], axis=2)
-    C, fields, cells = length_matrix(grid, pos, targets, snap)
+    C, fields, cells = length_matrix(grid, pos, targets, snap, keep)
     col = assign(C, allowed, straight)
     rows = np.arange(len(uavs))
     lengths = C[rows, col]
@@ -161,7 +194,7 @@ def recover(grid: PlanningGrid, uavs, positions, speeds, coverage: CoverageFn,
     if moved and cost_fn is not None:
         added_cost = float(cost_fn(targets[:, :grid.dim]) - cost_fn(raw))
     if moved:
-        C0, _, _ = length_matrix(grid, pos, to3(grid, raw), snap)
+        C0, _, _ = length_matrix(grid, pos, to3(grid, raw), snap, keep)
         col0 = assign(C0, allowed)
         added = float(lengths.sum() - C0[rows, col0].sum())
     paths = [fields[col[i]].path_from(pos[i], speeds_fn=speeds_fn, end_height=float(targets[col[i], 2]),
