@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.app.commands.experiment import format_table
+from groundstation.app.commands.experiment import format_run
 from groundstation.coverage import load_scenario
 from groundstation.mission.experiment import ExperimentConfig, run_experiment
 from tests.experiment.helpers import SCENARIOS
@@ -37,7 +37,7 @@ def test_multiclass_wins_on_the_shipped_scenario(name, cache):
     sc = load_scenario(SCENARIOS / name)
     cold, cpu_cold, wall_cold = timed(sc, ExperimentConfig(events=300, seed=1), cache)
     res, cpu, wall = timed(sc, ExperimentConfig(events=300, seed=1), cache)
-    print(f"\n{format_table(res)}")
+    print(f"\n{format_run(res)}")
     print(f"{name}: 300 events x 4 strategies: cold (tables built) {cpu_cold:.1f} s CPU [{wall_cold:.1f} s wall], "
           f"cached {cpu:.1f} s CPU [{wall:.1f} s wall]")
     assert cold.to_dict() == res.to_dict()

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.app.commands.experiment import format_table
+from groundstation.app.commands.experiment import format_run
 from groundstation.core.arena import Arena, Box
 from groundstation.core.errors import UserError
 from groundstation.coverage import EventClass, FleetSpec, Scenario, load_scenario
@@ -129,7 +129,7 @@ def test_multiclass_beats_parked_at_start_on_the_shipped_pairs_scenario(tmp_path
     assert mc.mean < 0.8 * st.mean and mc.p95 <= st.p95
     assert mc.idle_cost == pytest.approx(13.54, rel=0.01)       # the best-known J of the README
     assert res.best().name == "multiclass" and "lowest mean waiting time" in res.notes[-1]
-    text = format_table(res)
+    text = format_run(res)
     assert "multi-class coverage" in text and "parked at start" in text and "note: " in text
 
 
