@@ -71,6 +71,10 @@ def _f(x, spec: str = ".3f") -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
+def _line(cells: list[str], w: list[int]) -> str:
+    return "  ".join(c.ljust(w[i]) if i < 2 else c.rjust(w[i]) for i, c in enumerate(cells))
+
+
 def format_table(res) -> str:
     """A study (StudyResult) as one fixed-width table per traffic level, then the notes."""
     from groundstation.mission.experiment import LABELS, POLICY_LABELS
@@ -101,9 +105,8 @@ def format_table(res) -> str:
                          "-" if vs is None else f"{_f(vs['ci'][0], '+.3f')} .. {_f(vs['ci'][1], '+.3f')}",
                          "-" if vs is None else _f(vs["relative"], "+.1f")])
         w = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
-        line = lambda cells: "  ".join(c.ljust(w[i]) if i < 2 else c.rjust(w[i]) for i, c in enumerate(cells))  # noqa: E731
-        out += ["", f"traffic: rate {rate:.4g} events/s (nominal utilisation {util:.2f})", line(head),
-                line(["-" * x for x in w]), *map(line, rows)]
+        out += ["", f"traffic: rate {rate:.4g} events/s (nominal utilisation {util:.2f})", _line(head, w),
+                _line(["-" * x for x in w], w), *(_line(r, w) for r in rows)]
     return "\n".join(out + [""] + [f"note: {n}" for n in res.notes])
 
 
