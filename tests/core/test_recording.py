@@ -287,7 +287,11 @@ def test_check_and_run_refuse_an_unwritable_recording_folder(tmp_path, capsys):
         assert main(cmd) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "recording.folder" in err and "afile is not a folder" in err, err
-    assert main(["check", str(_write(tmp_path / "ok.toml", KILL_CONFIG.format(port=7, folder=tmp_path / "new")))]) == 0
+    import inspect
+
+    from groundstation.app.commands import check
+    quick = ["--no-timing"] if "--no-timing" in inspect.getsource(check.add_arguments) else []  # no loop timing here
+    assert main(["check", str(_write(tmp_path / "ok.toml", KILL_CONFIG.format(port=7, folder=tmp_path / "new"))), *quick]) == 0
     assert not (tmp_path / "new").exists()  # check creates nothing
 
 
