@@ -32,13 +32,13 @@ class SeparationConfig:
     angles: int = 24            # rotations tried for a split
 
     def validate(self) -> None:
-        for name in ("distance", "vertical"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be positive")
-        if not self.floor < self.ceiling:
-            raise ValueError("floor: must be below ceiling")
-        if self.angles < 1:
-            raise ValueError("angles: must be at least 1")
+        for name, hi in (("distance", 10.0), ("vertical", 5.0)):
+            if not 0 < getattr(self, name) <= hi:
+                raise ValueError(f"{name}: must be within (0, {hi:g}] m, got {getattr(self, name):g}")
+        if not 0 <= self.floor < self.ceiling <= 10:
+            raise ValueError(f"floor: need 0 <= floor < ceiling <= 10 m, got floor {self.floor:g}, ceiling {self.ceiling:g}")
+        if not 1 <= self.angles <= 360:
+            raise ValueError(f"angles: must be within 1..360, got {self.angles}")
 
 
 def _orient(a, b, c):

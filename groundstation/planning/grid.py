@@ -38,12 +38,12 @@ class PlannerConfig:
     smooth: bool = True             # line-of-sight smoothing (Appendix C-C)
 
     def validate(self) -> None:
-        for name in ("drone_radius", "margin", "wall_clearance"):
+        for name, hi in (("drone_radius", 0.5), ("margin", 2.0), ("wall_clearance", 2.0)):
             v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name}: must be a finite number >= 0, got {v}")
-        if not np.isfinite(self.altitude) or self.altitude <= 0:
-            raise ValueError(f"altitude: must be positive, got {self.altitude}")
+            if not (np.isfinite(v) and 0 <= v <= hi):
+                raise ValueError(f"{name}: must be within 0..{hi:g} m, got {v:g}")
+        if not (np.isfinite(self.altitude) and 0 < self.altitude <= 10):
+            raise ValueError(f"altitude: must be within (0, 10] m, got {self.altitude:g}")
 
 
 def _fmt(p) -> str:

@@ -188,3 +188,10 @@ def test_fuzz_numeric_fields_are_refused_naming_the_field_or_the_station_runs(pi
         assert np.all(np.isfinite(st_.backend.world.positions))
     finally:
         st_.shutdown(land_timeout=1.0)
+
+
+def test_a_listen_port_out_of_range_is_refused_naming_bus_listen(tmp_path, capsys):
+    p = _write(tmp_path, "", port=99999)
+    assert main(["check", "--no-timing", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{p}: bus.listen[0]" in err[0] and "99999" in err[0], err
