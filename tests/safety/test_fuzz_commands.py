@@ -53,18 +53,11 @@ def _same(a, b) -> bool:
 
 
 def _command(data: dict) -> msg.Command | None:
+    """The command the station's edge lets through (bounds, types, arguments), None if refused there."""
     try:
-        return msg.decode(msg.Command, to_json(data), "gs/drone/x/cmd")
+        return msg.decode(msg.Command, to_json(data), "gs/drone/x/cmd", max_bytes=msg.MAX_REQUEST_BYTES)
     except UserError:
         return None
-
-
-def _known_bug(cmd: msg.Command) -> bool:
-    """Fleet.takeoff does float(height) unchecked: a string or table height raises ValueError /
-    TypeError instead of UserError (patch: /work/notes/patches/takeoff-height.diff); tested
-    on its own below, left out of the fuzz until fixed."""
-    h = cmd.args.get("height") if cmd.action == "takeoff" else None
-    return h is not None and (isinstance(h, bool) or not isinstance(h, (int, float)))
 
 
 def test_takeoff_with_a_non_numeric_height_is_a_user_error(station):
@@ -87,7 +80,7 @@ def _apply(station: Station, call) -> None:
 @given(template=st.sampled_from(TEMPLATES), data=st.data(), name=NAMES)
 def test_drone_commands(station, template, data, name):
     cmd = _command(data.draw(mutated(template, max_mutations=2)))
-    if cmd is not None and cmd.action != "recording" and not _known_bug(cmd):
+    if cmd is not None and cmd.action != "recording":
         _apply(station, lambda: station.drone_command(name, cmd))
 
 
@@ -95,7 +88,7 @@ def test_drone_commands(station, template, data, name):
 @given(template=st.sampled_from(TEMPLATES), data=st.data())
 def test_fleet_commands(station, template, data):
     cmd = _command(data.draw(mutated(template, max_mutations=2)))
-    if cmd is not None and not (cmd.action == "recording" and cmd.args.get("on", True)) and not _known_bug(cmd):
+    if cmd is not None and not (cmd.action == "recording" and cmd.args.get("on", True)):
         _apply(station, lambda: station.fleet_command(cmd))
 
 
