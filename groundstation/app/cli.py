@@ -71,14 +71,14 @@ def exit_past_native_threads(code: int) -> None:
     """Leave at once (no interpreter shutdown) when a thread still sits in native mocap code: tearing
     the library's objects down under it aborts the process ("terminate called without an active
     exception", SIGABRT) instead of exiting with `code`. Returns when no such thread is alive."""
-    import os
     import threading
+    from os import _exit as exit_now  # the one exit that skips the interpreter's shutdown
 
     if any(t.is_alive() and t.name.startswith(NATIVE_THREADS) for t in threading.enumerate()):
         sys.stdout.flush()
         sys.stderr.flush()
         logging.shutdown()
-        os._exit(code)
+        exit_now(code)
 
 
 if __name__ == "__main__":
