@@ -176,3 +176,20 @@ def test_a_station_without_a_crazyradio_names_the_driver_and_hint(tmp_path, port
         st.shutdown(land_timeout=0.5)
     assert str(err.value).startswith("cf1: no Crazyradio found for radio://0/80/2M/E7E7E7E701")
     assert not [t for t in threading.enumerate() if t.name.startswith("mocap-") and t.is_alive()]
+
+
+def test_an_unreachable_uri_is_one_line_after_the_timeout(port):
+    from drivers.crazyflie import CrazyflieDriver
+    from drivers.radio import RadioConfig
+
+    d = CrazyflieDriver("cf1", f"udp://127.0.0.1:{port}", RadioConfig(toc_cache="", pack_poses=False))
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(DriverError) as err:
+            d.connect(timeout=1.5)
+    finally:
+        d.disconnect()
+    assert time.monotonic() - t0 < 6.0
+    text = str(err.value)
+    assert "\n" not in text and text.startswith("cf1: ") and f"udp://127.0.0.1:{port}" in text, text
+    assert "no answer" in text or "cannot connect" in text, text
