@@ -76,7 +76,7 @@ class GeofenceConfig:
     `margin`. A drone whose stopping point (braking at `brake_decel` after `latency`) leaves
     the fence is stopped and held for `hold_time`, then flown back inside if it is outside; a
     new path that leaves the fence is refused before it is flown. A drone flying an accepted
-    path within `path_tolerance` of it is on a checked path: its stopping point is not tested
+    path (or holding a point inside the fence) within `path_tolerance` of it is not stopping-point tested
     (it points off the path at every bend, though the path itself stays inside)."""
 
     enabled: bool = True

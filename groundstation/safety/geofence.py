@@ -116,9 +116,9 @@ class GeofenceFailsafe(Failsafe):
         if est is None:
             return
         flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
-        if fleet.command is not None:  # on a path the check accepted, tracking it: not tested (config.py)
-            on_path = np.array([s == State.FLYING for s in fleet.states])
-            on_path &= fleet.command.cross_track_error <= self.cfg.path_tolerance
+        if fleet.command is not None:  # on a path (or at a hold point) inside the fence, tracking it: not tested
+            on_path = flying & (fleet.command.cross_track_error <= self.cfg.path_tolerance)
+            on_path &= ~self.outside(fleet.targets)
             flying &= ~on_path
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
         breach = flying & (self.phase == NONE) & self.outside(stop)
