@@ -67,7 +67,7 @@ class DispatchConfig:
     allow_overtake: bool = False     # deprecated alias of policy = "overtake"
     policy: Literal["fcfs", "overtake", "sequential"] = "fcfs"
     max_overtake: float = 30.0       # s: sequential: how long an event may be overtaken before it is due
-    plan_evaluations: int = 2000     # sequential: schedules evaluated per decision at most (deterministic)
+    plan_evaluations: int = 1000     # sequential: schedules evaluated per decision at most (deterministic)
     plan_budget: float = 0.015       # s: sequential: wall-clock guard of one plan
     plan_seed: int = 0               # sequential: seed of the plan's perturbations
     snap: float | None = None        # m: serve points this close to a free cell; default inflation + 1 cell
@@ -166,6 +166,7 @@ class Dispatcher:
         self._requeues: dict[str, int] = {}   # event -> times its UAVs were taken away
         self._orphans: set[int] = set()        # reserved UAVs whose current event was stopped
         self._fields: dict[str, DistanceField] = {}   # sequential: full distance field of each open event
+        self._goals: dict[str, np.ndarray] = {}
         # re-coverage: complete distance fields of coverage targets (may be shared by dispatchers on one grid)
         self.target_fields = FieldCache() if field_cache is None else field_cache
         self.overtaken: dict[str, float] = {}  # event -> first time a later event got UAVs while it waited
@@ -313,6 +314,7 @@ class Dispatcher:
                 self.overtaken.setdefault(eid, float(ev.assigned_time if ev.assigned_time is not None else 0.0))
         if ev.status in FINAL:
             self._fields.pop(ev.id, None)
+            self._goals.pop(ev.id, None)
         self._events[ev.id] = ev
         self._out.append(StatusChange(ev))
 
@@ -406,6 +408,13 @@ class Dispatcher:
             self._fields[eid] = f
         return f
 
+    def _goal(self, eid: str) -> np.ndarray:
+        """Where the event's field ends (its point, or the free cell it snapped to)."""
+        g = self._goals.get(eid)
+        if g is None:
+            g = self._goals[eid] = np.asarray(self._field(eid).goal_point, float)
+        return g
+
     def _end_estimate(self, eid: str, t: float, pos: np.ndarray, memo: dict[str, float], depth: int = 0) -> float:
         """When event `eid` (assigned or in service) will end: service start + service time,
         the start estimated for an assigned one from its UAVs' remaining path lengths (and,
@@ -453,7 +462,7 @@ class Dispatcher:
                 ready[u] = max(t, self._end_estimate(self._busy[u], t, pos, memo))
                 where[u] = self._slot[u]
         queue = list(self._queue)
-        goals = np.array([self._field(e).goal_point for e in queue]).reshape(-1, 3)
+        goals = np.array([self._goal(e) for e in queue]).reshape(-1, 3)
         pts = np.vstack([pos, where, goals])
         cells = self.grid.locate_many(pts, max(self.snap, self.grid.inflation + self.grid.res))
         ok = cells >= 0

@@ -15,7 +15,7 @@ service time. The plan minimises the total waiting time of the queue,
     W(order) = sum_e (start_e - arrival_e),
 
 over orders: exactly, by trying every order, when the queue is small enough for the
-evaluation budget (6 events for the default 2000); otherwise the arrival order (first
+evaluation budget (6 events for the default 1000); otherwise the arrival order (first
 come first served, with sequences) and the greedy "earliest possible start next" order are
 built, the better one is improved by insertion moves (take one event out, put it
 elsewhere, keep the change if W drops) to a local optimum, then by seeded perturbations
@@ -345,7 +345,7 @@ def schedule(order, ready, lead, hop, speeds, m, service, arrival) -> tuple[floa
     return float(w), start, chosen
 
 
-def plan_queue(ready, lead, hop, speeds, m, service, arrival, pinned=None, *, max_evals: int = 2000,
+def plan_queue(ready, lead, hop, speeds, m, service, arrival, pinned=None, *, max_evals: int = 1000,
                kicks: int = 200, seed: int = 0, budget: float = 0.015) -> Plan:
     """Plan the queue (module doc). Inputs in queue order: ready (n,) s (inf: UAV not usable),
     lead (n, E) s, hop (E, E) m, speeds (n,) m/s, m / service / arrival (E,), pinned (E,) bool.

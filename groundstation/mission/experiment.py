@@ -33,7 +33,9 @@ thing that can change the dispatcher's state: an event arrival, a UAV reaching t
 of its path, or a service finishing. Positions in between are interpolated exactly, so
 waiting times carry no time-step error and a few hundred events take well under a
 second of simulation per strategy (the searches in the dispatcher dominate). The
-dispatcher's arrival tolerance is shrunk to 1 mm because UAVs land exactly on path ends.
+dispatcher's arrival tolerance is shrunk to 1 mm because UAVs land exactly on path ends,
+and the sequential plan's wall-clock guard is moved to 1 s (SIM_DISPATCH): its evaluation
+budget alone bounds it, so results do not depend on the machine's load.
 `ExperimentConfig.dt` switches to the time-stepped alternative (tick every dt seconds),
 the baseline the benchmark compares against: same numbers within a few dt, far slower.
 
@@ -78,6 +80,9 @@ LABELS = {"multiclass": "multi-class coverage", "classic": "classic coverage (M 
           "grid": "static uniform grid", "start": "parked at start",
           "squared": "multi-class coverage, E[T^2]", "mean": "multi-class coverage, E[T]"}
 POLICIES = ("fcfs", "use_busy", "overtake", "sequential")
+# UAVs land exactly on their path ends; the sequential plan's wall-clock guard is set far
+# out, so a loaded machine cannot cut a plan short: a simulated study is deterministic
+SIM_DISPATCH = DispatchConfig(arrive_tolerance=1e-3, plan_budget=1.0)
 POLICY_LABELS = {"fcfs": "FCFS", "use_busy": "FCFS + use_busy", "overtake": "overtake",
                  "sequential": "sequential"}
 MAX_TABLE = 64          # speed multisets precomputed up front at most (others on first use)
@@ -94,7 +99,7 @@ class ExperimentConfig:
     service_dist: Literal["fixed", "exponential"] = "fixed"
     strategies: tuple[str, ...] = STRATEGIES
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(arrive_tolerance=1e-3))
+    dispatch: DispatchConfig = field(default_factory=lambda: SIM_DISPATCH)
     coverage_restarts: int | None = None   # coverage optimiser starts (None: its default)
     coverage_seed: int = 0
     dt: float | None = None                # None: event-driven; else a fixed time step (s), the baseline
@@ -596,7 +601,7 @@ class StudyConfig:
     service: float = 3.0
     service_dist: Literal["fixed", "exponential"] = "fixed"
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(arrive_tolerance=1e-3))
+    dispatch: DispatchConfig = field(default_factory=lambda: SIM_DISPATCH)
     coverage_restarts: int | None = None
     coverage_seed: int = 0
     confidence: float = 0.95

@@ -2,6 +2,7 @@
 promises: no event waits while idle UAVs could start it as early as planned, the ageing
 bound holds on adversarial streams, seed-determinism, FCFS waits in light traffic, the
 queue policy from a config, and events put back when a UAV is taken away."""
+import dataclasses
 import itertools
 import math
 
@@ -13,7 +14,7 @@ from groundstation.core.errors import ConfigError
 from groundstation.core.schema import load
 from groundstation.dispatch import DispatchConfig, Dispatcher, Event, EventState, GoTo, poisson_events
 from groundstation.dispatch.sequential import BIG, plan_queue, schedule, warm
-from groundstation.mission.experiment import Simulation, dispatch_for
+from groundstation.mission.experiment import SIM_DISPATCH, Simulation, dispatch_for
 from groundstation.planning import PlanningGrid
 
 ARENA = Arena([10.0, 8.0], 0.2, [Box([4.9, 0.0], [5.1, 5.0])])
@@ -28,7 +29,7 @@ def grid():
 def simulate(grid, events, policy="sequential", homes=HOMES, speeds=None, **kw):
     """Serve `events` with UAVs parked at `homes` (each flies back to its own home)."""
     speeds = np.ones(len(homes)) if speeds is None else speeds
-    cfg = dispatch_for(policy, DispatchConfig(arrive_tolerance=1e-3, **kw))
+    cfg = dispatch_for(policy, dataclasses.replace(SIM_DISPATCH, **kw))
     sim = Simulation("start", grid, speeds, cfg, homes, home=homes)
     return sim
 
