@@ -177,6 +177,8 @@ class Dispatcher:
         self._t_last = -np.inf
         self._wakes: list[float] = []           # sequential: planned departures of deferred UAVs
         self.deferred: set[int] = set()         # sequential: free UAVs the last plan sends later
+        self._plan_key: tuple | None = None     # sequential: the state the last plan was made for
+        self._t_plan = -np.inf
         # (t, total path length, change by separating coincident points, change of coverage cost or None)
         self.recoverage_log: list[tuple[float, float, float, float | None]] = []
 
@@ -208,6 +210,11 @@ class Dispatcher:
         times = [self.overtaken[e] + self.config.max_overtake for e in self._queue if e in self.overtaken]
         times = [w for w in times + self._wakes if w > self._t_last + 1e-9]
         return min(times) if times else None
+
+    def next_wake_before(self, t: float) -> bool:
+        """A due time or planned departure fell in (last plan, t]."""
+        times = [self.overtaken[e] + self.config.max_overtake for e in self._queue if e in self.overtaken]
+        return any(self._t_plan + 1e-9 < w <= t + 1e-9 for w in times + self._wakes)
 
     def next_id(self) -> str:
         while True:
@@ -447,7 +454,18 @@ class Dispatcher:
         cfg = self.config
         if not self._queue:
             self.plan, self.plan_ids, self._wakes, self.deferred = None, [], [], set()
+            self._plan_key = None
             return
+        # plan at every change only (the station ticks at the loop rate): new or removed
+        # events, UAVs freed, taken, arriving or starting a service, a due time or a deferred
+        # departure reached
+        key = (tuple(self._queue), tuple(avail.tolist()), tuple(sorted(self._busy.items())),
+               tuple(sorted(self._reserved.items())), tuple(self._in_service),
+               tuple(sorted((e, len(a)) for e, a in self._arrived.items())))
+        wake = self.next_wake_before(t)
+        if key == self._plan_key and not wake:
+            return
+        self._plan_key = key
         free = self.free_uavs(avail)
         free_set = set(free)
         ready = np.full(self.n, np.inf)
@@ -490,6 +508,7 @@ class Dispatcher:
         hop = dist[2 * self.n:][sel][:, sel]
         due = np.array([e in self.overtaken and t >= self.overtaken[e] + cfg.max_overtake - 1e-9 for e in ids])
         self._decisions += 1
+        self._t_plan = t
         plan = plan_queue(ready, lead, hop, self.speeds, [e.m for e in evs], [e.service_time for e in evs],
                           [e.arrival_time for e in evs], due, max_evals=cfg.plan_evaluations, budget=cfg.plan_budget,
                           seed=cfg.plan_seed * 1_000_003 + self._decisions)

@@ -283,3 +283,20 @@ def test_policy_from_a_config_and_the_deprecated_alias():
         load(DispatchConfig, {"policy": "sequential", "allow_overtake": True}, "s.toml")
     with pytest.raises(ConfigError, match="max_overtake"):
         load(DispatchConfig, {"policy": "sequential", "max_overtake": -1.0}, "s.toml")
+
+
+def test_a_plan_at_every_change_not_at_every_tick(grid):
+    d = Dispatcher(grid, np.ones(2), DispatchConfig(policy="sequential"))
+    pos, avail = HOMES[:2].copy(), np.ones(2, bool)
+    d.submit(Event("big", (2.0, 2.0), m=2, service_time=5.0))
+    d.submit(Event("small", (8.0, 6.0), m=1, service_time=5.0, arrival_time=0.1))
+    d.tick(0.0, pos, avail)
+    n = len(d.plan_seconds)
+    assert n == 1 and len(d.queue) == 1            # one event waits for a UAV of the other
+    for k in range(1, 20):                          # the loop ticks; nothing changes
+        d.tick(0.01 * k, pos, avail)
+    assert len(d.plan_seconds) <= n + 1
+    d.submit(Event("third", (5.0, 7.0), m=1, service_time=1.0, arrival_time=0.3))
+    before = len(d.plan_seconds)
+    d.tick(0.3, pos, avail)                         # a change: planned again, with the new event
+    assert len(d.plan_seconds) == before + 1 and "third" in d.plan_ids
