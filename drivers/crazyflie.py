@@ -63,30 +63,32 @@ UDEV_HINT = ("on Linux give your user the Crazyradio with the udev rule of READM
 
 
 def link_failure(name: str, uri: str, message: str, timeout: float) -> tuple[str, bool]:
-    """cflib's reason for a failed connection (often a whole traceback) as one actionable line, and
-    whether trying again within the connect timeout can help (a lost packet on a udp:// link can;
-    a missing, busy or inaccessible Crazyradio cannot)."""
+    """cflib's reason for a failed connection (often a whole traceback) as one actionable line,
+    `<name>: cannot connect to <uri>: <what to do>`, and whether trying again within the connect
+    timeout can help (a lost packet on a udp:// link can; a missing, busy or inaccessible
+    Crazyradio cannot)."""
     text = " ".join(message.split())
     dongle = uri.split("/")[2] if uri.startswith("radio://") and uri.count("/") >= 2 else ""
+    head = f"{name}: cannot connect to {uri}"
     if re.search(r"Cannot find a Crazyradio Dongle|No Crazyradio", text, re.I):
-        return f"{name}: no Crazyradio found for {uri}: plug one in; {UDEV_HINT}", False
+        return f"{head}: no Crazyradio found: plug one in; {UDEV_HINT}", False
     if re.search(r"Cannot find radio with serial|Cannot find Crazyradio ", text):
-        return f"{name}: no Crazyradio with serial {dongle} is plugged in ({uri}); `groundstation scan` lists them", False
+        return f"{head}: no Crazyradio with serial {dongle} is plugged in (`groundstation scan` lists them)", False
     if re.search(r"Errno 13|Access denied|insufficient permissions|LIBUSB_ERROR_ACCESS", text, re.I):
-        return f"{name}: no permission to open the Crazyradio for {uri}: {UDEV_HINT}", False
+        return f"{head}: no permission to open the Crazyradio: {UDEV_HINT}", False
     if re.search(r"Errno 16|Resource busy|LIBUSB_ERROR_BUSY", text, re.I):
-        return (f"{name}: the Crazyradio for {uri} is busy: another program (cfclient, a second station, "
-                "a scan) has it open; close it and start again"), False
+        return (f"{head}: the Crazyradio is busy: another program (cfclient, a second station, a scan) has it "
+                "open; close it and start again"), False
     if re.search(r"No backend available|NoBackendError", text, re.I):
-        return f"{name}: cannot use USB for {uri}: libusb is missing (install libusb-1.0)", False
+        return f"{head}: cannot use USB: libusb is missing (install libusb-1.0)", False
     if re.search(r"No driver found or malformed URI|WrongUriType", text, re.I):
-        return f"{name}: {uri} is not a link URI cflib can open (e.g. radio://0/80/2M/E7E7E7E701)", False
+        return f"{head}: not a link URI cflib can open (e.g. radio://0/80/2M/E7E7E7E701)", False
     if not text or re.search(r"Too many packets lost|No answer|not answering|timed out|Connection refused", text, re.I):
         where = ("is it switched on, on the URI's channel, data rate and address, and in range?" if dongle else
                  "is the (simulated) Crazyflie running at that address?")
-        return f"{name}: no answer from the Crazyflie at {uri} within {timeout:g} s: {where}", True
+        return f"{head}: no answer from the Crazyflie within {timeout:.1f} s: {where}", True
     first = message.strip().splitlines()[0]
-    return f"{name}: cannot connect to {uri}: {first[:160]}", True
+    return f"{head}: {first[:160]}", True
 
 
 class _OneLine(logging.Filter):

@@ -32,7 +32,7 @@ def zenoh_reason(exc: BaseException) -> str:
         text = m.group(1).encode().decode("unicode_escape", "replace")
         parts = [p.strip(" |=") for p in text.splitlines() if p.strip(" |^-=0123456789>")]
         text = parts[-1] if parts else text
-    text = " ".join(text.split())
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(text.split()))  # zenoh's source location
     return text[:200]
 
 

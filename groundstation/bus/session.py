@@ -63,9 +63,11 @@ class Bus:
         try:
             self.session = zenoh.open(zenoh_config(bus, mode=mode, listen=listen))
         except Exception as exc:
-            eps = ", ".join(listen if listen is not None else bus.listen) or "none"
-            raise UserError(f"bus: cannot open the zenoh session ({zenoh_reason(exc)}); is the listen endpoint "
-                            f"({eps}) free and an address of this machine?") from None
+            reason = zenoh_reason(exc)
+            eps = ", ".join(listen if listen is not None else bus.listen)
+            hint = (f"is the router ({', '.join(bus.connect)}) running and reachable?" if "connect" in reason.lower()
+                    else f"is the listen port free ({eps or 'none'}) and an address of this machine?")
+            raise UserError(f"bus: cannot open zenoh session ({reason}); {hint}") from None
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
         self._lock = threading.Lock()

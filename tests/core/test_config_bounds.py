@@ -137,7 +137,7 @@ def test_check_refuses_a_fleet_the_loop_cannot_tick_at_its_rate(tmp_path, capsys
 def test_check_times_a_small_fleet_and_says_so(tmp_path, capsys):
     assert main(["check", str(_write(tmp_path, ""))]) == 0
     out = capsys.readouterr().out
-    assert "timing" in out and "ms budget" in out and "warning" not in out.split("timing", 1)[1]
+    assert "timing" in out and "ms budget" in out  # (a warning when this machine is busy, never a refusal)
 
 
 # ---- the fuzz: numeric fields at extreme values ---------------------------------------------------

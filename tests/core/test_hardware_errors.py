@@ -30,11 +30,11 @@ TRACEBACK = ("Couldn't load link driver: {}\n\nTraceback (most recent call last)
     ("[Errno 16] Resource busy", ["busy", "another program"], False),
     ("Cannot find radio with serial BANANA", ["no Crazyradio with serial"], False),
     ("No backend available", ["libusb"], False),
-    ("Too many packets lost", ["no answer from the Crazyflie", "switched on", "channel"], True),
+    ("Too many packets lost", ["no answer from the Crazyflie within 5.0 s", "switched on", "channel"], True),
 ])
 def test_cflib_failures_become_one_actionable_line(cause, words, retry):
     text, again = link_failure("cf1", "radio://0/80/2M/E7E7E7E701", TRACEBACK.format(cause, cause), 5.0)
-    assert "\n" not in text and "Traceback" not in text and text.startswith("cf1: ")
+    assert "\n" not in text and "Traceback" not in text and text.startswith("cf1: cannot connect to radio://0/80/2M/")
     for w in words:
         assert w in text, text
     assert again is retry
@@ -174,7 +174,7 @@ def test_a_station_without_a_crazyradio_names_the_driver_and_hint(tmp_path, port
             st.start(connect_timeout=10.0)
     finally:
         st.shutdown(land_timeout=0.5)
-    assert str(err.value).startswith("cf1: no Crazyradio found for radio://0/80/2M/E7E7E7E701")
+    assert str(err.value).startswith("cf1: cannot connect to radio://0/80/2M/E7E7E7E701: no Crazyradio found")
     assert not [t for t in threading.enumerate() if t.name.startswith("mocap-") and t.is_alive()]
 
 

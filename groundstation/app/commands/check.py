@@ -54,9 +54,10 @@ def _timing_check(cfg, where: str) -> str:
     n, rate = len(cfg.drones), cfg.station.rate
     if timing.load > REFUSE_AT:
         most = max(1, int(n * REFUSE_AT / timing.load))
+        fit = int(rate * REFUSE_AT / timing.load)
+        lower = f"lower station.rate to {fit} Hz or less, or " if fit >= 10 else ""
         raise UserError(f"{where}: station.rate: the loop cannot tick {n} drone(s) at {rate:g} Hz on this machine: "
-                        f"{timing.describe()}; lower station.rate (to {max(10, int(rate / timing.load)):d} Hz or less) or "
-                        f"fly fewer drones (about {most}) (--no-timing skips this check)")
+                        f"{timing.describe()}; {lower}fly fewer drones (about {most}); --no-timing skips this check")
     if timing.load > WARN_AT:
         return f"warning: {timing.describe()}: little margin for the bus, recorder and other programs"
     return timing.describe()
