@@ -4,7 +4,8 @@ A fleet too big for the machine (or a machine too busy) makes every tick late: c
 failsafes and setpoints then all run slower than the configured rate. `LoopRateMonitor`
 looks at the clock's missed deadlines once per second of station time and raises a
 `loop_overrun` warning when more than `MISSED_FRACTION` of the ticks were late (again at
-most every `REPEAT` s while it lasts), then `loop_rate_ok` once a whole second is on time.
+most every `REPEAT` s while it lasts), then `loop_rate_ok` once a second has at most
+`RECOVERED_FRACTION` of them late.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ if TYPE_CHECKING:
     from groundstation.loop.fleet import Fleet
 
 MISSED_FRACTION = 0.2
+RECOVERED_FRACTION = 0.05  # at most this many late ticks in a second: on time again
 REPEAT = 30.0  # s between repeated alerts while the loop stays late
 
 
@@ -47,7 +49,7 @@ class LoopRateMonitor:
                             f"at {rate:g} Hz (tick p99 {fleet.stats.p99_ms():.1f} ms, budget {fleet.dt * 1e3:.1f} ms): "
                             "fewer drones, a lower [station] rate or priority = \"realtime\"", "warning")
             self.late = True
-        elif self.late and missed == 0:
+        elif self.late and missed <= RECOVERED_FRACTION * ticks:
             self.late = False
             self._alerted_at = -float("inf")
             fleet.alert(None, "loop_rate_ok", f"the control loop keeps its {1.0 / fleet.dt:g} Hz again", "info")

@@ -5,6 +5,7 @@ own alert when a wall-paced loop misses its deadlines."""
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -117,15 +118,65 @@ def test_a_loop_that_keeps_missing_its_deadlines_raises_an_alert():
         s.start()
         alerts: list[msg.Alert] = []
         s.outbox.taps.append(lambda key, p: alerts.append(msg.decode(msg.Alert, p)) if key.endswith("/alerts") else None)
-        slow = {"on": True}
-        s.fleet.listeners.append(lambda fl: time.sleep(0.015) if slow["on"] else None)  # 15 ms work, 10 ms budget
+        s.fleet.listeners.append(lambda fl: time.sleep(0.015))  # 15 ms of work per tick, 10 ms budget
         t0 = s.clock.now()
         s.run(lambda fl: fl.clock.now() >= t0 + 2.5 or any(a.kind == "loop_overrun" for a in alerts))
         over = [a for a in alerts if a.kind == "loop_overrun"]
         assert over and "missed" in over[0].text and "100 Hz" in over[0].text, [a.kind for a in alerts]
-        slow["on"] = False
-        t1 = s.clock.now()
-        s.run(lambda fl: fl.clock.now() >= t1 + 3.0 or any(a.kind == "loop_rate_ok" for a in alerts))
-        assert any(a.kind == "loop_rate_ok" for a in alerts)
     finally:
         s.shutdown()
+
+
+class _Clock:
+    realtime = True
+
+    def __init__(self) -> None:
+        self.t, self.missed = 0.0, 0
+
+    def now(self) -> float:
+        return self.t
+
+
+class _Fleet:
+    """What LoopRateMonitor reads of a fleet: its clock, tick count, tick period and alerts."""
+
+    def __init__(self) -> None:
+        self.clock, self.tick_count, self.dt = _Clock(), 0, 0.01
+        self.alerts: list[tuple[str, str]] = []
+        self.stats = type("S", (), {"p99_ms": staticmethod(lambda: 12.0)})()
+
+    def alert(self, i, kind: str, text: str, severity: str = "warning") -> None:
+        self.alerts.append((kind, text))
+
+    def seconds(self, n: int, late: int, ticks: int = 100) -> None:
+        """`n` seconds of ticks, `late` of every 100 late (spread evenly)."""
+        for k in range(n * ticks):
+            self.clock.t += self.dt
+            self.tick_count += 1
+            self.clock.missed += (k + 1) * late // ticks - k * late // ticks
+            monitor(self)  # type: ignore[arg-type]
+
+
+monitor = None
+
+
+def test_the_loop_rate_monitor_alerts_repeats_at_most_every_30_s_and_says_when_it_is_on_time_again():
+    global monitor
+    from groundstation.safety.loop_rate import LoopRateMonitor
+
+    monitor = LoopRateMonitor()
+    f = _Fleet()
+    f.seconds(2, 0)
+    f.seconds(2, 10)  # 10 % late: no alert
+    assert f.alerts == []
+    f.seconds(2, 50)
+    assert [k for k, _ in f.alerts] == ["loop_overrun"] and re.search(r"missed 5\d of its last 10\d", f.alerts[0][1])
+    f.seconds(20, 60)
+    assert [k for k, _ in f.alerts] == ["loop_overrun"]  # not every second
+    f.seconds(15, 60)
+    assert [k for k, _ in f.alerts] == ["loop_overrun", "loop_overrun"]  # again, 30 s after the first
+    f.seconds(2, 3)
+    assert f.alerts[-1][0] == "loop_rate_ok" and len(f.alerts) == 3
+    f.clock.realtime = False  # a lockstep simulation runs flat out: never judged
+    f.seconds(3, 100)
+    assert len(f.alerts) == 3
