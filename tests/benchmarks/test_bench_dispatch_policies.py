@@ -74,7 +74,8 @@ def test_sequential_beats_every_other_policy(path, kind, medium, heavy, cache):
     for k, level in enumerate(("medium", "heavy")):
         got = {q: res.setting("multiclass", q, k) for q in POLICIES}
         mean = {q: float(s.means.mean()) for q, s in got.items()}
-        assert all(r.failed == 0 for s in got.values() for r in s.runs) or path.stem == "lab-with-wall"
+        failed = {q: sum(r.failed for r in s.runs) for q, s in got.items()}
+        assert len(set(failed.values())) == 1     # only events refused on arrival (too close to a wall): the same
         best_other = min(mean[q] for q in ("fcfs", "use_busy", "overtake"))
         gain = 1 - mean["sequential"] / mean["fcfs"]
         print(f"  {level}: sequential {mean['sequential']:.3f} s, best other {best_other:.3f} s, "
@@ -150,10 +151,14 @@ def test_mean_objective_in_light_traffic_and_the_squared_default(cache):
         sq = optimise(pr, sc.fleet.speeds, start=sc.fleet.start)
         assert sq.cost == best_known[name]                       # today's value, bit for bit
         mn = optimise(pr.with_objective("mean"), sc.fleet.speeds, start=sc.fleet.start)
-        same = np.abs(np.sort(mn.positions, axis=0) - np.sort(sq.positions, axis=0)).max()
         e_sq = cost(pr.with_objective("mean"), sq.positions, sc.fleet.speeds)
+        j_mn = cost(pr, mn.positions, sc.fleet.speeds)
+        # one optimum for both objectives (up to the arena's symmetries): neither is preferred
+        same = abs(mn.cost - e_sq) <= 1e-6 * e_sq and abs(j_mn - sq.cost) <= 1e-6 * sq.cost
         print(f"\n{name}: E[T] of the idle placements: squared {e_sq:.4f} s, mean {mn.cost:.4f} s "
-              f"({100 * (mn.cost / e_sq - 1):+.2f} %); placements differ by {same:.4f} m")
+              f"({100 * (mn.cost / e_sq - 1):+.2f} %); E[T^2]: {sq.cost:.4f} vs {j_mn:.4f} s^2; "
+              f"{'equivalent optima' if same else 'different optima'}: {np.round(sq.positions, 2).tolist()} vs "
+              f"{np.round(mn.positions, 2).tolist()}")
         for sep in (0.01, SIM_DISPATCH.separation.distance):
             base = dataclasses.replace(SIM_DISPATCH, separation=SeparationConfig(distance=sep))
             res = run_study(sc, StudyConfig(events=600, seeds=SEEDS, rates=(0.005,), placements=("squared", "mean"),
@@ -165,7 +170,7 @@ def test_mean_objective_in_light_traffic_and_the_squared_default(cache):
                   f"{a.means.mean():.4f} s ({cls(a)}), mean {b.means.mean():.4f} s ({cls(b)}); paired {diff:+.4f} s "
                   f"[{lo:+.4f}, {hi:+.4f}] ({100 * diff / a.means.mean():+.2f} %)")
             if sep < 0.05:
-                if same < 1e-3:          # one optimum for both objectives: the same waits
-                    assert abs(diff) <= 1e-3 * a.means.mean()
+                if same:                 # the same placement up to symmetry: no significant difference
+                    assert lo <= 0 <= hi
                 else:
                     assert diff < 0
