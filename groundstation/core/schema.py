@@ -9,6 +9,7 @@ cross-field rules; the message is prefixed with the field path.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import types
@@ -115,12 +116,19 @@ def _convert(tp: Any, value: Any, where: str, path: str) -> Any:
     raise TypeError(f"schema: unsupported type {tp!r} at {path}")
 
 
+@functools.lru_cache(maxsize=None)
+def _layout(cls: Any) -> tuple[dict[str, Any], dict[str, dataclasses.Field], dict[str, str]]:
+    """(type hints, init fields, toml aliases) of a dataclass: resolving the hints costs ~0.3 ms, and a
+    bus request is decoded in zenoh's thread while others wait behind it (an estop among them)."""
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    return hints, fields, dict(getattr(cls, "_aliases", {}))
+
+
 def _convert_dataclass(cls: Any, value: Any, where: str, path: str) -> Any:
     if not isinstance(value, dict):
         raise _fail(where, path, f"expected a table, got {_typename(value)}")
-    hints = get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    aliases = getattr(cls, "_aliases", {})  # toml key -> field name
+    hints, fields, aliases = _layout(cls)  # aliases: toml key -> field name
     kwargs: dict[str, Any] = {}
     for key, v in value.items():
         name = aliases.get(key, key)

@@ -229,9 +229,12 @@ class Fleet:
             problems = self.preflight(i)
             if problems:
                 raise UserError(f"{self.names[i]}: pre-flight check failed: {'; '.join(problems)}")
-        self._transition(i, "takeoff")
         p = self.position(i)
         goal = np.array([p[0], p[1], h])
+        reason = self.path_refused(i, np.stack([p, goal]), "takeoff", source)  # e.g. above the geofence
+        if reason:
+            raise UserError(f"{self.names[i]}: takeoff to {h:.2f} m refused: {reason}")
+        self._transition(i, "takeoff")
         self._set_path(i, np.stack([p, goal]), self.cfg.station.takeoff_speed, "takeoff")
         self._unlock[i] = True
         self.authority.take(i, source)

@@ -92,9 +92,15 @@ class GeofenceFailsafe(Failsafe):
     def check_path(self, i: int, waypoints: np.ndarray, purpose: str, source: str) -> str | None:
         """Fleet path check: where the path leaves the fence, or None. Take-off and landing
         paths (they cross the floor) and this failsafe's own way back inside are exempt."""
+        wps = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+        top = self.ceiling - self.cfg.margin
+        if purpose == "takeoff" and not source.startswith(("failsafe:", "estop")) and wps[-1, 2] > top:
+            # a take-off leaves the floor (below the fence) by design; the height it climbs to must be inside
+            reason = f"{wps[-1, 2]:.2f} m is above the geofence ceiling ({top:g} m)"
+            self.fire(i, "geofence", f"takeoff to {np.round(wps[-1], 2).tolist()} refused: {reason}", "warning")
+            return reason
         if purpose in EXEMPT or source == self.source:
             return None
-        wps = np.asarray(waypoints, dtype=float).reshape(-1, 3)
         pts = sample_path(wps, self.cfg.sample_step)
         out = self.outside(pts)
         inside = np.flatnonzero(~out)

@@ -258,3 +258,17 @@ def test_every_command_is_recorded_request_then_reply(live):
         assert keys[i + 1] == f"{key}/reply", keys
     last = [m for k, m in rec if k == "gs/fleet/cmd"][-1]
     assert last["type"] == "gs.RefusedRequest" and last["payload"] == "not json"  # as received
+
+
+def test_a_takeoff_above_the_geofence_ceiling_is_refused_up_front():
+    from tests.safety.harness import Rig
+
+    r = Rig(station_config(n=1))
+    try:
+        r.run_for(0.2)
+        with pytest.raises(UserError, match=r"cf1: takeoff to 2.85 m refused: 2.85 m is above the geofence ceiling \(2.8 m\)"):
+            r.station.drone_command("cf1", msg.Command(action="takeoff", args={"height": 2.85}))
+        assert r.fleet.states[0] == State.IDLE  # never left the floor
+        assert r.station.drone_command("cf1", msg.Command(action="takeoff", args={"height": 2.75})).ok
+    finally:
+        r.close()
