@@ -221,7 +221,13 @@ class Station:
         if not isinstance(on, bool):
             raise UserError(f"group: 'enabled' must be true or false, got {on!r}")
         self.enable_group_system(on)
-        return msg.Reply(True, f"group system {'enabled' if on else 'paused'}")
+        handed = []
+        if on:  # the operator's "group on" hands the drones it holds to the mission
+            for i in self.fleet.authority.held_by("operator"):
+                self.fleet.authority.release(i, "operator")
+                handed.append(self.fleet.names[i])
+        extra = f"; {', '.join(handed)} handed from the operator to the mission" if handed else ""
+        return msg.Reply(True, f"group system {'enabled' if on else 'paused'}{extra}")
 
     def add_event(self, req: msg.EventRequest) -> msg.Reply:
         if self.group is None:
