@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import threading
 import time
+from typing import Callable
 
 from groundstation.app.bus_client import add_bus_arguments, open_client
 from groundstation.app.cli_args import number
@@ -25,24 +26,19 @@ def run(args: argparse.Namespace) -> int:
     poses: dict[str, msg.DronePose] = {}
     lock = threading.Lock()
     with open_client(args) as bus:
-        def on_state(key: str, payload: bytes) -> None:
-            try:
-                s = msg.decode(msg.DroneState, payload, key)
-            except UserError:
-                return
-            with lock:
-                states[s.name] = s
+        def keep_latest(kind: type, into: dict) -> Callable[[str, bytes], None]:
+            """A subscriber keeping the latest message of each drone (bad payloads skipped)."""
+            def on_sample(key: str, payload: bytes) -> None:
+                try:
+                    m = msg.decode(kind, payload, key)
+                except UserError:
+                    return
+                with lock:
+                    into[m.name] = m
+            return on_sample
 
-        def on_pose(key: str, payload: bytes) -> None:
-            try:
-                p = msg.decode(msg.DronePose, payload, key)
-            except UserError:
-                return
-            with lock:
-                poses[p.name] = p
-
-        bus.subscribe(f"{bus.keys.prefix}/drone/*/state", on_state)
-        bus.subscribe(f"{bus.keys.prefix}/drone/*/pose", on_pose)
+        bus.subscribe(f"{bus.keys.prefix}/drone/*/state", keep_latest(msg.DroneState, states))
+        bus.subscribe(f"{bus.keys.prefix}/drone/*/pose", keep_latest(msg.DronePose, poses))
         time.sleep(args.wait)
     if not states:
         raise UserError(f"no station heard on prefix {bus.keys.prefix!r} within {args.wait:g} s")
