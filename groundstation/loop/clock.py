@@ -7,6 +7,7 @@ deterministically. `SimClock(realtime=True)` paces the same lockstep to the wall
 """
 from __future__ import annotations
 
+import threading
 import time
 from typing import Callable, Protocol
 
@@ -20,8 +21,9 @@ class Clock(Protocol):
     def now(self) -> float:
         """Seconds since an arbitrary epoch (monotonic)."""
 
-    def sleep_until(self, t: float) -> None:
-        """Return once `now() >= t`."""
+    def sleep_until(self, t: float, wake: threading.Event | None = None) -> bool:
+        """Return False once `now() >= t`; True early (time not moved on) if `wake` is set while
+        waiting for the wall clock (the loop then applies an emergency stop and waits again)."""
 
     def resync(self) -> None:
         """Anchor the pacing at this moment (called when a loop (re)starts)."""
@@ -40,12 +42,15 @@ class WallClock:
     def resync(self) -> None:
         """Nothing to anchor: wall time is the pacing."""
 
-    def sleep_until(self, t: float) -> None:
+    def sleep_until(self, t: float, wake: threading.Event | None = None) -> bool:
         dt = t - time.monotonic()
-        if dt > 0:
-            time.sleep(dt)
-        else:
+        if dt <= 0:
             self.missed += 1
+            return False
+        if wake is None:
+            time.sleep(dt)
+            return False
+        return wake.wait(dt)
 
 
 class SimClock:
@@ -71,14 +76,17 @@ class SimClock:
         """Realtime: anchor the pacing at this moment (call when (re)starting a loop)."""
         self._wall0, self._sim0 = time.monotonic(), self._t
 
-    def sleep_until(self, t: float) -> None:
+    def sleep_until(self, t: float, wake: threading.Event | None = None) -> bool:
         if t <= self._t:
-            return
+            return False
         if self.realtime:  # sleep first: the tick's messages leave while the loop sleeps, physics after
             wall_target = self._wall0 + (t - self._sim0) / self.speed
             dt = wall_target - time.monotonic()
             if dt > 0:
-                time.sleep(dt)
+                if wake is None:
+                    time.sleep(dt)
+                elif wake.wait(dt):
+                    return True
             else:
                 self.missed += 1
                 if dt < -0.1:  # far behind (a pause, a slow start): re-anchor, never race to catch up
@@ -86,3 +94,4 @@ class SimClock:
         for advance in self._listeners:
             advance(t)
         self._t = t
+        return False

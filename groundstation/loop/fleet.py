@@ -14,6 +14,7 @@ from __future__ import annotations
 import gc
 import logging
 import queue
+import threading
 import time
 from collections import deque
 from concurrent.futures import Future
@@ -46,6 +47,7 @@ Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)
 PathCheck = Callable[[int, np.ndarray, str, str], "str | None"]
 Done = Callable[[msg.Reply], None]
 COMMANDS_PER_TICK = 64  # queued commands applied per tick beyond the emergency stops (the rest next tick)
+COMMAND_BUDGET_S = 0.002  # and no more than this long on them once every origin had its turn
 
 
 @dataclass
@@ -104,6 +106,7 @@ class Fleet:
         self.command: AttitudeCommand | None = None
         self._pending: queue.SimpleQueue[Queued] = queue.SimpleQueue()
         self._backlog: list[Queued] = []  # drained but not yet applied (over this tick's budget)
+        self._urgent = threading.Event()  # set with an emergency stop: the loop wakes to apply it
         self.authority = Authority(self.names)
         self.path_checks: list[PathCheck] = []
         self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
@@ -157,36 +160,58 @@ class Fleet:
 
     def enqueue(self, action: Callable[[], msg.Reply], done: Done, origin: str = "", urgent: bool = False) -> None:
         """Queue `action` for the next tick without waiting (any thread); `done(reply)` is
-        called in the loop thread once it ran. Urgent ones (emergency stops) go first."""
+        called in the loop thread once it ran. Urgent ones (emergency stops) go first and wake
+        a loop that is waiting for its next tick: they are applied at once, not a tick later."""
         self._pending.put(Queued(action, done, origin, urgent))
+        if urgent:
+            self._urgent.set()
 
-    def _apply_pending(self) -> None:
-        """This tick's commands: every urgent one, then up to COMMANDS_PER_TICK others taking
-        turns by origin (a flood from one origin delays another's commands by one tick at most)."""
+    def _drain(self) -> list[Queued]:
+        """Everything queued so far, after the backlog; the urgent ones run here and now."""
         batch = self._backlog
         while True:
             try:
                 batch.append(self._pending.get_nowait())
             except queue.Empty:
                 break
+        self._urgent.clear()
+        rest = [q for q in batch if not q.urgent]
+        for q in batch:
+            if q.urgent:
+                q.done(self._run_command(q.action))
+        self._backlog = rest
+        return rest
+
+    def apply_urgent(self) -> None:
+        """Apply the queued emergency stops now (loop thread, between ticks); the rest wait for the tick."""
+        self._drain()
+
+    def _apply_pending(self) -> None:
+        """This tick's commands: every urgent one, then the others taking turns by origin, one
+        each, then more in turn up to COMMANDS_PER_TICK or COMMAND_BUDGET_S (a flood from one
+        origin delays another's commands by one tick at most and never the loop's deadline)."""
+        batch = self._drain()
         if not batch:
             return
-        urgent = [q for q in batch if q.urgent]
         lanes: dict[str, deque[Queued]] = {}
         for q in batch:
-            if not q.urgent:
-                lanes.setdefault(q.origin, deque()).append(q)
-        run = list(urgent)
-        while lanes and len(run) < len(urgent) + COMMANDS_PER_TICK:
+            lanes.setdefault(q.origin, deque()).append(q)
+        t0, count = time.perf_counter(), 0
+        budget = COMMAND_BUDGET_S if self.clock.realtime else float("inf")  # lockstep: deterministic
+        first_round = True
+        while lanes:
             for origin in list(lanes):
-                run.append(lanes[origin].popleft())
+                q = lanes[origin].popleft()
                 if not lanes[origin]:
                     del lanes[origin]
-                if len(run) >= len(urgent) + COMMANDS_PER_TICK:
+                q.done(self._run_command(q.action))
+                count += 1
+                if not first_round and (count >= COMMANDS_PER_TICK or time.perf_counter() - t0 > budget):
                     break
+            first_round = False
+            if count >= COMMANDS_PER_TICK or time.perf_counter() - t0 > budget:
+                break
         self._backlog = [q for lane in lanes.values() for q in lane]
-        for q in run:
-            q.done(self._run_command(q.action))
 
     @staticmethod
     def _run_command(action: Callable[[], msg.Reply]) -> msg.Reply:
@@ -516,7 +541,8 @@ class Fleet:
                 t_next += self.dt
                 if self.wall_deadlines and self.clock.now() > t_next + self.dt:
                     t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
-                self.clock.sleep_until(t_next)
+                while self.clock.sleep_until(t_next, self._urgent):
+                    self.apply_urgent()  # an emergency stop arrived while the loop waited
                 self.stats.missed = self.clock.missed
                 if t_end is not None and self.clock.now() >= t_end:
                     raise UserError(f"fleet did not finish within {max_time:g} s of station time")
