@@ -7,7 +7,11 @@ good. Fix: a deterministic tangential bias. The removed approach speed v_norm is
 times `bias`, along side(p^) = unit(p^ x e_z) -- the right-hand side of a drone heading
 towards the other ("keep right", as on a road); both drones of a head-on pair therefore
 sidestep to opposite sides and pass. For a vertical p^ the side is unit(p^ x e_x). The
-bias is perpendicular to p^, so it never adds approach speed to that pair.
+bias is perpendicular to p^, so it never adds approach speed to that pair. While closing on
+a neighbour a drone also keeps no tangential speed to the left (-side): the path follower's
+cross-track pull back to the path (and its integral) would otherwise cancel the sidestep,
+and two drones on crossing paths could stand face to face for good (seen in the demo
+mission: two drones 0.45 m apart, each pulled back onto its path).
 Algorithm 1 processes a drone's neighbours once in turn, so a later projection can bring
 back a component towards an earlier neighbour; `passes` > 1 repeats the sweep (Gauss-Seidel)
 so the result respects every neighbour in practice. passes = 1, bias = 0 is Algorithm 1.
@@ -73,7 +77,13 @@ def avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modi
                     if ns <= 0.1:
                         sx, sy, sz = 0.0, pz, -py  # p^ x e_x
                         ns = np.sqrt(sy * sy + sz * sz)
-                    k = bias * vn / max(ns, 1e-12)
+                    sx, sy, sz = sx / max(ns, 1e-12), sy / max(ns, 1e-12), sz / max(ns, 1e-12)
+                    left = sx * v[a, 0] + sy * v[a, 1] + sz * v[a, 2]
+                    if left < 0.0:  # never steer to the left of a drone one closes on: keep right
+                        v[a, 0] -= left * sx
+                        v[a, 1] -= left * sy
+                        v[a, 2] -= left * sz
+                    k = bias * vn
                     v[a, 0] += k * sx
                     v[a, 1] += k * sy
                     v[a, 2] += k * sz

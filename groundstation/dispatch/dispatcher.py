@@ -259,6 +259,16 @@ class Dispatcher:
         if eid is not None:
             self.fail(eid, f"UAV {uav}'s path refused: {reason}", t)
 
+    def take_away(self, uav: int, t: float) -> None:
+        """`uav` was taken from the mission since the last tick, maybe given back already (a
+        geofence hold and return, an operator's goto then release): whatever it was flying to
+        is no longer flown, so its event goes back to the front of the queue, and the free UAVs
+        are re-placed at the next tick (its coverage point is lost too)."""
+        self._moving.pop(uav, None)
+        for eid in {e for e in (self._busy.get(uav), self._reserved.get(uav)) if e is not None}:
+            self.requeue(eid, f"UAV {uav} taken away", t)
+        self._free_key = None
+
     def requeue(self, event_id: str, reason: str, t: float) -> None:
         """Put an assigned or in-service event back at the front of the queue (a UAV of it was
         taken away); its other UAVs are free again. After `max_requeues` it fails instead."""
@@ -361,11 +371,8 @@ class Dispatcher:
 
     def _lost(self, avail: np.ndarray, t: float) -> None:
         for u in range(self.n):
-            if avail[u]:
-                continue
-            self._moving.pop(u, None)
-            for eid in {e for e in (self._busy.get(u), self._reserved.get(u)) if e is not None}:
-                self.requeue(eid, f"UAV {u} taken away", t)
+            if not avail[u] and (u in self._busy or u in self._reserved or u in self._moving):
+                self.take_away(u, t)
 
     def _arrivals(self, pos: np.ndarray, t: float) -> None:
         tol = self.config.arrive_tolerance

@@ -45,6 +45,7 @@ class Decision:
     available: np.ndarray
     events: list[Event]
     refused: list[tuple[int, str]]
+    taken: list[int] = field(default_factory=list)  # UAVs taken from the mission since the last decision
     asked: float = field(default_factory=time.perf_counter)  # wall clock when the loop asked
     actions: list = field(default_factory=list)
     seconds: float = 0.0  # wall time the dispatcher took (0: nothing to decide)
@@ -92,8 +93,10 @@ class DecisionMaker:
                 d.actions.append(Notice(f"event refused: {exc}"))
         for u, reason in d.refused:
             disp.refuse(u, reason, d.t)
+        for u in d.taken:
+            disp.take_away(u, d.t)
         d.actions.extend(disp.tick(d.t, d.positions, d.available))
-        if d.events or d.refused or any(not isinstance(a, StatusChange) for a in d.actions):
+        if d.events or d.refused or d.taken or any(not isinstance(a, StatusChange) for a in d.actions):
             d.seconds = time.perf_counter() - w0
         moved = False
         for a in d.actions:

@@ -158,7 +158,7 @@ class GroupSystem:
             self._in_flight = False
             self._apply(done)
         d = Decision(t, np.array(fleet.estimate.position, dtype=float), self.available(), self._arrived,
-                     self._refused)
+                     self._refused, sorted(self._taken))
         self._arrived, self._refused, self._taken = [], [], set()
         for ev in d.events:
             self._event_asked[ev.id] = d.asked

@@ -56,6 +56,21 @@ def test_head_on_report_freezes_bias_sidesteps_to_the_right():
     assert side_direction(np.array([0.0, 0.0, 1.0])) == pytest.approx([0.0, 1.0, 0.0])
 
 
+def test_a_pull_back_to_the_path_cannot_cancel_the_sidestep():
+    """The demo's deadlock: two drones 0.45 m apart face to face on slow paths (0.147 m/s),
+    each one's cross-track pull (kp * e, to its left) equal to the sidestep (bias * v_n), so
+    both stood still for good. While closing on a neighbour, no speed to its left is kept."""
+    p = np.array([[0.0, 0, 1], [0.45, 0, 1]])
+    v = np.array([[0.147, 0.147, 0], [-0.147, -0.147, 0]])  # approach + pull to the left (+y for drone 0)
+    out, mod = avoid(p, v, 0.5, bias=1.0)
+    assert mod.all()
+    assert out[0] == pytest.approx([0.0, -0.147, 0.0])  # to its right, at the removed approach speed
+    assert out[1] == pytest.approx([0.0, 0.147, 0.0])
+    moving_apart = np.array([[-0.1, 0.2, 0], [0.1, -0.2, 0]])  # not closing in: left alone
+    out, mod = avoid(p, moving_apart, 0.5, bias=1.0)
+    assert out == pytest.approx(moving_apart) and not mod.any()
+
+
 def test_passes_respect_every_neighbour_and_inactive_ignored():
     rng = np.random.default_rng(7)
     p = rng.uniform(0, 0.8, (12, 3))

@@ -161,6 +161,23 @@ def test_a_uav_taken_away_puts_its_event_back_at_the_front_and_it_is_reassigned_
     assert d.event("later").status is EventState.QUEUED
 
 
+def test_a_uav_taken_and_given_back_between_two_ticks_does_not_keep_its_event():
+    """A geofence hold and return (or an operator's goto then release) inside one decision:
+    the UAV is available at both ticks but no longer flies the event's path."""
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [9.0, 9.0, 1.0]])
+    d = Dispatcher(grid, np.ones(3))
+    d.submit(Event("e", (1.5, 3.0), m=1, service_time=5.0))
+    d.tick(0.0, pos, np.ones(3, bool))
+    (u,) = d.event("e").uavs
+    d.take_away(u, 0.5)
+    assert d.event("e").status is EventState.QUEUED and "taken away" in d.event("e").reason
+    acts = d.tick(0.5, pos, np.ones(3, bool))
+    ev = d.event("e")
+    assert ev.status is EventState.ASSIGNED  # reassigned in the same tick, a new path sent
+    assert any(isinstance(a, GoTo) and a.event_id == "e" for a in acts)
+
+
 def test_an_event_whose_uavs_keep_being_taken_fails_with_a_reason():
     grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
     pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0]])

@@ -21,10 +21,9 @@ from sim.config import FaultSpec
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(900)
 
-# battery_drop on cf1 at 22 s and a 2 s mocap dropout on cf3 at 20 s are left out: with 24
-# events at 0.5/s they still stall (a requeued m = 2 event waits at the head of the FCFS queue
-# until max_duration; see the session notes). The 30-event battery-drop demo finishes.
 FAULTS = {
+    "battery_drop": [FaultSpec("battery_drop", "cf1", at=22.0, magnitude=0.6)],
+    "mocap_dropout": [FaultSpec("mocap_dropout", "cf3", at=20.0, duration=2.0)],
     "link_loss": [FaultSpec("link_loss", "cf2", at=20.0, duration=3.0)],
     "motor_failure": [FaultSpec("motor_failure", "cf4", at=20.0, magnitude=1.0, motor=2)],
     "gust": [FaultSpec("gust", "cf1", at=18.0, duration=3.0, magnitude=2.0, direction=(0.0, 1.0, 0.0))],
