@@ -25,6 +25,7 @@ class MissionSection:
     coverage_method: Literal["fast", "algorithm3"] = "fast"
     coverage_restarts: int = 4
     coverage_cache: str = ""  # folder; "" = ~/.cache/groundstation/coverage
+    decision_period: float = 0.05  # s between decisions when nothing changed (arrivals, service ends)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     # UAVs sharing a point stand 0.6 m apart: beyond the default avoidance radius (0.5 m)
     dispatch: DispatchConfig = field(default_factory=lambda: DispatchConfig(separation=SeparationConfig(distance=0.6)))
@@ -40,5 +41,7 @@ class MissionSection:
             raise ValueError(f"service_time: must be within 0..{MAX_SERVICE_TIME:g} s, got {self.service_time:g}")
         if not 0 <= self.first_event <= 86400:
             raise ValueError(f"first_event: must be within 0..86400 s, got {self.first_event:g}")
+        if not 0 <= self.decision_period <= 1.0:
+            raise ValueError(f"decision_period: must be within 0..1 s, got {self.decision_period:g}")
         if not 1 <= self.coverage_restarts <= 64:
             raise ValueError(f"coverage_restarts: must be within 1..64, got {self.coverage_restarts}")

@@ -13,6 +13,9 @@ reassigned to the next closest UAVs; a drone given back in the air rejoins the p
 drone that lands for good leaves the coverage count. No event stays bound to a drone that
 is not flying it.
 
+A decision is asked for at once when something changed (an event arrived, a path was
+refused, a drone was taken or the pool changed), otherwise every `decision_period` s (UAVs
+arriving at their slots, services ending).
 Decisions run off the loop thread when the clock is paced to the wall clock: in a process
 of their own (mission/decisions.py), so the searches never hold the loop's GIL; the loop
 keeps its rate while the group system thinks and applies a decision in the first tick
@@ -72,6 +75,8 @@ class GroupSystem:
         self._refused: list[tuple[int, str]] = []  # paths the loop refused since the last decision
         self._taken: set[int] = set()  # UAVs taken from the mission since the last decision
         self._in_flight = False
+        self._last_decision = -np.inf
+        self._last_available = np.zeros(0, dtype=bool)
         self._table: CoverageTable | None = None
         self.decision_seconds: list[float] = []  # wall time of each decision that had work
         self.decision_latency: list[float] = []  # event handed in -> its paths sent (wall s)
@@ -157,7 +162,12 @@ class GroupSystem:
                 return  # still thinking: the loop goes on at its rate
             self._in_flight = False
             self._apply(done)
-        d = Decision(t, np.array(fleet.estimate.position, dtype=float), self.available(), self._arrived,
+        available = self.available()
+        changed = bool(self._arrived or self._refused or self._taken) or not np.array_equal(available, self._last_available)
+        if not changed and t - self._last_decision < self.mission.decision_period - 1e-9:
+            return  # nothing new: the next look at arrivals and service ends comes with the period
+        self._last_decision, self._last_available = t, available
+        d = Decision(t, np.array(fleet.estimate.position, dtype=float), available, self._arrived,
                      self._refused, sorted(self._taken))
         self._arrived, self._refused, self._taken = [], [], set()
         for ev in d.events:

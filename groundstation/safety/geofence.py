@@ -6,7 +6,8 @@ with the point where it leaves the fence, so the command is answered with the re
 never flown; (2) each tick the stopping point of every flying drone
 (p + v*latency + v|v|/(2*brake_decel)) must stay inside: if not, the drone is stopped at once
 (it holds where it is, the failsafe holds it), held for `hold_time`, then, if it is outside
-the fence, flown to the nearest point inside it, and released. The floor is not fenced
+the fence, flown to the nearest point 5 cm inside it, and released once there or 2.5 cm
+inside (another drone may hover at that very point). The floor is not fenced
 (take-off and landing cross it).
 """
 from __future__ import annotations
@@ -21,6 +22,7 @@ from groundstation.safety.hooks import Failsafe, SafetyHooks
 
 NONE, HOLD, RETURN = 0, 1, 2
 ARRIVED = 0.10  # m
+RETURN_INSIDE = 0.025  # m: a returning drone this far inside the fence is released (the point is 0.05 m in)
 EXEMPT = ("land", "takeoff")  # path purposes that cross the floor or are checked by the fleet
 
 
@@ -181,10 +183,15 @@ class GeofenceFailsafe(Failsafe):
             self.fire(i, "geofence_return", f"outside the fence at {np.round(p, 2).tolist()}: "
                       f"returning to {np.round(self.goal[i], 2).tolist()}", "warning")
         elif self.phase[i] == RETURN:
-            if s == State.HOVERING and np.linalg.norm(p - self.goal[i]) < ARRIVED:
+            if (s == State.HOVERING and np.linalg.norm(p - self.goal[i]) < ARRIVED) or self._well_inside(p):
                 self._done(i, "back inside the fence: released")
             elif not np.allclose(fleet.targets[i], self.goal[i], atol=1e-6):
                 self._return(fleet, i, p)
+
+    def _well_inside(self, p: np.ndarray) -> bool:
+        """Inside the fence by half the return's extra margin: the way back has done its job
+        even if the drone cannot reach the return point itself (another drone hovers there)."""
+        return not outside_fence(p, self.size, self.ceiling, self.cfg.margin + RETURN_INSIDE, self.fleet.cfg.arena)[0]
 
     def _return(self, fleet: Fleet, i: int, p: np.ndarray) -> None:
         """Straight back to the nearest inside point: the reverse of the way out (a planner
