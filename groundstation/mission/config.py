@@ -25,6 +25,8 @@ class MissionSection:
     coverage_method: Literal["fast", "algorithm3"] = "fast"
     coverage_restarts: int = 4
     coverage_cache: str = ""  # folder; "" = ~/.cache/groundstation/coverage
+    # the coverage cost: "squared" (E[T^2], the report's eq. 4) or "mean" (E[T], f(x) = x in eq. 1)
+    objective: Literal["squared", "mean"] = "squared"
     decision_period: float = 0.05  # s between decisions when nothing changed (arrivals, service ends)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     # UAVs sharing a point stand 0.6 m apart: beyond the default avoidance radius (0.5 m)
@@ -43,5 +45,7 @@ class MissionSection:
             raise ValueError(f"first_event: must be within 0..86400 s, got {self.first_event:g}")
         if not 0 <= self.decision_period <= 1.0:
             raise ValueError(f"decision_period: must be within 0..1 s, got {self.decision_period:g}")
+        if self.objective not in ("squared", "mean"):
+            raise ValueError(f"objective: must be 'squared' or 'mean', got {self.objective!r}")
         if not 1 <= self.coverage_restarts <= 64:
             raise ValueError(f"coverage_restarts: must be within 1..64, got {self.coverage_restarts}")

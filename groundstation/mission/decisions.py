@@ -31,9 +31,10 @@ log = logging.getLogger(__name__)
 
 
 def coverage_scenario(arena: Arena, mission: MissionSection, speeds: np.ndarray) -> Scenario:
-    """The coverage problem of the station's arena: the horizontal plane of a 2-D arena."""
+    """The coverage problem of the station's arena (the horizontal plane of a 2-D arena) under
+    the mission's coverage objective (`[mission] objective`)."""
     return Scenario(arena=arena, events=list(mission.events),
-                    fleet=FleetSpec(n=len(speeds), speed=[float(s) for s in speeds]))
+                    fleet=FleetSpec(n=len(speeds), speed=[float(s) for s in speeds]), objective=mission.objective)
 
 
 @dataclass
