@@ -5,7 +5,9 @@
 shared/reference/firmware-toc.md): group, name, type and the `PERSISTENT` / `RONLY` flags.
 A stock `cf2` build compiles every deck driver in, so their groups are in the table of a
 deckless drone too; their values stay 0 there (`deck.bc*` = 0: no deck attached), as the real
-firmware reports. The `firmware` group (`version.c`, generated at build time) is added.
+firmware reports. The `firmware` group (`version.c`, generated at build time) is added, and
+`led.bitmask` (`src/drivers/src/led.c`, the onboard LEDs' override: cflib's `sbs_swarm.py`
+light check sets it), which the reference extraction misses.
 
 `PARAM_DEFAULTS` are the firmware's initial values for the parameters whose value means
 something to a client (gains, limits, estimator settings); every other parameter starts at 0.
@@ -86,7 +88,7 @@ PARAM_DEFAULTS: dict[str, float] = {
 }
 
 _EXTRA_PARAMS = [["firmware", "revision0", "UINT32", "RONLY"], ["firmware", "revision1", "UINT16", "RONLY"],
-                 ["firmware", "modified", "UINT8", "RONLY"]]
+                 ["firmware", "modified", "UINT8", "RONLY"], ["led", "bitmask", "UINT8"]]
 
 
 def build_tables() -> tuple[list[p.TocEntry], list[ParamSpec]]:
