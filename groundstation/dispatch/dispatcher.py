@@ -625,7 +625,8 @@ class Dispatcher:
         free_set = set(free)
         for i in pick:
             path_of(int(i))
-        slots = event_slots(self.grid, self.config.separation, goal, [paths[u] for u in chosen], pos[chosen])
+        slots = event_slots(self.grid, self.config.separation, goal, [paths[u] for u in chosen], pos[chosen],
+                            speeds=self.speeds[chosen], etas=np.array([etas[i] for i in pick]))
         for u, slot in zip(chosen, slots):
             if u in free_set:
                 self._busy[u] = eid

@@ -94,14 +94,38 @@ def to3(grid: PlanningGrid, pts: ArrayLike) -> np.ndarray:
     return np.column_stack([p, np.full(len(p), grid.config.altitude)])
 
 
+def bottleneck_assignment(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the assignment of a square matrix T that minimises the largest
+    assigned entry, and among those the sum (exact: the smallest threshold that admits a
+    perfect matching, found by bisection over T's values, then the cheapest matching
+    below it)."""
+    T = np.asarray(T, float)
+    vals = np.unique(T)
+    big = 1.0 + 2.0 * float(np.abs(T).sum()) * max(len(T), 1)
+    lo, hi = 0, len(vals) - 1
+    while lo < hi:                      # the smallest threshold with a perfect matching below it
+        mid = (lo + hi) // 2
+        r, c = linear_sum_assignment(T > vals[mid])
+        if (T > vals[mid])[r, c].any():
+            lo = mid + 1
+        else:
+            hi = mid
+    return linear_sum_assignment(np.where(T > vals[lo], big, T))
+
+
 def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,
-           towards: np.ndarray | None = None) -> np.ndarray:
+           towards: np.ndarray | None = None, speeds: np.ndarray | None = None,
+           lead: np.ndarray | None = None) -> np.ndarray:
     """`count` points (count, 3) around `centre`, pairwise >= the separation distance.
 
     "split": on a circle of radius d / (2 sin(pi/count)) around the centre, the rotation
     chosen among `sep.angles` so that every point is clear of the inflated obstacles
     (most clear first) and, if `towards` (UAV positions) is given, the straight-line
-    assignment from them is shortest. Falls back to the best partial placement.
+    assignment from them is shortest. With `speeds` (and `lead`, the time each UAV needs
+    to reach its `towards` point; default 0) the rotation whose last UAV arrives first
+    wins instead (the bottleneck assignment of the arrival times lead + distance / speed,
+    then their sum): an event waits for its last UAV, so a slow UAV's slot should be the
+    near one. Falls back to the best partial placement.
     "stack": same x-y, heights spaced by `sep.vertical` around the centre's height,
     shifted to fit between floor and ceiling (2-D) or the arena's height (3-D).
     """
@@ -119,13 +143,22 @@ def spread(centre, count: int, grid: PlanningGrid, sep: SeparationConfig,
     flat = cand.reshape(-1, 3)
     clear = (grid.point_clear(flat) & grid.cell_free(flat)).reshape(th.shape).sum(axis=1)
     cost = np.zeros(sep.angles)
+    last = np.zeros(sep.angles)
     if towards is not None and len(towards):
         t = np.atleast_2d(np.asarray(towards, float))[:, :2]
         d = np.linalg.norm(t[None, :, None, :] - cand[:, None, :, :2], axis=-1)   # (angles, uavs, count)
-        for a in range(sep.angles):
-            r, col = linear_sum_assignment(d[a])
-            cost[a] = d[a][r, col].sum()
-    best = min(range(sep.angles), key=lambda a: (-int(clear[a]), round(float(cost[a]), 9), a))
+        if speeds is not None and len(t) == count:
+            s = np.asarray(speeds, float).reshape(-1, 1)
+            t0 = np.zeros((count, 1)) if lead is None else np.asarray(lead, float).reshape(-1, 1)
+            for a in range(sep.angles):
+                T = t0 + d[a] / s
+                r, col = bottleneck_assignment(T)
+                last[a], cost[a] = T[r, col].max(), T[r, col].sum()
+        else:
+            for a in range(sep.angles):
+                r, col = linear_sum_assignment(d[a])
+                cost[a] = d[a][r, col].sum()
+    best = min(range(sep.angles), key=lambda a: (-int(clear[a]), round(float(last[a]), 9), round(float(cost[a]), 9), a))
     if clear[best] == count:
         return cand[best]
     packed = _pack_near(c, count, grid, sep.distance)

@@ -10,20 +10,35 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from groundstation.dispatch.geometry import SeparationConfig, spread
+from groundstation.dispatch.geometry import SeparationConfig, bottleneck_assignment, spread
 from groundstation.planning import PlannedPath, PlanningError, PlanningGrid, geometry, plan
 from groundstation.planning.path import SpeedsFn
 
 
 def event_slots(grid: PlanningGrid, sep: SeparationConfig, goal: np.ndarray, paths: list[PlannedPath],
-                positions: np.ndarray) -> list[np.ndarray]:
-    """One slot (3,) per UAV (in the order of `paths`) around the event point `goal`."""
+                positions: np.ndarray, speeds: np.ndarray | None = None,
+                etas: np.ndarray | None = None) -> list[np.ndarray]:
+    """One slot (3,) per UAV (in the order of `paths`) around the event point `goal`.
+    Without `speeds`: the slots nearest the sides the paths arrive from (shortest total
+    straight-line assignment). With `speeds` and `etas` (each UAV's time to reach the event
+    point along its path, waiting for its current work included): the slots and their
+    assignment that let the last UAV arrive first (the event's waiting time), then the
+    smallest total; each UAV's time to a slot is its time to the approach point (its path's
+    last bend) plus the straight leg from there at its speed."""
     if len(paths) == 1:
         return [goal]
     approach = np.array([p.waypoints[-2] if len(p.waypoints) > 1 else q for p, q in zip(paths, positions)])
-    pts = spread(goal, len(paths), grid, sep, towards=approach)
-    d = np.linalg.norm(approach[:, None, :] - pts[None, :, :], axis=2)
-    r, c = linear_sum_assignment(d)
+    if speeds is not None and etas is not None:
+        s = np.asarray(speeds, float)
+        lead = np.asarray(etas, float) - np.linalg.norm(approach[:, :2] - np.asarray(goal, float)[None, :2], axis=1) / s
+        lead = np.maximum(lead, 0.0)
+        pts = spread(goal, len(paths), grid, sep, towards=approach, speeds=s, lead=lead)
+        T = lead[:, None] + np.linalg.norm(approach[:, None, :2] - pts[None, :, :2], axis=2) / s[:, None]
+        r, c = bottleneck_assignment(T)
+    else:
+        pts = spread(goal, len(paths), grid, sep, towards=approach)
+        d = np.linalg.norm(approach[:, None, :] - pts[None, :, :], axis=2)
+        r, c = linear_sum_assignment(d)
     out: list[np.ndarray] = [goal] * len(paths)
     for i, j in zip(r, c):
         out[i] = pts[j]
