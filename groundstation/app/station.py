@@ -387,6 +387,7 @@ class Station:
             f.disconnect_all()
             if self.group is not None:
                 self.group.close()
+            f.telemetry_out.close()  # every tick's telemetry published and recorded before the file ends
             for close in self._closers:
                 try:
                     close()

@@ -1,8 +1,9 @@
 """The Zenoh key space, under a configurable prefix (default `gs`).
 
-    <prefix>/drone/<name>/pose       DronePose      published every tick
-    <prefix>/drone/<name>/state      DroneState     published every tick
-    <prefix>/drone/<name>/setpoint   Setpoint       published every tick
+    <prefix>/drone/<name>/pose       DronePose      every tick (`[station] drone_telemetry_rate`)
+    <prefix>/drone/<name>/state      DroneState     every tick (`[station] drone_telemetry_rate`)
+    <prefix>/drone/<name>/setpoint   Setpoint       every tick (`[station] drone_telemetry_rate`)
+    <prefix>/fleet/telemetry         FleetTelemetry every tick: all drones' pose, state, setpoint
     <prefix>/drone/<name>/path       Path           on every new path
     <prefix>/drone/<name>/cmd        queryable: Command -> Reply
     <prefix>/fleet/cmd               queryable: Command -> Reply (all drones, group system, recording)
@@ -43,6 +44,10 @@ class Keys:
 
     def drone_cmd(self, name: str) -> str:
         return self.drone(name, "cmd")
+
+    @property
+    def fleet_telemetry(self) -> str:
+        return f"{self.prefix}/fleet/telemetry"
 
     @property
     def fleet_cmd(self) -> str:
@@ -90,4 +95,5 @@ class Keys:
             from groundstation.bus.regions import ArenaMap, Regions  # the console's map messages
 
             return ArenaMap if rest[1] == "arena" else Regions
-        return {("group", "coverage"): m.Coverage, ("clock",): m.ClockStatus, ("alerts",): m.Alert}.get(tuple(rest))
+        return {("fleet", "telemetry"): m.FleetTelemetry, ("group", "coverage"): m.Coverage,
+                 ("clock",): m.ClockStatus, ("alerts",): m.Alert}.get(tuple(rest))

@@ -83,6 +83,34 @@ class Setpoint:
 
 
 @dataclass(frozen=True)
+class FleetTelemetry:
+    """`<prefix>/fleet/telemetry`: every drone's pose, state and setpoint of one tick, as arrays
+    (row i is drone `names[i]`), for consumers that want the whole fleet in one message. The
+    fields mean what DronePose, DroneState and Setpoint's fields of the same names mean;
+    `valid` is False where the estimator has no pose (position then last known or 0)."""
+
+    t: float
+    names: list[str]
+    valid: list[bool]
+    position: list[list[float]]  # m, (n, 3)
+    velocity: list[list[float]]  # m/s, (n, 3)
+    yaw: list[float]  # rad
+    quaternion: list[list[float]]  # (n, 4) x, y, z, w
+    pose_age: list[float]  # s
+    state: list[str]
+    onboard_state: list[str]
+    battery_v: list[float]
+    link_quality: list[float]
+    connected: list[bool]
+    target: list[list[float]]  # m, (n, 3)
+    cross_track_error: list[float]  # m
+    task: list[str]
+    setpoint_kind: list[str]  # none | stop | attitude | velocity
+    attitude: list[list[float]]  # (n, 4): roll, pitch (rad), yaw rate (rad/s), thrust (N); 0 unless attitude
+    velocity_setpoint: list[list[float]]  # m/s, (n, 3); 0 unless velocity
+
+
+@dataclass(frozen=True)
 class Path:
     """`<prefix>/drone/<name>/path`: the path the drone is flying (empty waypoints: none)."""
 
@@ -319,7 +347,8 @@ def type_name(cls: type) -> str:
 
 MESSAGE_TYPES: dict[str, type] = {
     type_name(cls): cls
-    for cls in (DronePose, DroneState, Setpoint, Path, Command, Reply, EventRequest, EventStatus, Coverage, ClockStatus, Alert,
+    for cls in (DronePose, DroneState, Setpoint, FleetTelemetry, Path, Command,
+                Reply, EventRequest, EventStatus, Coverage, ClockStatus, Alert,
                 RefusedRequest)
 }
 

@@ -27,7 +27,8 @@ class TickEncoder:
 
     def __init__(self, names: list[str], uris: list[str], bodies: list[str]) -> None:
         self.names, self.uris, self.bodies = list(names), list(uris), list(bodies)
-        self._pose, self._state, self._sp = (msg.type_name(c) for c in (msg.DronePose, msg.DroneState, msg.Setpoint))
+        self._pose, self._state, self._sp, self._fleet = (msg.type_name(c) for c in (
+            msg.DronePose, msg.DroneState, msg.Setpoint, msg.FleetTelemetry))
         self._v = msg.SCHEMA_VERSION
 
     def poses(self, t: float, position, velocity, yaw, quaternion, pose_age) -> list[bytes]:
@@ -59,3 +60,19 @@ class TickEncoder:
         return [dumps({"type": tp, "v": v, "t": t, "name": n, "kind": ks[k], "roll": r[0], "pitch": r[1],
                        "yaw_rate": r[2], "thrust": r[3], "velocity": r[4:7], "position": r[7:10]})
                 for n, k, r in zip(self.names, kinds.tolist(), rows)]
+
+    def fleet(self, t: float, valid: list[bool], position, velocity, yaw, quaternion, pose_age, states: list[str],
+              onboard: list[str], battery_v, link_quality, connected: list[bool], target, cross_track_error,
+              tasks: list[str], kinds: np.ndarray, attitude, velocity_setpoint) -> bytes:
+        """One FleetTelemetry of the whole fleet (same units and rounding as the per-drone messages)."""
+        ks = SETPOINT_KINDS
+        return orjson.dumps({
+            "type": self._fleet, "v": self._v, "t": t, "names": self.names, "valid": [bool(v) for v in valid],
+            "position": clean(position, 5), "velocity": clean(velocity, 5), "yaw": clean(yaw, 5),
+            "quaternion": clean(quaternion, 5), "pose_age": clean(pose_age, 5), "state": states,
+            "onboard_state": onboard, "battery_v": clean(np.nan_to_num(np.asarray(battery_v, dtype=float)), 3),
+            "link_quality": clean(np.nan_to_num(np.asarray(link_quality, dtype=float)), 3),
+            "connected": [bool(c) for c in connected], "target": clean(target, 5),
+            "cross_track_error": clean(cross_track_error, 5), "task": tasks,
+            "setpoint_kind": [ks[k] for k in kinds.tolist()], "attitude": clean(attitude, 5),
+            "velocity_setpoint": clean(velocity_setpoint, 5)})

@@ -62,6 +62,7 @@ class StationSection:
     takeoff_speed: float = 0.3  # m/s
     landing_speed: float = 0.25  # m/s
     max_duration: float = 600.0  # s, `run` stops (lands) after this much flight time; 0 = forever
+    drone_telemetry_rate: float = 0.0  # Hz of the per-drone pose/state/setpoint keys; 0 = every tick
 
     def validate(self) -> None:
         if not 10.0 <= self.rate <= 500.0:
@@ -72,6 +73,9 @@ class StationSection:
             v = getattr(self, name)
             if not 0.05 <= v <= 2.0:
                 raise ValueError(f"{name}: must be within 0.05..2 m/s, got {v}")
+        if not (self.drone_telemetry_rate == 0 or 0 < self.drone_telemetry_rate <= self.rate):
+            raise ValueError(f"drone_telemetry_rate: must be 0 (every tick) or within (0, rate = {self.rate:g}] Hz, "
+                             f"got {self.drone_telemetry_rate:g}")
         if not 0 <= self.max_duration <= MAX_DURATION:
             raise ValueError(f"max_duration: must be within 0..{MAX_DURATION:g} s (0 = no limit), got {self.max_duration:g}")
         if not 0 <= self.seed < 2**32:

@@ -36,6 +36,7 @@ from groundstation.loop.clock import Clock
 from groundstation.loop.config import LoopConfig
 from groundstation.loop.priority import LoopPriority
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError, next_state
+from groundstation.loop.telemetry import TelemetryPublisher, TickSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -134,6 +135,11 @@ class Fleet:
 
         # batch fast path when the sink offers one (the station's Outbox does)
         self.publish_many: Callable[[list[str], list[bytes]], None] = getattr(publish, "put_many", None) or publish_each
+        per_drone = cfg.station.drone_telemetry_rate
+        self.telemetry_out = TelemetryPublisher(
+            self._encoder, self.publish_many, self.keys.fleet_telemetry, self._pose_keys, self._state_keys,
+            self._setpoint_keys, every=max(1, round(cfg.station.rate / per_drone)) if per_drone > 0 else 1,
+            threaded=bool(getattr(clock, "realtime", False)))
 
     # ---- connection -----------------------------------------------------------------------
     def connect_all(self, timeout: float = 10.0) -> None:
@@ -507,23 +513,20 @@ class Fleet:
                 self._stop_sent[k] += 1
 
     def _publish_tick(self, t: float, est: Estimate, cmd: AttitudeCommand, active: np.ndarray) -> None:
-        """Pose, state and setpoint of every drone, encoded from the fleet's arrays in one pass."""
-        t = round(float(t), 6)
-        enc, tel, n = self._encoder, self.telemetry, len(self.names)
-        valid = est.valid.tolist()
-        poses = enc.poses(t, est.position, est.velocity, est.yaw, self.quats, est.pose_age)
-        states = enc.states(t, [s.value for s in self.states], [x.onboard_state for x in tel],
-                            [x.battery_v for x in tel], [x.link_quality for x in tel], [x.connected for x in tel],
-                            self.targets, cmd.cross_track_error, self.tasks)
+        """The tick's snapshot to the telemetry publisher (loop/telemetry.py): copies only; the
+        encoding and publishing happen off the loop thread when it is paced."""
+        tel = self.telemetry
         onboard = self.control.mode == "onboard"
         emergency = np.array([s == State.EMERGENCY for s in self.states])
         kinds = np.where(active, VELOCITY if onboard else ATTITUDE, np.where(emergency, STOP, NONE))
         attitude = np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust]) * (kinds == ATTITUDE)[:, None]
-        velocity = cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]
-        setpoints = enc.setpoints(t, kinds, attitude, velocity, np.zeros((n, 3)))
-        keys = [k for k, ok in zip(self._pose_keys, valid) if ok] + self._state_keys + self._setpoint_keys
-        payloads = [p for p, ok in zip(poses, valid) if ok] + states + setpoints  # no pose before a mocap fix
-        self.publish_many(keys, payloads)
+        self.telemetry_out.submit(TickSnapshot(
+            t=t, valid=est.valid.copy(), position=est.position.copy(), velocity=est.velocity.copy(), yaw=est.yaw.copy(),
+            quaternion=self.quats.copy(), pose_age=np.array(est.pose_age, dtype=float), states=[s.value for s in self.states],
+            onboard=[x.onboard_state for x in tel], battery_v=[x.battery_v for x in tel],
+            link_quality=[x.link_quality for x in tel], connected=[x.connected for x in tel], target=self.targets.copy(),
+            cross_track_error=np.array(cmd.cross_track_error, dtype=float), tasks=list(self.tasks), kinds=kinds,
+            attitude=attitude, velocity_setpoint=cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]))
 
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:
@@ -550,7 +553,7 @@ class Fleet:
     @property
     def tick_keys(self) -> list[str]:
         """The bus keys every tick publishes on (pose, state, setpoint of every drone)."""
-        return self._pose_keys + self._state_keys + self._setpoint_keys
+        return [self.keys.fleet_telemetry] + self._pose_keys + self._state_keys + self._setpoint_keys
 
     @property
     def airborne(self) -> np.ndarray:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import shutil
@@ -49,11 +50,12 @@ class Example:
     drones: int = 1
     starts: list[tuple[float, float]] | None = None
     skip: str = ""  # why it needs hardware a deckless Crazyflie 2.1 lacks
-    note: str = ""
+    port: int | None = None  # first UDP port (default: free ports); cflib's UDP scan probes 19850..19859
+    expect: str = ""  # a regex the output must match for "runs" (e.g. the scan finding the drone)
 
 
-# cflib 0.1.34's examples/ (the rest moved to bitcraze/crazyflie-demos before that release).
-EXAMPLES: list[Example] = [
+# cflib 0.1.34's examples/ (the rest moved to bitcraze/crazyflie-demos in 0.1.32).
+EXAMPLES_0134: list[Example] = [
     Example("autonomy/autonomous_sequence.py"),
     Example("autonomy/autonomous_sequence_high_level.py"),
     Example("autonomy/motion_commander_demo.py"),
@@ -72,6 +74,89 @@ EXAMPLES: list[Example] = [
     Example("lighthouse/upload_geos.py", skip="needs a Lighthouse deck (lighthouse memories)"),
 ]
 
+LH = "needs a Lighthouse deck and base stations"
+MOCAP = "needs a motion-capture system (Qualisys / motioncapture) streaming to the script"
+# cflib 0.1.31's examples/: the last release with the full set, written against that cflib's API.
+EXAMPLES_0131: list[Example] = [
+    Example("aideck/fpv.py", skip="needs an AI deck (its Wi-Fi camera stream)"),
+    Example("autonomy/autonomous_sequence.py"),
+    Example("autonomy/autonomous_sequence_high_level.py"),
+    Example("autonomy/autonomous_sequence_high_level_compressed.py"),
+    # its own position_params: drone k at angle k*pi/4, radius 1 or sqrt(2) (a square)
+    Example("autonomy/circling_square_demo.py", drones=8,
+            starts=[(round(r * math.cos(a * math.pi / 4), 3), round(r * math.sin(a * math.pi / 4), 3))
+                    for a, r in zip(range(8), [1.0, math.sqrt(2.0)] * 4)]),
+    Example("autonomy/full_state_setpoint_demo.py"),
+    Example("autonomy/motion_commander_demo.py"),
+    Example("autonomy/position_commander_demo.py"),
+    Example("cfbridge.py", skip="needs a Crazyradio: bridges the radio's raw ESB link to MAVLink"),
+    Example("color_led_deck/color_led_cycle.py", skip="needs the Color LED deck"),
+    Example("color_led_deck/color_led_set.py", skip="needs the Color LED deck"),
+    Example("console/console.py", loops=True),
+    Example("generic_led_deck/led_cycle.py", skip="needs an LED deck"),
+    Example("led-ring/led_mem_set.py", skip="needs the LED-ring deck"),
+    Example("led-ring/led_param_set.py", skip="needs the LED-ring deck"),
+    Example("led-ring/led_timing.py", skip="needs the LED-ring deck"),
+    Example("lighthouse/lighthouse_config_visualization.py", skip=LH),
+    Example("lighthouse/lighthouse_mass_upload.py", skip=LH),
+    Example("lighthouse/lighthouse_openvr_grab.py", skip=LH + " and a VR controller (openvr)"),
+    Example("lighthouse/lighthouse_openvr_grab_color.py", skip=LH + " and a VR controller (openvr)"),
+    Example("lighthouse/lighthouse_openvr_multigrab.py", skip=LH + " and a VR controller (openvr)"),
+    Example("lighthouse/multi_bs_geometry_estimation.py", skip=LH),
+    Example("lighthouse/read_lighthouse_mem.py", skip="needs a Lighthouse deck (lighthouse memories)"),
+    Example("lighthouse/write_lighthouse_mem.py", skip="needs a Lighthouse deck (lighthouse memories)"),
+    Example("link_quality/latency.py", loops=True),
+    Example("loco_nodes/lps_reboot_to_bootloader.py", skip="needs Loco Positioning anchors"),
+    Example("logging/basiclog.py"),
+    Example("logging/basiclog_sync.py"),
+    Example("memory/erase_ow.py", skip="needs a deck: erases a deck's 1-wire EEPROM"),
+    Example("memory/flash_memory.py", skip="needs a deck with flashable memory"),
+    Example("memory/read_deck_mem.py"),
+    Example("memory/read_eeprom.py"),
+    Example("memory/read_l5.py", skip="needs a deck with a VL53L5 sensor"),
+    Example("memory/read_ow.py", skip="needs a deck: reads the decks' 1-wire EEPROMs"),
+    Example("memory/read_paa3905.py", skip="needs a Flow deck v2 with a PAA3905 sensor"),
+    Example("memory/write_eeprom.py"),
+    Example("memory/write_ow.py", skip="needs a deck: writes a deck's 1-wire EEPROM"),
+    Example("mocap/mocap_hl_commander.py", skip=MOCAP),
+    Example("mocap/mocap_swarm.py", skip=MOCAP),
+    Example("mocap/mocap_swarm_multi_commander.py", skip=MOCAP),
+    Example("mocap/qualisys_hl_commander.py", skip=MOCAP),
+    Example("motors/multiramp.py", drones=2, starts=[(0.0, 0.0), (1.0, 0.0)]),
+    Example("motors/ramp.py"),
+    Example("multiranger/multiranger_pointcloud.py", skip="needs the Multi-ranger and Flow decks"),
+    Example("multiranger/multiranger_push.py", skip="needs the Multi-ranger and Flow decks"),
+    Example("multiranger/multiranger_wall_following.py", skip="needs the Multi-ranger and Flow decks"),
+    Example("parameters/basicparam.py"),
+    Example("parameters/persistent_params.py"),
+    Example("parameters/persistent_params_from_file.py"),
+    Example("positioning/flowsequence_sync.py"),
+    Example("positioning/initial_position.py"),
+    Example("positioning/matrix_light_printer.py", skip="needs the LED-ring deck"),
+    Example("radio/radio_test.py", skip="needs a Crazyradio (tests the dongle itself)"),
+    Example("radio/scan.py", port=19850, expect=r"udp://"),
+    Example("step-by-step/sbs_connect_log_param.py"),
+    Example("step-by-step/sbs_motion_commander.py",
+            skip="needs a Flow deck: waits for deck.bcFlow2 and exits 'No flow deck detected!' without one"),
+    Example("step-by-step/sbs_swarm.py", drones=4, starts=[(0.5, 1.5), (1.5, 1.5), (1.5, 0.5), (0.5, 0.5)]),
+    Example("swarm/asynchronized_swarm.py", drones=2, starts=[(0.0, 0.0), (1.0, 0.0)]),
+    # its comment: drone k starts under its first setpoint, x0 = 0.4 k to the side on y = 0
+    Example("swarm/christmas_tree.py", drones=8,
+            starts=[(0.4, 0.0), (0.8, 0.0), (1.2, 0.0), (1.6, 0.0), (-0.4, 0.0), (-0.8, 0.0), (-1.2, 0.0), (-1.6, 0.0)]),
+    Example("swarm/hl_commander_swarm.py", drones=2, starts=[(0.0, 0.0), (1.5, 0.0)]),
+    Example("swarm/leader_follower.py", drones=2, starts=[(0.0, 0.0), (1.0, 0.0)]),
+    # its layout: each drone under its sequence's first point
+    Example("swarm/swarm_sequence.py", drones=10,
+            starts=[(0.7, -1.0), (0.7, -0.4), (0.7, 0.4), (0.7, 1.0), (0.0, -0.4), (0.0, 0.4),
+                    (-0.7, -1.0), (-0.7, -0.4), (-0.7, 0.4), (-0.7, 1.0)]),
+    # its layout: one in the centre, four 0.5 m around it
+    Example("swarm/swarm_sequence_circle.py", drones=5,
+            starts=[(0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (-0.5, 0.0), (0.0, -0.5)]),
+    # its comments: startup positions [-0.5, -0.5], [0, 0], [0.5, 0.5]
+    Example("swarm/synchronized_sequence.py", drones=3, starts=[(-0.5, -0.5), (0.0, 0.0), (0.5, 0.5)]),
+]
+EXAMPLE_SETS = {"0.1.34": EXAMPLES_0134, "0.1.31": EXAMPLES_0131}
+
 
 @dataclass
 class Result:
@@ -86,11 +171,8 @@ class Result:
     tail: list[str] = field(default_factory=list)
 
 
-def fetch_examples(cache: Path) -> Path:
-    """examples/ of the cflib sdist matching the installed cflib, downloaded once into `cache`."""
-    from importlib.metadata import version
-
-    v = version("cflib")
+def fetch_examples(cache: Path, v: str) -> Path:
+    """examples/ of the cflib sdist of version `v`, downloaded once into `cache`."""
     out = cache / f"cflib-{v}"
     if not (out / "examples").is_dir():
         cache.mkdir(parents=True, exist_ok=True)
@@ -118,7 +200,8 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         starts = np.array([[x, y, 0.0] for x, y in ex.starts])
     else:
         starts = np.array([[1.0, 1.0, 0.0]] * ex.drones)
-    sitl = Sitl([f"cf{k + 1}" for k in range(ex.drones)], starts, broadcast_port=None, seed=1).start()
+    ports = list(range(ex.port, ex.port + ex.drones)) if ex.port else None
+    sitl = Sitl([f"cf{k + 1}" for k in range(ex.drones)], starts, ports=ports, broadcast_port=None, seed=1).start()
     work = Path(tempfile.mkdtemp(prefix="cfex-"))
     try:
         shutil.copytree(src, work, dirs_exist_ok=True)
@@ -127,7 +210,7 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         script = work / ex.path
         if ex.drones > 1:  # a hard-coded URI list: the same list, the simulated drones' URIs
             text = script.read_text()
-            radios = list(dict.fromkeys(re.findall(r"radio://[0-9]+/[0-9]+/[0-9A-Z]+/[0-9A-Fa-f]{10}", text)))
+            radios = list(dict.fromkeys(re.findall(r"radio://[0-9]+/[0-9]+/[0-9A-Z]+(?:/[0-9A-Fa-f]{10})?", text)))
             if len(radios) < ex.drones:
                 raise RuntimeError(f"{ex.path}: found {len(radios)} radio URIs, expected {ex.drones}")
             for old, new in zip(radios, sitl.uris):
@@ -168,6 +251,8 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         else:
             rc = proc.returncode
             result = "runs" if rc == 0 and not any(crashed) else "fails"
+            if result == "runs" and ex.expect and not re.search(ex.expect, "\n".join(lines)):
+                result, err = "fails", f"output lacks {ex.expect!r}"
         return Result(ex.path, result, rc, round(seconds, 1), err, [round(float(z), 2) for z in zmax], crashed, end,
                       lines[-40:])
     finally:
@@ -189,14 +274,22 @@ def markdown(results: list[Result]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--examples", type=Path, help="an examples/ folder (default: the installed cflib's sdist)")
+    ap.add_argument("--examples", type=Path, help="an examples/ folder (default: the --release sdist's)")
+    ap.add_argument("--release", choices=sorted(EXAMPLE_SETS), default=None,
+                    help="which release's examples (default: the installed cflib's; 0.1.31 is the last full set)")
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "cflib-sdist")
     ap.add_argument("--only", nargs="*", default=None, help="substrings of example paths to run")
     ap.add_argument("--timeout", type=float, default=90.0)
     ap.add_argument("--json", type=Path, help="write the results here")
     args = ap.parse_args(argv)
-    src = args.examples or fetch_examples(args.cache)
-    chosen = [e for e in EXAMPLES if not args.only or any(s in e.path for s in args.only)]
+    from importlib.metadata import version
+
+    release = args.release or version("cflib")
+    if release not in EXAMPLE_SETS:
+        ap.error(f"no example list for cflib {release}; known: {sorted(EXAMPLE_SETS)}")
+    src = args.examples or fetch_examples(args.cache, release)
+    print(f"cflib {version('cflib')} installed; examples of cflib {release} from {src}", flush=True)
+    chosen = [e for e in EXAMPLE_SETS[release] if not args.only or any(s in e.path for s in args.only)]
     results = []
     for ex in chosen:
         r = run_one(ex, src, args.timeout, sys.executable)

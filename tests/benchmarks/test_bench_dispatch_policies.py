@@ -9,7 +9,7 @@ Targets:
   median and 90th percentile), measured side by side with FCFS in the same process;
 - objective = "mean" against the squared placement in light traffic on the shipped
   scenarios: lower mean waiting time, or the same placement (then the same waits), with the
-  m UAVs of an event at its point as the cost assumes (the default slots printed too);
+  m UAVs of an event at its point as the cost assumes and at the default slots;
 - the squared default reproduces today's best-known costs exactly (J of the fast optimiser).
 """
 import dataclasses
@@ -141,9 +141,9 @@ def test_mean_objective_in_light_traffic_and_the_squared_default(cache):
     """Light traffic (0.005 events/s: the fleet is back in place for nearly every event), FCFS,
     the squared and the mean placement on the same streams. With the m UAVs of an event at
     the event point itself (separation 1 cm), as FORMAT.md's cost assumes, the mean placement
-    must wait less (or be the same placement); with the default 0.35 m separation the figures
-    are printed: the UAVs' slots around the event change the m-th travel by up to half the
-    separation, which no placement cost models."""
+    must wait less (or be the same placement); so must it with the default 0.35 m separation,
+    where the UAVs' slots around the event (chosen for the earliest last arrival) shorten the
+    m-th travel by up to half the separation."""
     best_known = {"square-3-uavs-pairs": 13.540000000000047, "lab-with-wall": 1.862420382706829}
     for name in best_known:
         sc = load_scenario(SCENARIOS / f"{name}.toml")
@@ -169,8 +169,7 @@ def test_mean_objective_in_light_traffic_and_the_squared_default(cache):
             print(f"  separation {sep:.2f} m, 0.005 events/s, 600 events x {len(SEEDS)} seeds, FCFS: mean wait squared "
                   f"{a.means.mean():.4f} s ({cls(a)}), mean {b.means.mean():.4f} s ({cls(b)}); paired {diff:+.4f} s "
                   f"[{lo:+.4f}, {hi:+.4f}] ({100 * diff / a.means.mean():+.2f} %)")
-            if sep < 0.05:
-                if same:                 # the same placement up to symmetry: no significant difference
-                    assert lo <= 0 <= hi
-                else:
-                    assert diff < 0
+            if same:                     # the same placement up to symmetry: no significant difference
+                assert lo <= 0 <= hi
+            else:                        # at the event point and at the default slots alike
+                assert diff < 0

@@ -23,6 +23,11 @@ def sample(cls):
         m.EventStatus: m.EventStatus(t=1.0, id="e1", position=[1, 2], m=1, service=2, arrival=0.5, status="queued"),
         m.Coverage: m.Coverage(t=1.0, uavs=["cf1"], positions=[[1, 1]], cost=1.5),
         m.ClockStatus: m.ClockStatus(t=3.0),
+        m.FleetTelemetry: m.FleetTelemetry(
+            t=1.0, names=["cf1"], valid=[True], position=[[1.0, 2.0, 0.5]], velocity=[[0.0, 0.1, 0.0]], yaw=[0.2],
+            quaternion=[[0.0, 0.0, 0.1, 0.99]], pose_age=[0.01], state=["hovering"], onboard_state=["flying"],
+            battery_v=[3.9], link_quality=[1.0], connected=[True], target=[[1.0, 2.0, 0.5]], cross_track_error=[0.01],
+            task=[""], setpoint_kind=["attitude"], attitude=[[0.01, 0.0, 0.0, 0.31]], velocity_setpoint=[[0.0, 0.0, 0.0]]),
         m.Alert: m.Alert(t=1.0, drone="cf1", kind="link_lost", text="gone"),
         m.RefusedRequest: m.RefusedRequest.of(b'{"action": 1e999}', "number 1e999 is out of range"),
     }[cls]
