@@ -14,6 +14,7 @@ from __future__ import annotations
 import gc
 import logging
 import queue
+import sys
 import threading
 import time
 from collections import deque
@@ -48,6 +49,7 @@ Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)
 PathCheck = Callable[[int, np.ndarray, str, str], "str | None"]
 Done = Callable[[msg.Reply], None]
 COMMANDS_PER_TICK = 64  # queued commands applied per tick beyond the emergency stops (the rest next tick)
+GIL_SWITCH_INTERVAL = 0.0005  # s (Python's default 5 ms is half a tick: the telemetry thread could hold it that long)
 COMMAND_BUDGET_S = 0.002  # and no more than this long on them once every origin had its turn
 
 
@@ -537,18 +539,27 @@ class Fleet:
         t_next = self.clock.now()
         t_end = None if max_time is None else t_next + max_time
         paced = self.clock.realtime  # lockstep sim runs flat out: never real-time priority
+        switch = sys.getswitchinterval()
+        if paced:  # the loop waits at most this long for the GIL another thread of the station holds
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         with LoopPriority(self.cfg.station.priority if paced else "normal") as self.priority:
-            while not until(self):
-                self.priority.compute()
-                self.tick()
-                t_next += self.dt
-                if self.wall_deadlines and self.clock.now() > t_next + self.dt:
-                    t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
-                while self.clock.sleep_until(t_next, self._urgent):
-                    self.apply_urgent()  # an emergency stop arrived while the loop waited
-                self.stats.missed = self.clock.missed
-                if t_end is not None and self.clock.now() >= t_end:
-                    raise UserError(f"fleet did not finish within {max_time:g} s of station time")
+            try:
+                self._ticks(until, t_next, t_end, max_time)
+            finally:
+                sys.setswitchinterval(switch)
+
+    def _ticks(self, until: Callable[["Fleet"], bool], t_next: float, t_end: float | None, max_time: float | None) -> None:
+        while not until(self):
+            self.priority.compute()
+            self.tick()
+            t_next += self.dt
+            if self.wall_deadlines and self.clock.now() > t_next + self.dt:
+                t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
+            while self.clock.sleep_until(t_next, self._urgent):
+                self.apply_urgent()  # an emergency stop arrived while the loop waited
+            self.stats.missed = self.clock.missed
+            if t_end is not None and self.clock.now() >= t_end:
+                raise UserError(f"fleet did not finish within {max_time:g} s of station time")
 
     @property
     def tick_keys(self) -> list[str]:

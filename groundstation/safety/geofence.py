@@ -124,12 +124,12 @@ class GeofenceFailsafe(Failsafe):
         if est is None:
             return
         flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
-        if fleet.command is not None:  # on a path (or at a hold point) inside the fence, tracking it: not tested
-            on_path = flying & (fleet.command.cross_track_error <= self.cfg.path_tolerance)
-            on_path &= ~self.outside(fleet.targets)
-            flying &= ~on_path
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
-        breach = flying & (self.phase == NONE) & self.outside(stop)
+        n = len(stop)
+        out = self.outside(np.vstack((stop, fleet.targets)))  # one vectorised test of both
+        if fleet.command is not None:  # on a path (or at a hold point) inside the fence, tracking it: not tested
+            flying &= ~((fleet.command.cross_track_error <= self.cfg.path_tolerance) & ~out[n:])
+        breach = flying & (self.phase == NONE) & out[:n]
         for i in map(int, np.flatnonzero(breach)):
             self._stop(fleet, i, t, f"heading out of the fence (stopping point {np.round(stop[i], 2).tolist()}): holding")
         for i in map(int, np.flatnonzero(self.phase != NONE)):

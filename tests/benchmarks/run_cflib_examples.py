@@ -52,6 +52,8 @@ class Example:
     skip: str = ""  # why it needs hardware a deckless Crazyflie 2.1 lacks
     port: int | None = None  # first UDP port (default: free ports); cflib's UDP scan probes 19850..19859
     expect: str = ""  # a regex the output must match for "runs" (e.g. the scan finding the drone)
+    args: list[str] = field(default_factory=list)  # command-line arguments its usage requires
+    files: dict[str, str] = field(default_factory=dict)  # input files its usage requires (in its cwd)
 
 
 # cflib 0.1.34's examples/ (the rest moved to bitcraze/crazyflie-demos in 0.1.32).
@@ -129,7 +131,10 @@ EXAMPLES_0131: list[Example] = [
     Example("multiranger/multiranger_wall_following.py", skip="needs the Multi-ranger and Flow decks"),
     Example("parameters/basicparam.py"),
     Example("parameters/persistent_params.py"),
-    Example("parameters/persistent_params_from_file.py"),
+    # its -f FILE has no default in 0.1.31: given a file with the content its docstring shows
+    Example("parameters/persistent_params_from_file.py", args=["-f", "params.yaml"],
+            files={"params.yaml": "params:\n  activeMarker.back:\n    default_value: 3\n    is_stored: true\n"
+                                  "    stored_value: 30\ntype: persistent_param_state\nversion: '1'\n"}),
     Example("positioning/flowsequence_sync.py"),
     Example("positioning/initial_position.py"),
     Example("positioning/matrix_light_printer.py", skip="needs the LED-ring deck"),
@@ -199,7 +204,7 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
     if ex.starts is not None:
         starts = np.array([[x, y, 0.0] for x, y in ex.starts])
     else:
-        starts = np.array([[1.0, 1.0, 0.0]] * ex.drones)
+        starts = np.zeros((ex.drones, 3))  # the origin, where the absolute sequences expect the drone
     ports = list(range(ex.port, ex.port + ex.drones)) if ex.port else None
     sitl = Sitl([f"cf{k + 1}" for k in range(ex.drones)], starts, ports=ports, broadcast_port=None, seed=1).start()
     work = Path(tempfile.mkdtemp(prefix="cfex-"))
@@ -208,6 +213,8 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         shutil.rmtree(work / "cache", ignore_errors=True)
         (work / "cache").mkdir()
         script = work / ex.path
+        for name, text in ex.files.items():
+            (work / name).write_text(text)
         if ex.drones > 1:  # a hard-coded URI list: the same list, the simulated drones' URIs
             text = script.read_text()
             radios = list(dict.fromkeys(re.findall(r"radio://[0-9]+/[0-9]+/[0-9A-Z]+(?:/[0-9A-Fa-f]{10})?", text)))
@@ -221,7 +228,7 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         zmax = np.zeros(ex.drones)
         t0 = time.monotonic()
         with open(log, "w") as f:
-            proc = subprocess.Popen([python, str(script)], cwd=work, env=env, stdout=f, stderr=subprocess.STDOUT,
+            proc = subprocess.Popen([python, str(script), *ex.args], cwd=work, env=env, stdout=f, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, start_new_session=True)
             while proc.poll() is None and time.monotonic() - t0 < timeout:
                 with sitl.server.lock:
