@@ -14,6 +14,7 @@ import json
 import logging
 import queue
 import threading
+import time
 from typing import Any, Callable
 
 import zenoh
@@ -208,12 +209,21 @@ class Bus:
             payload = messages.encode(msg)
         except (ValueError, TypeError) as exc:  # e.g. an infinite number: JSON has none
             raise UserError(f"{key}: cannot send this request: {exc}") from None
-        replies = self.session.get(key, payload=payload, timeout=timeout, attachment=self.origin)
-        for reply in replies:
-            if reply.ok is not None:
-                return messages.decode(messages.Reply, reply.ok.payload.to_bytes(), where=key)
-            assert reply.err is not None  # a zenoh reply is either ok or err
-            raise UserError(f"{key}: error reply: {reply.err.payload.to_string()}")
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            replies = self.session.get(key, payload=payload, timeout=max(left, 0.01), attachment=self.origin)
+            for reply in replies:
+                if reply.ok is not None:
+                    return messages.decode(messages.Reply, reply.ok.payload.to_bytes(), where=key)
+                assert reply.err is not None  # a zenoh reply is either ok or err
+                raise UserError(f"{key}: error reply: {reply.err.payload.to_string()}")
+            # no reply at once: no queryable matched (yet: a session that just opened may not have
+            # the station's routes); the query never reached anyone, so asking again is safe. One
+            # that matched but did not answer used up the whole timeout and is not sent again.
+            if deadline - time.monotonic() < 0.5 * left or deadline - time.monotonic() < 0.06:
+                break
+            time.sleep(0.05)
         raise UserError(f"{key}: no reply within {timeout:g} s (is a station running on this bus?)")
 
     def alive_token(self) -> Any:
