@@ -64,15 +64,18 @@ class TickEncoder:
     def fleet(self, t: float, valid: list[bool], position, velocity, yaw, quaternion, pose_age, states: list[str],
               onboard: list[str], battery_v, link_quality, connected: list[bool], target, cross_track_error,
               tasks: list[str], kinds: np.ndarray, attitude, velocity_setpoint) -> bytes:
-        """One FleetTelemetry of the whole fleet (same units and rounding as the per-drone messages)."""
+        """One FleetTelemetry of the whole fleet (same units and rounding as the per-drone messages;
+        every number cleaned in one numpy pass)."""
+        rows = clean(np.column_stack([position, velocity, yaw, quaternion, pose_age,
+                                      np.round(np.nan_to_num(np.asarray(battery_v, dtype=float)), 3),
+                                      np.round(np.nan_to_num(np.asarray(link_quality, dtype=float)), 3),
+                                      target, cross_track_error, attitude, velocity_setpoint]), 5)
         ks = SETPOINT_KINDS
         return orjson.dumps({
             "type": self._fleet, "v": self._v, "t": t, "names": self.names, "valid": [bool(v) for v in valid],
-            "position": clean(position, 5), "velocity": clean(velocity, 5), "yaw": clean(yaw, 5),
-            "quaternion": clean(quaternion, 5), "pose_age": clean(pose_age, 5), "state": states,
-            "onboard_state": onboard, "battery_v": clean(np.nan_to_num(np.asarray(battery_v, dtype=float)), 3),
-            "link_quality": clean(np.nan_to_num(np.asarray(link_quality, dtype=float)), 3),
-            "connected": [bool(c) for c in connected], "target": clean(target, 5),
-            "cross_track_error": clean(cross_track_error, 5), "task": tasks,
-            "setpoint_kind": [ks[k] for k in kinds.tolist()], "attitude": clean(attitude, 5),
-            "velocity_setpoint": clean(velocity_setpoint, 5)})
+            "position": [r[0:3] for r in rows], "velocity": [r[3:6] for r in rows], "yaw": [r[6] for r in rows],
+            "quaternion": [r[7:11] for r in rows], "pose_age": [r[11] for r in rows], "state": states,
+            "onboard_state": onboard, "battery_v": [r[12] for r in rows], "link_quality": [r[13] for r in rows],
+            "connected": [bool(c) for c in connected], "target": [r[14:17] for r in rows],
+            "cross_track_error": [r[17] for r in rows], "task": tasks, "setpoint_kind": [ks[k] for k in kinds.tolist()],
+            "attitude": [r[18:22] for r in rows], "velocity_setpoint": [r[22:25] for r in rows]})
