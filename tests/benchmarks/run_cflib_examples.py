@@ -198,8 +198,8 @@ def last_error(lines: list[str]) -> str:
     return ""
 
 
-def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
-    if ex.skip:
+def run_one(ex: Example, src: Path, timeout: float, python: str, hardware: bool = False) -> Result:
+    if ex.skip and not hardware:
         return Result(ex.path, "skipped", None, 0.0, ex.skip)
     if ex.starts is not None:
         starts = np.array([[x, y, 0.0] for x, y in ex.starts])
@@ -258,6 +258,9 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         else:
             rc = proc.returncode
             result = "runs" if rc == 0 and not any(crashed) else "fails"
+        if ex.skip:  # run anyway (--hardware): a deckless drone must make it fail, not hang
+            result = ("hw: hangs" if alive else "hw: fails fast" if rc != 0 else "hw: exit 0")
+            err = err or (lines[-1].strip() if lines else "")
             if result == "runs" and ex.expect and not re.search(ex.expect, "\n".join(lines)):
                 result, err = "fails", f"output lacks {ex.expect!r}"
         return Result(ex.path, result, rc, round(seconds, 1), err, [round(float(z), 2) for z in zmax], crashed, end,
@@ -267,11 +270,14 @@ def run_one(ex: Example, src: Path, timeout: float, python: str) -> Result:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def markdown(results: list[Result]) -> str:
+def markdown(results: list[Result], examples: list[Example]) -> str:
+    ex_skip = {e.path: e.skip for e in examples}
     rows = ["| example | result | notes |", "|---|---|---|"]
     for r in results:
-        if r.result == "skipped":
-            rows.append(f"| `{r.example}` | needs hardware | {r.last_error} |")
+        if r.result == "skipped" or r.result.startswith("hw:"):
+            how = (f"; run anyway: {r.result[4:]} (exit {r.rc}, {r.seconds} s: {r.last_error or 'no error'})"
+                   if r.result != "skipped" else "")
+            rows.append(f"| `{r.example}` | needs hardware | {ex_skip.get(r.example, '')}{how} |")
             continue
         what = f"{r.result} (exit {r.rc}, {r.seconds} s)" if r.rc is not None else f"{r.result} ({r.seconds} s)"
         track = f"peak {max(r.zmax):.2f} m, crashed {any(r.crashed)}"
@@ -288,6 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="substrings of example paths to run")
     ap.add_argument("--timeout", type=float, default=90.0)
     ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--hardware", action="store_true",
+                    help="also run the examples that need hardware: each must fail (non-zero exit), not hang")
     args = ap.parse_args(argv)
     from importlib.metadata import version
 
@@ -299,17 +307,20 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [e for e in EXAMPLE_SETS[release] if not args.only or any(s in e.path for s in args.only)]
     results = []
     for ex in chosen:
-        r = run_one(ex, src, args.timeout, sys.executable)
+        r = run_one(ex, src, args.timeout, sys.executable, args.hardware)
         results.append(r)
         print(f"== {r.example}: {r.result} rc={r.rc} {r.seconds}s zmax={r.zmax} crashed={r.crashed} "
               f"end={r.end} | {r.last_error}", flush=True)
         for line in r.tail:
             print("   " + line, flush=True)
     print()
-    print(markdown(results))
-    tried = [r for r in results if r.result != "skipped"]
+    print(markdown(results, chosen))
+    tried = [r for r in results if r.result != "skipped" and not any(e.skip for e in chosen if e.path == r.example)]
     ok = [r for r in tried if r.result.startswith("runs")]
-    print(f"\n{len(ok)} of {len(tried)} run unmodified ({len(results) - len(tried)} need hardware, not run)")
+    hw = [r for r in results if r not in tried]
+    print(f"\n{len(ok)} of {len(tried)} run unmodified; {len(hw)} need hardware"
+          + (f", run anyway: {sum(r.result == 'hw: fails fast' for r in hw)} fail fast, "
+                                 f"{sum(r.result == 'hw: exit 0' for r in hw)} exit 0, {sum(r.result == 'hw: hangs' for r in hw)} hang" if args.hardware else ""))
     if args.json:
         args.json.write_text(json.dumps([asdict(r) for r in results], indent=1))
     return 0 if len(ok) == len(tried) else 1
