@@ -79,8 +79,9 @@ class GroupSystem:
         self._last_available = np.zeros(0, dtype=bool)
         self._table: CoverageTable | None = None
         self.decision_seconds: list[float] = []  # wall time of each decision that had work
-        self.decision_latency: list[float] = []  # event handed in -> its paths sent (wall s)
-        self._event_asked: dict[str, float] = {}
+        # wall s from the loop handing new events to a decision to that decision's paths sent (its
+        # own latency: an event that then waits in the queue for free UAVs adds waiting time, not this)
+        self.decision_latency: list[float] = []
         fleet.authority.listeners.append(self._on_owner_change)
 
     def warm_up(self) -> None:
@@ -170,8 +171,6 @@ class GroupSystem:
         d = Decision(t, np.array(fleet.estimate.position, dtype=float), available, self._arrived,
                      self._refused, sorted(self._taken))
         self._arrived, self._refused, self._taken = [], [], set()
-        for ev in d.events:
-            self._event_asked[ev.id] = d.asked
         self.decisions.submit(d)
         self._in_flight = True
         if isinstance(self.decisions, InlineDecisions):  # lockstep: applied in the tick that asked
@@ -188,12 +187,12 @@ class GroupSystem:
         for a in d.actions:
             if isinstance(a, GoTo):
                 self._fly(a)
-                if a.event_id is not None and a.event_id in self._event_asked:
-                    self.decision_latency.append(time.perf_counter() - self._event_asked.pop(a.event_id))
             elif isinstance(a, StatusChange):
                 self._publish_event(a.event, t)
             elif isinstance(a, Notice):
                 self.fleet.alert(None, "group", a.text, "info")
+        if d.events:
+            self.decision_latency.append(time.perf_counter() - d.asked)
         if d.coverage is not None:
             self.publish(self.fleet.keys.coverage, msg.Coverage(t=t, uavs=d.coverage.uavs, positions=d.coverage.positions,
                                                                 cost=d.coverage.cost, enabled=self.enabled))

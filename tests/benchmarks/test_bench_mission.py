@@ -2,7 +2,7 @@
 with events at 1/s needing 1, 2 or 3 UAVs, for BENCH_MISSION_SECONDS (default 300 s).
 
 Targets: 0 missed deadlines, loop tick p99 < 5 ms while the group system decides (its
-searches run off the loop thread), and the decision latency (an event handed to the group
+searches run off the loop thread), and the decision latency (new events handed to the group
 system -> its paths sent) p50 / p99 reported. Side by side, the same run with the
 decisions made inline in the loop thread (the old path) for its tick figures.
 """
@@ -68,7 +68,7 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
     print(f"\nmission 10 drones @100 Hz real time for {seconds:.0f} s, decisions "
           f"{'in their own process' if threaded else 'inline in the loop thread (old path)'}: ticks {r['ticks']}, tick p50 {r['p50']:.2f} ms "
           f"p99 {r['p99']:.2f} ms max {r['max']:.2f} ms, missed {r['missed']}; events handed in {r['events']}, "
-          f"served {r['done']}; decision latency p50 {r['lat_p50']:.1f} ms p99 {r['lat_p99']:.1f} ms; "
+          f"served {r['done']}; decision latency (new events -> paths sent) p50 {r['lat_p50']:.1f} ms p99 {r['lat_p99']:.1f} ms; "
           f"decision work p50 {r['dec_p50']:.1f} ms p99 {r['dec_p99']:.1f} ms", flush=True)
     return r
 
