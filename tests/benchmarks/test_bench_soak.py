@@ -30,4 +30,5 @@ def test_soak_10_drones_10000_events():
     assert r.handled == r.needing_reaction, r.unhandled
     assert r.uncommanded_ticks == 0
     assert r.served >= 0.95 * r.events
+    assert r.idle_wait_max <= 1.0, r.summary()  # never an event waiting while enough healthy free UAVs idle
     assert base.handled < base.needing_reaction  # without failsafes, faults go unanswered
