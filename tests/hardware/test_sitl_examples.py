@@ -2,8 +2,6 @@
 API (each test is a fix found by `tests/benchmarks/run_cflib_examples.py`). Real time, loopback."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from cflib.crazyflie import Crazyflie
@@ -11,17 +9,9 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
 from drivers.crazyflie import init_cflib
 from sim.crtp.sitl import Sitl
+from tests.hardware.test_sitl_firmware import _wait
 
 pytestmark = pytest.mark.timeout(60)
-
-
-def _wait(pred, timeout: float, step: float = 0.02) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
 
 
 def test_led_bitmask_parameter_is_in_the_table_and_settable(tmp_path):
