@@ -176,13 +176,13 @@ class Fleet:
 
     def _drain(self) -> list[Queued]:
         """Everything queued so far, after the backlog; the urgent ones run here and now."""
+        self._urgent.clear()  # before draining: a stop queued meanwhile sets it again and is not missed
         batch = self._backlog
         while True:
             try:
                 batch.append(self._pending.get_nowait())
             except queue.Empty:
                 break
-        self._urgent.clear()
         rest = [q for q in batch if not q.urgent]
         for q in batch:
             if q.urgent:
