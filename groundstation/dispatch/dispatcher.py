@@ -152,6 +152,7 @@ class Dispatcher:
         self.speeds_fn = speeds_fn
         self.snap = grid.inflation + grid.res if self.config.snap is None else self.config.snap
         self._events: dict[str, Event] = {}
+        self._open: dict[str, None] = {}      # ordered set of the events not done or failed
         self._queue: list[str] = []
         self._busy: dict[int, str] = {}       # uav -> event it is flying to or serving
         self._reserved: dict[int, str] = {}   # uav -> next event (use_busy)
@@ -198,6 +199,10 @@ class Dispatcher:
         """Event id the UAV is flying to or serving, None when free."""
         return self._busy.get(uav)
 
+    def bound_uavs(self) -> set[int]:
+        """UAVs of the events not yet done or failed (flying to, serving or reserved for one)."""
+        return {u for eid in self._open for u in self._events[eid].uavs}
+
     def free_uavs(self, available) -> list[int]:
         avail = np.asarray(available, bool)
         return [u for u in range(self.n) if avail[u] and u not in self._busy and u not in self._reserved]
@@ -235,6 +240,7 @@ class Dispatcher:
             raise EventError(f"event {ev.id}: cannot be served safely: {exc}") from None
         ev = ev.with_status(EventState.QUEUED, uavs=(), reason="")
         self._events[ev.id] = ev
+        self._open[ev.id] = None
         self._queue.append(ev.id)
         self._out.append(StatusChange(ev))
         return ev.id
@@ -332,6 +338,7 @@ class Dispatcher:
         if ev.status in FINAL:
             self._fields.pop(ev.id, None)
             self._goals.pop(ev.id, None)
+            self._open.pop(ev.id, None)
         self._events[ev.id] = ev
         self._out.append(StatusChange(ev))
 
@@ -404,11 +411,25 @@ class Dispatcher:
 
     # ---- dispatch ------------------------------------------------------------------------
     def _dispatch(self, pos: np.ndarray, avail: np.ndarray, t: float) -> None:
+        # without use_busy an event needs m free UAVs: with fewer it waits (what _try would say,
+        # with no side effect), so the queue, however long, costs one comparison per event, and
+        # nothing once no UAV is free
+        cheap = not self.config.use_busy
+        n_free = len(self.free_uavs(avail)) if cheap else 0
+        if cheap and n_free == 0:
+            return
         for eid in list(self._queue):
-            outcome = self._try(eid, pos, avail, t)
+            if cheap and self._events[eid].m > n_free:
+                outcome = "wait"
+            else:
+                outcome = self._try(eid, pos, avail, t)
             if outcome != "wait":
                 if eid in self._queue:      # fail() already removed it
                     self._queue.remove(eid)
+                if cheap:
+                    n_free = len(self.free_uavs(avail))
+                    if n_free == 0:
+                        return
             elif self.config.mode != "overtake":
                 break
 

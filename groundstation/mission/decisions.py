@@ -23,7 +23,6 @@ from groundstation.bus.regions import Regions
 from groundstation.core.arena import Arena
 from groundstation.coverage import CoverageTable, FleetSpec, Scenario, ranks
 from groundstation.dispatch import Dispatcher, Event, EventError, GoTo, Notice, StatusChange
-from groundstation.dispatch.events import FINAL
 from groundstation.mission.config import MissionSection
 from groundstation.planning import PlanningGrid
 
@@ -109,7 +108,7 @@ class DecisionMaker:
         return d
 
     def _coverage_messages(self, d: Decision) -> None:
-        busy = {u for e in self.dispatcher.events.values() if e.status not in FINAL for u in e.uavs}
+        busy = self.dispatcher.bound_uavs()
         free = [u for u in range(len(d.available)) if d.available[u] and u not in busy]
         if not free:
             return

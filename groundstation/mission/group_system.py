@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
+from types import MappingProxyType
 
 import numpy as np
 
@@ -69,6 +70,8 @@ class GroupSystem:
         self._stream_seed = seed
         self.started_at: float | None = None
         self.history: dict[str, Event] = {}  # the latest snapshot of every event (loop thread)
+        # the events not yet done or failed, by status (kept with `history`: nothing per tick scans it)
+        self._open: dict[EventState, dict[str, Event]] = {s: {} for s in EventState if s not in FINAL}
         self.goals: dict[int, np.ndarray] = {}
         self._ids = 0
         self._arrived: list[Event] = []  # arrived, not yet handed to the dispatcher
@@ -214,7 +217,12 @@ class GroupSystem:
             f.alert(i, "path_refused", f"{task}: {exc}")
 
     def _publish_event(self, ev: Event, t: float) -> None:
+        old = self.history.get(ev.id)
+        if old is not None and old.status not in FINAL:
+            del self._open[old.status][ev.id]
         self.history[ev.id] = ev
+        if ev.status not in FINAL:
+            self._open[ev.status][ev.id] = ev
         names = self.fleet.names
         self.publish(self.fleet.keys.event(ev.id), msg.EventStatus(
             t=t, id=ev.id, position=[round(float(v), 4) for v in ev.position], m=ev.m, service=ev.service_time,
@@ -227,11 +235,21 @@ class GroupSystem:
         """Every event handed to the dispatcher, as last published (loop thread)."""
         return dict(self.history)
 
+    def in_status(self, status: EventState) -> MappingProxyType[str, Event]:
+        """The events whose last published status is `status` (queued, assigned or in service),
+        a read-only view of the group system's index: cheap at every tick however long the history."""
+        return MappingProxyType(self._open[status])
+
+    @property
+    def final_count(self) -> int:
+        """Events handed to the dispatcher that are done or failed."""
+        return len(self.history) - sum(len(d) for d in self._open.values())
+
     @property
     def finished(self) -> bool:
         """No event left to arrive or to hand in, no decision in flight, every event done or failed."""
         return (not self.pending and not self._arrived and not self._in_flight
-                and all(e.status in FINAL for e in self.history.values()))
+                and not any(self._open.values()))
 
     def waiting_times(self) -> np.ndarray:
         return np.array([e.waiting_time for e in self.history.values()

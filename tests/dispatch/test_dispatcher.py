@@ -145,6 +145,37 @@ def test_allow_overtake_serves_a_later_smaller_event_first():
     assert d.event("small").status is EventState.ASSIGNED and d.event("small").uavs == (2,)
 
 
+@pytest.mark.parametrize("policy", ["fcfs", "overtake"])
+def test_a_long_queue_costs_no_search_per_decision_while_too_few_uavs_are_free(policy, monkeypatch):
+    """The soak's queue grows to thousands of events (more arrive than the fleet serves): a
+    decision must not try each of them (the 10,000-event soak never ended), only those that
+    the free UAVs could serve; the outcome is the same as trying them all."""
+    grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
+    pos = np.array([[1.0, 1.0, 1.0], [3.0, 1.0, 1.0], [5.0, 1.0, 1.0]])
+    d = Dispatcher(grid, np.ones(3), DispatchConfig(policy=policy))
+    tried: list[str] = []
+    attempt = d._attempt
+    monkeypatch.setattr(d, "_attempt", lambda eid, *a, **k: tried.append(eid) or attempt(eid, *a, **k))
+    for k in range(3):                                # every UAV busy for a long time
+        d.submit(Event(f"busy{k}", tuple(pos[k, :2] + [0.0, 2.0]), m=1, service_time=1e3))
+    d.tick(0.0, pos, np.ones(3, bool))
+    assert len(tried) == 3 and not d.free_uavs(np.ones(3, bool))
+    rng = np.random.default_rng(0)
+    for k in range(2000):
+        d.submit(Event(f"q{k}", tuple(rng.uniform(1.0, 9.0, 2)), m=2, service_time=1.0, arrival_time=0.1))
+    d.submit(Event("single", (9.0, 9.0), m=1, service_time=1.0, arrival_time=0.1))
+    for k in range(20):                               # no UAV free: no event tried, however long the queue
+        d.tick(0.1 + 0.05 * k, pos, np.ones(3, bool))
+    assert len(tried) == 3 and len(d.queue) == 2001
+    d.fail("busy0", "cancelled", 1.2)                 # one UAV free: the m = 2 events cannot use it
+    d.tick(1.25, pos, np.ones(3, bool))
+    if policy == "overtake":                          # the m = 1 event at the back gets it, nothing else is tried
+        assert tried[3:] == ["single"] and d.event("single").status is EventState.ASSIGNED
+    else:                                             # FCFS: the head waits, nothing behind it goes
+        assert tried[3:] == [] and d.event("single").status is EventState.QUEUED
+    assert all(d.event(f"q{k}").status is EventState.QUEUED for k in range(2000))
+
+
 def test_a_uav_taken_away_puts_its_event_back_at_the_front_and_it_is_reassigned_at_once():
     grid = PlanningGrid(Arena([10.0, 10.0], 0.1))
     pos = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [9.0, 9.0, 1.0]])

@@ -29,6 +29,7 @@ from groundstation.app.config import StationConfig
 from groundstation.bus import messages as msg
 from groundstation.core import schema
 from groundstation.core.errors import UserError
+from groundstation.dispatch.events import EventState
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
 from groundstation.safety import SafetyConfig
 
@@ -215,11 +216,13 @@ class IdleWatch:
         if not g.enabled:
             return
         t = fleet.clock.now()
-        bound = {u for e in g.history.values() if e.status.value in ("assigned", "in_service") for u in e.uavs}
+        # the group system's index of open events, not its whole history (this runs every tick)
+        bound = {u for s in (EventState.ASSIGNED, EventState.IN_SERVICE) for e in g.in_status(s).values() for u in e.uavs}
         avail = g.available()
         idle = sum(1 for i, s in enumerate(fleet.states)
                    if avail[i] and s == State.HOVERING and i not in bound and not fleet.tasks[i].startswith("event"))
-        waiting = {e.id: e for e in g.history.values() if e.status.value == "queued" and e.m <= idle}
+        queued = g.in_status(EventState.QUEUED) if idle else {}  # m >= 1: no UAV idle, no event waits for one
+        waiting = {eid: e for eid, e in queued.items() if e.m <= idle}
         for eid in list(self.since):
             if eid not in waiting:
                 del self.since[eid]
@@ -336,11 +339,8 @@ def run_soak(c: SoakConfig, progress=None) -> SoakResult:
     wall0 = time.perf_counter()
     max_time = 60.0 + 3.0 * c.events / c.rate + 20.0 * c.events / c.drones
 
-    def final() -> int:
-        return sum(e.status.value in ("done", "failed") for e in group.history.values())
-
     def until(fl) -> bool:
-        n_final = final()
+        n_final = group.final_count  # kept by the group system: no scan of the history every tick
         if marks["rss0"] is None and n_final >= max(1, c.events // 10):
             marks["rss0"] = rss_mb()
         if progress and fl.clock.now() - last[0] >= 60:
