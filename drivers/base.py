@@ -39,6 +39,36 @@ class Telemetry:
     connected: bool = True
 
 
+@dataclass
+class TelemetryTable:
+    """Every drone's latest telemetry as arrays (row i is drone i): what the fleet loop and
+    the failsafes read each tick without one `Telemetry` object per drone. `table[i]` is
+    drone i's `Telemetry`."""
+
+    t: np.ndarray  # (n,) s
+    battery_v: np.ndarray  # (n,) V
+    link_quality: np.ndarray  # (n,) 0..1
+    onboard_state: list[str]
+    connected: np.ndarray  # (n,) bool
+
+    @classmethod
+    def of(cls, telemetry: "list[Telemetry]") -> "TelemetryTable":
+        return cls(np.array([x.t for x in telemetry], dtype=float),
+                   np.array([x.battery_v for x in telemetry], dtype=float),
+                   np.array([x.link_quality for x in telemetry], dtype=float),
+                   [x.onboard_state for x in telemetry], np.array([x.connected for x in telemetry], dtype=bool))
+
+    def __len__(self) -> int:
+        return len(self.onboard_state)
+
+    def __getitem__(self, i: int) -> Telemetry:
+        return Telemetry(float(self.t[i]), float(self.battery_v[i]), float(self.link_quality[i]),
+                         self.onboard_state[i], bool(self.connected[i]))
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
 @runtime_checkable
 class Driver(Protocol):
     """Commands to and telemetry from one drone."""
@@ -88,8 +118,8 @@ class DriverGroup(Protocol):
         """`Driver.send_attitude` for drones `rows` (k,): attitude (k, 4) roll, pitch (rad), yaw rate
         (rad/s), thrust (N)."""
 
-    def telemetries(self) -> list[Telemetry]:
-        """`Driver.telemetry()` of every drone, in `names` order."""
+    def telemetry_table(self) -> TelemetryTable:
+        """`Driver.telemetry()` of every drone, in `names` order, as one table."""
 
 
 @runtime_checkable

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from drivers import units
-from drivers.base import DriverError, Pose, Telemetry
+from drivers.base import DriverError, Pose, Telemetry, TelemetryTable
 from sim.config import SimConfig
 from sim.mocap import SimMocap
 from sim.world import SimWorld
@@ -119,6 +119,10 @@ class SimDriverGroup:
         self.drivers = list(drivers)
         self.names = [d.name for d in self.drivers]
         self._index = np.array([d.index for d in self.drivers], dtype=np.int64)
+        self._last_t = np.full(len(self.drivers), np.nan)  # what each drone sent last (its link may go down)
+        self._last_v = np.zeros(len(self.drivers))
+        self._last_state: list[str] = []
+        self._identity = bool(np.array_equal(self._index, np.arange(len(self._index))))
 
     def send_attitudes(self, rows: np.ndarray, attitude: np.ndarray) -> None:
         rows = np.asarray(rows, dtype=np.int64)
@@ -129,8 +133,30 @@ class SimDriverGroup:
             self.drivers[closed[0]]._check()  # DriverError naming the drone, as send_attitude raises
         self.world.send_setpoints(self._index[rows], units.attitudes_to_cflib(attitude))
 
-    def telemetries(self) -> list[Telemetry]:
-        return [d.telemetry() for d in self.drivers]  # one status table per physics step behind them
+    def telemetry_table(self) -> TelemetryTable:
+        """Every drone's `SimDriver.telemetry()` as one table, from the world's status table (made
+        once per physics step) in a few array operations: fresh values where the link is up, the
+        last ones received (link quality 0, connected False) where it is not."""
+        w = self.world
+        battery, states = w.status()
+        v = np.array(battery)
+        if not self._identity:
+            v, states = v[self._index], [states[i] for i in self._index.tolist()]
+        up = np.array([d.connected for d in self.drivers]) & ~w.link_down[self._index]
+        if up.all():
+            self._last_t[:], self._last_v[:], self._last_state = w.t, v, states
+            return TelemetryTable(np.full(len(up), w.t), v, 1.0 - w.packet_loss[self._index], states, up)
+        self._last_t[up], self._last_v[up] = w.t, v[up]
+        last = list(self._last_state) if len(self._last_state) == len(up) else list(states)
+        for k in np.flatnonzero(up).tolist():
+            last[k] = states[k]
+        self._last_state = last
+        never = ~up & np.isnan(self._last_t)
+        for k in np.flatnonzero(never).tolist():  # down before its first table: the driver's own last values
+            x = self.drivers[k].telemetry()
+            self._last_t[k], self._last_v[k], last[k] = x.t, x.battery_v, x.onboard_state
+        quality = np.where(up, 1.0 - w.packet_loss[self._index], 0.0)
+        return TelemetryTable(self._last_t.copy(), self._last_v.copy(), quality, list(last), up)
 
 
 def make_sim_fleet(names: list[str], starts: np.ndarray, clock, config: SimConfig | None = None,

@@ -7,8 +7,8 @@ landed under control (up to a timeout), then every motor is stopped.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -16,13 +16,15 @@ import numpy as np
 
 from groundstation.app.backend import Backend, build_backend
 from groundstation.app.config import StationConfig
+from groundstation.app.outbox import Outbox
+from groundstation.app.telemetry_process import TelemetryProcess, mirror_endpoints
 from groundstation.bus import messages as msg
 from groundstation.bus.session import Bus
 from groundstation.core.errors import UserError
 from groundstation.interop.foxglove_schemas import translate
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State
-from groundstation.recording.recorder import McapRecorder, describe_os_error, recording_path
+from groundstation.recording.recorder import McapRecorder, describe_os_error, folder_problem, recording_path
 
 if TYPE_CHECKING:  # imported late at run time: only stations that use them pay for them
     from groundstation.console.server import ConsoleServer
@@ -30,57 +32,6 @@ if TYPE_CHECKING:  # imported late at run time: only stations that use them pay 
 
 log = logging.getLogger(__name__)
 Respond = Callable[[msg.Reply], None]
-
-
-class Outbox:
-    """Encode each message once; send it on the bus and into the recording."""
-
-    def __init__(self, bus: Bus | None, clock_now: Callable[[], float]) -> None:
-        self.bus = bus
-        self.recorder: McapRecorder | None = None
-        self._now = clock_now
-        self._epoch_ns = time.time_ns() - int(clock_now() * 1e9)
-        self.count = 0
-        self.taps: list[Callable[[str, bytes], None]] = []  # in-process listeners (console, foxglove)
-        self.before_bus: Callable[[], None] = lambda: None  # the loop lowers its priority here
-
-    @property
-    def epoch_s(self) -> float:
-        """Unix time (s) of station time 0."""
-        return self._epoch_ns / 1e9
-
-    def log_time_ns(self) -> int:
-        return self._epoch_ns + int(self._now() * 1e9)
-
-    def __call__(self, key: str, message: Any) -> None:
-        payload = msg.encode(message)
-        self.put_bytes(key, payload)
-
-    def put_bytes(self, key: str, payload: bytes) -> None:
-        self.count += 1
-        if self.bus is not None:
-            self.bus.put_bytes(key, payload)
-        rec = self.recorder
-        if rec is not None:
-            rec.write(key, payload, self.log_time_ns())
-        for tap in self.taps:
-            tap(key, payload)
-
-    def put_many(self, keys: list[str], payloads: list[bytes]) -> None:
-        """A tick's messages: the same as `put_bytes` of each, with one recorder call. The bus
-        comes last, so zenoh sends them while the loop sleeps rather than behind its other work."""
-        self.count += len(keys)
-        rec = self.recorder
-        if rec is not None:
-            rec.write_many(keys, payloads, self.log_time_ns())
-        for tap in self.taps:
-            for k, p in zip(keys, payloads):
-                tap(k, p)
-        if self.bus is not None:
-            self.before_bus()
-            put = self.bus.put_bytes
-            for k, p in zip(keys, payloads):
-                put(k, p)
 
 
 class Station:
@@ -91,6 +42,7 @@ class Station:
         self.backend: Backend = build_backend(cfg, where, realtime=realtime)
         self.clock = self.backend.clock
         self.bus = Bus(cfg.bus, listen=listen) if bus else None
+        self._listen = listen  # where the bus listens instead of `[bus] listen`
         self.outbox = Outbox(self.bus, self.clock.now)
         self.recording: Path | None = None
         self.fleet = Fleet(cfg.loop, self.backend.drivers, self.backend.poses, self.clock, self.outbox,
@@ -106,6 +58,9 @@ class Station:
         self.handlers: dict[str, Callable[[msg.Command], msg.Reply]] = {
             "group": self._group_command, "fault": fault_handler(self)}
         self.failsafes: list = []
+        self.telemetry_process: TelemetryProcess | None = None
+        if self.clock.realtime and cfg.station.telemetry == "process":
+            self._start_telemetry_process()
         if record if record is not None else cfg.recording.enabled:
             self.start_recording(recording_dir or cfg.recording.folder)
         self._closed = False
@@ -114,10 +69,57 @@ class Station:
         self.console: ConsoleServer | None = None
         self.stopped_by = ""  # "max_duration" when `run` stopped at the station's time limit
 
+    # ---- the telemetry process -------------------------------------------------------------
+    def _start_telemetry_process(self) -> None:
+        """Encoding, recording and publishing of the tick's telemetry in a process of their own
+        (app/telemetry_process.py); the fleet's inline publisher stays as its fallback."""
+        f = self.fleet
+        inline = f.telemetry_out
+        keys = f.keys
+        bus = dataclasses.replace(self.cfg.bus, listen=self._listen) if self._listen is not None else self.cfg.bus
+        init = {"bus": bus if self.bus is not None else None, "tick_keys": f.tick_keys,
+                "station_zid": self.bus.origin if self.bus is not None else "", "epoch_ns": self.outbox.epoch_ns,
+                "names": f.names, "uris": [d.uri for d in self.cfg.drones], "bodies": f.bodies, "prefix": keys.prefix,
+                "every": f.telemetry_every, "keys": {"fleet": keys.fleet_telemetry, "pose": f._pose_keys,
+                                                     "state": f._state_keys, "setpoint": f._setpoint_keys}}
+        if self.bus is not None and bus.mode == "peer" and not mirror_endpoints(bus.listen)[0]:
+            log.info("telemetry inline: the station listens on no fixed port the telemetry process could connect to")
+            return
+        try:
+            proc = TelemetryProcess(init, inline.submit, self._on_telemetry_event)
+        except (RuntimeError, OSError) as exc:
+            log.warning("telemetry inline (%s)", exc)
+            return
+        self.telemetry_process = f.telemetry_out = proc
+
+    def _on_telemetry_event(self, event: tuple) -> None:
+        """An event of the telemetry process (loop thread)."""
+        if event[0] == "recording_failed":
+            self._recording_failed(event[1])
+        elif event[0] == "died":
+            had = self.outbox.recorder is not None
+            self.outbox.recorder = None
+            self.fleet.alert(None, "telemetry_process", f"{event[1]}; the loop publishes the telemetry itself from now on"
+                             + (f"; the recording {self.recording} ends here (`groundstation recover` completes it)"
+                                if had else ""), "critical")
+
     # ---- recording ------------------------------------------------------------------------
     def start_recording(self, folder: str) -> Path:
         if self.outbox.recorder is not None:
             return self.recording  # type: ignore[return-value]
+        proc = self.telemetry_process
+        if proc is not None and proc.dead is None:
+            problem = folder_problem(folder)
+            path = recording_path(folder) if problem is None else Path(folder)
+            problem = problem or proc.start_recording(
+                path, self.cfg.recording.flush_interval, self.outbox.epoch_s if self.cfg.recording.foxglove else None,
+                self._known_keys())
+            if problem:
+                raise UserError(f"recording.folder {folder!r}: cannot write a recording there ({problem})")
+            self.outbox.recorder = proc
+            self.recording = path
+            self.fleet.alert(None, "recording_started", f"recording to {path}", "info")
+            return path
         try:
             path = recording_path(folder)
             rec = McapRecorder(path, self.fleet.keys, self.cfg.recording.flush_interval,
@@ -145,7 +147,10 @@ class Station:
 
     def stop_recording(self) -> Path | None:
         rec, self.outbox.recorder = self.outbox.recorder, None
-        if rec is not None:
+        if isinstance(rec, TelemetryProcess):
+            if rec.stop_recording() is None:
+                self.fleet.alert(None, "recording_stopped", f"recording stopped: {self.recording}", "info")
+        elif isinstance(rec, McapRecorder):
             rec.close()
             if rec.failed is None:
                 self.fleet.alert(None, "recording_stopped", f"recording stopped: {rec.path}", "info")
@@ -387,13 +392,13 @@ class Station:
             f.disconnect_all()
             if self.group is not None:
                 self.group.close()
-            f.telemetry_out.close()  # every tick's telemetry published and recorded before the file ends
             for close in self._closers:
                 try:
                     close()
                 except Exception:
                     pass
-            self.stop_recording()
+            self.stop_recording()  # after every tick's telemetry (the telemetry process records in order)
+            f.telemetry_out.close()
             self.backend.close()
             if self.bus is not None:
                 self.bus.close()

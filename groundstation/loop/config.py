@@ -63,6 +63,9 @@ class StationSection:
     landing_speed: float = 0.25  # m/s
     max_duration: float = 600.0  # s, `run` stops (lands) after this much flight time; 0 = forever
     drone_telemetry_rate: float = 0.0  # Hz of the per-drone pose/state/setpoint keys; 0 = every tick
+    # where a wall-paced station encodes, records and publishes the tick's telemetry: its own
+    # process (app/telemetry_process.py) or the loop thread ("inline"; lockstep always is)
+    telemetry: Literal["process", "inline"] = "process"
 
     def validate(self) -> None:
         if not 10.0 <= self.rate <= 500.0:

@@ -25,7 +25,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource
+from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource, TelemetryTable
 from groundstation.bus import messages as msg
 from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder
 from groundstation.control.config import ControlConfig
@@ -36,12 +36,15 @@ from groundstation.loop.authority import Authority
 from groundstation.loop.clock import Clock
 from groundstation.loop.config import LoopConfig
 from groundstation.loop.priority import LoopPriority
-from groundstation.loop.statemachine import AIRBORNE, State, TransitionError, next_state
+from groundstation.loop.statemachine import AIRBORNE, FleetStates, State, TransitionError, next_state
 from groundstation.loop.telemetry import TelemetryPublisher, TickSnapshot
 
 log = logging.getLogger(__name__)
 
 LANDED_HEIGHT = 0.06  # m: below this at the end of a landing, the motors are cut
+UNLINKED = frozenset({State.DISCONNECTED, State.LOST})
+ARRIVING = frozenset({State.TAKING_OFF, State.FLYING})  # a path done: hovering
+ONBOARD_FAULTS = frozenset({"crashed", "motor_fault"})  # the firmware's: the fleet stops the motors
 NONE, STOP, ATTITUDE, VELOCITY = (SETPOINT_KINDS.index(k) for k in ("none", "stop", "attitude", "velocity"))
 Publish = Callable[[str, Any], None]  # (key, message)
 Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)) -> waypoints (k,3)
@@ -101,7 +104,7 @@ class Fleet:
         self.control = control or ControlConfig()
         self.controller = FleetController(n, self.control, [d.gains for d in cfg.drones], obstacles=cfg.arena.obstacles)
         self.estimator = FleetEstimator(self.names, self.control, self.dt)
-        self.states = [State.DISCONNECTED] * n
+        self.states = FleetStates([State.DISCONNECTED] * n)
         self.targets = np.array([d.start for d in cfg.drones], dtype=float)
         self.tasks = [""] * n
         self.last_pose_t = np.full(n, -np.inf)
@@ -127,9 +130,11 @@ class Fleet:
         self._state_keys = [self.keys.state(nm) for nm in self.names]
         self._setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
         self._encoder = TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
+        rate = cfg.station.drone_telemetry_rate
+        self.telemetry_every = max(1, round(cfg.station.rate / rate)) if rate > 0 else 1  # per-drone keys every k-th tick
         self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
         self._rows_of: tuple[Any, np.ndarray | None] = (None, None)  # (pose source, its row per drone)
-        self.telemetry = [d.telemetry() for d in self.drivers]
+        self.telemetry = self._read_telemetry()
 
         def publish_each(keys: list[str], payloads: list[bytes]) -> None:
             for k, p in zip(keys, payloads):
@@ -137,11 +142,10 @@ class Fleet:
 
         # batch fast path when the sink offers one (the station's Outbox does)
         self.publish_many: Callable[[list[str], list[bytes]], None] = getattr(publish, "put_many", None) or publish_each
-        per_drone = cfg.station.drone_telemetry_rate
-        self.telemetry_out = TelemetryPublisher(
+        # inline; a station paced by the wall clock replaces it by its telemetry process (same surface)
+        self.telemetry_out: Any = TelemetryPublisher(
             self._encoder, self.publish_many, self.keys.fleet_telemetry, self._pose_keys, self._state_keys,
-            self._setpoint_keys, every=max(1, round(cfg.station.rate / per_drone)) if per_drone > 0 else 1,
-            threaded=bool(getattr(clock, "realtime", False)))
+            self._setpoint_keys, every=self.telemetry_every)
 
     # ---- connection -----------------------------------------------------------------------
     def connect_all(self, timeout: float = 10.0) -> None:
@@ -410,12 +414,12 @@ class Fleet:
         meas, fresh = self._read_poses()
         yaws = np.where(fresh, yaw_from_quaternion(self.quats), np.nan)
         self.estimate = est = self.estimator.update(t, meas, yaws)
-        self.telemetry = self.group.telemetries() if self.group is not None else [d.telemetry() for d in self.drivers]
+        self.telemetry = self._read_telemetry()
         self._apply_pending()
         self._advance_states(est)
         for listener in self.listeners:
             listener(self)
-        active = np.array([s in AIRBORNE for s in self.states])
+        active = self.states.mask(AIRBORNE)
         self.command = cmd = self.controller.step(self.dt, est, active)
         self._send(cmd, active, est)
         self._publish_tick(t, est, cmd, active)
@@ -458,35 +462,49 @@ class Fleet:
                 fresh[i] = True
         return meas, fresh
 
+    def _read_telemetry(self) -> TelemetryTable:
+        if self.group is not None:
+            return self.group.telemetry_table()
+        return TelemetryTable.of([d.telemetry() for d in self.drivers])
+
     def _advance_states(self, est: Estimate) -> None:
-        done = self.controller.path_done()
-        for i, s in enumerate(self.states):
-            tel = self.telemetry[i]
-            if s not in (State.DISCONNECTED, State.LOST) and not tel.connected:
-                self.states[i] = next_state(s, "link_lost")
+        """The state machine's automatic events (link lost / back, an onboard fault, a path done),
+        found for the whole fleet with array masks; the Python below runs only for drones with one."""
+        tel, st = self.telemetry, self.states
+        linked = ~st.mask(UNLINKED)
+        lost = linked & ~tel.connected
+        back = st.mask(State.LOST) & tel.connected
+        onboard_fault = np.array([o in ONBOARD_FAULTS for o in tel.onboard_state]) & st.mask(AIRBORNE) & ~lost
+        done = self.controller.path_done() & ~(lost | back | onboard_fault)
+        with np.errstate(invalid="ignore"):
+            low = est.position[:, 2] < LANDED_HEIGHT
+        for i in np.flatnonzero(lost | back | onboard_fault).tolist():
+            s = st[i]
+            if lost[i]:
+                st[i] = next_state(s, "link_lost")
                 self.controller.set_idle(i)
                 self.alert(i, "link_lost", "radio link lost: no commands are sent until it is back", "critical")
-                continue
-            if s == State.LOST and tel.connected:
-                self.states[i] = next_state(s, "reconnected")  # never resumes old commands
+            elif back[i]:
+                st[i] = next_state(s, "reconnected")  # never resumes old commands
                 self.controller.set_idle(i)
                 self.alert(i, "reconnected", "link back; drone idle, old commands dropped", "info")
-                continue
-            if tel.onboard_state in ("crashed", "motor_fault") and s in AIRBORNE:
-                self.states[i] = next_state(s, "estop")
+            else:
+                st[i] = next_state(s, "estop")
                 self.drivers[i].stop()
                 self.controller.set_idle(i)
                 self.authority.take(i, "estop")
-                self.alert(i, tel.onboard_state, f"drone reports {tel.onboard_state}: motors stopped", "critical")
-                continue
-            if s == State.TAKING_OFF and done[i]:
-                self.states[i] = next_state(s, "airborne")
+                state = tel.onboard_state[i]
+                self.alert(i, state, f"drone reports {state}: motors stopped", "critical")
+        for i in np.flatnonzero(done & (st.mask(ARRIVING) | (st.mask(State.LANDING) & low))).tolist():
+            s = st[i]
+            if s == State.TAKING_OFF:
+                st[i] = next_state(s, "airborne")
                 self._hold(i, self.targets[i])
-            elif s == State.FLYING and done[i]:
-                self.states[i] = next_state(s, "arrived")
+            elif s == State.FLYING:
+                st[i] = next_state(s, "arrived")
                 self._hold(i, self.targets[i])
-            elif s == State.LANDING and done[i] and est.position[i, 2] < LANDED_HEIGHT:
-                self.states[i] = next_state(s, "landed")
+            else:
+                st[i] = next_state(s, "landed")
                 self.controller.set_idle(i)
                 self.drivers[i].stop()
                 self.tasks[i] = ""
@@ -509,26 +527,25 @@ class Fleet:
             for i in go:
                 self.drivers[i].send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]),
                                               float(cmd.thrust[i]))
-        for k, s in enumerate(self.states):
-            if s == State.EMERGENCY and self._stop_sent[k] < 10:
-                self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
-                self._stop_sent[k] += 1
+        for k in np.flatnonzero(self.states.mask(State.EMERGENCY) & (self._stop_sent < 10)).tolist():
+            self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
+            self._stop_sent[k] += 1
 
     def _publish_tick(self, t: float, est: Estimate, cmd: AttitudeCommand, active: np.ndarray) -> None:
         """The tick's snapshot to the telemetry publisher (loop/telemetry.py): copies only; the
         encoding and publishing happen off the loop thread when it is paced."""
         tel = self.telemetry
         onboard = self.control.mode == "onboard"
-        emergency = np.array([s == State.EMERGENCY for s in self.states])
-        kinds = np.where(active, VELOCITY if onboard else ATTITUDE, np.where(emergency, STOP, NONE))
+        emergency = self.states.mask(State.EMERGENCY)
+        kinds = np.where(active, VELOCITY if onboard else ATTITUDE, np.where(emergency, STOP, NONE)).astype(np.int8)
         attitude = np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust]) * (kinds == ATTITUDE)[:, None]
         self.telemetry_out.submit(TickSnapshot(
             t=t, valid=est.valid.copy(), position=est.position.copy(), velocity=est.velocity.copy(), yaw=est.yaw.copy(),
-            quaternion=self.quats.copy(), pose_age=np.array(est.pose_age, dtype=float), states=[s.value for s in self.states],
-            onboard=[x.onboard_state for x in tel], battery_v=[x.battery_v for x in tel],
-            link_quality=[x.link_quality for x in tel], connected=[x.connected for x in tel], target=self.targets.copy(),
-            cross_track_error=np.array(cmd.cross_track_error, dtype=float), tasks=list(self.tasks), kinds=kinds,
-            attitude=attitude, velocity_setpoint=cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]))
+            quaternion=self.quats.copy(), pose_age=np.array(est.pose_age, dtype=float), states=self.states.codes.copy(),
+            onboard=list(tel.onboard_state), battery_v=tel.battery_v, link_quality=tel.link_quality,
+            connected=tel.connected, target=self.targets.copy(), cross_track_error=np.array(cmd.cross_track_error, dtype=float),
+            tasks=list(self.tasks), kinds=kinds, attitude=attitude,
+            velocity_setpoint=cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]))
 
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:
@@ -568,4 +585,4 @@ class Fleet:
 
     @property
     def airborne(self) -> np.ndarray:
-        return np.array([s in AIRBORNE for s in self.states])
+        return self.states.mask(AIRBORNE)

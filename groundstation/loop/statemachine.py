@@ -11,6 +11,9 @@ Illegal transitions raise `TransitionError` with the reason; the state is unchan
 from __future__ import annotations
 
 from enum import Enum
+from typing import Iterable, Iterator
+
+import numpy as np
 
 
 class State(str, Enum):
@@ -25,6 +28,7 @@ class State(str, Enum):
 
 
 AIRBORNE = frozenset({State.TAKING_OFF, State.HOVERING, State.FLYING, State.LANDING})
+STEADY = frozenset({State.HOVERING, State.FLYING})  # airborne and free to take a path
 CONNECTED = frozenset(set(State) - {State.DISCONNECTED, State.LOST})
 
 _S = State
@@ -64,3 +68,48 @@ def next_state(state: State, event: str) -> State:
         allowed = sorted(e for (s, e) in TRANSITIONS if s == state)
         raise TransitionError(f"cannot {event} while {state.value} (allowed: {', '.join(allowed) or 'nothing'})")
     return new
+
+
+CODES = {s: k for k, s in enumerate(State)}
+_BY_CODE = list(State)
+
+
+class FleetStates:
+    """Every drone's State, and the same as an array of codes (`codes`) that the loop and the
+    failsafes test with one numpy operation: `mask(AIRBORNE)` is which drones are airborne.
+    `states[i]` reads and writes like a list of State."""
+
+    def __init__(self, states: Iterable[State]) -> None:
+        self._list = list(states)
+        self.codes = np.array([CODES[s] for s in self._list], dtype=np.int8)
+        self._luts: dict[frozenset[State], np.ndarray] = {}
+
+    def __getitem__(self, i: int) -> State:
+        return self._list[i]
+
+    def __setitem__(self, i: int, state: State) -> None:
+        self._list[i] = state
+        self.codes[i] = CODES[state]
+
+    def __len__(self) -> int:
+        return len(self._list)
+
+    def __iter__(self) -> Iterator[State]:
+        return iter(self._list)
+
+    def __eq__(self, other: object) -> bool:
+        return list(self) == list(other) if isinstance(other, (list, FleetStates)) else NotImplemented
+
+    def __repr__(self) -> str:
+        return f"FleetStates({[s.value for s in self._list]})"
+
+    def mask(self, states: "frozenset[State] | set[State] | State") -> np.ndarray:
+        """(n,) bool: which drones are in one of `states`."""
+        key = frozenset((states,)) if isinstance(states, State) else frozenset(states)
+        lut = self._luts.get(key)
+        if lut is None:
+            lut = self._luts[key] = np.array([s in key for s in _BY_CODE])
+        return lut[self.codes]
+
+    def values(self) -> list[str]:
+        return [s.value for s in self._list]

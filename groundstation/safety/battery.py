@@ -41,14 +41,14 @@ class LowBatteryFailsafe(Failsafe):
         self.t_try = np.zeros(self.n)
 
     def step(self, fleet: Fleet) -> None:
-        v = np.array([t.battery_v for t in self.hooks.telemetry(fleet)], dtype=float)
+        v = self.hooks.telemetry(fleet).battery_v
         a = min(1.0, fleet.dt / self.cfg.filter_tau)
         f = self.filtered
         fresh = ~np.isfinite(f)
         f[fresh] = v[fresh]
         ok = np.isfinite(v) & (v > 0)
         f[ok & ~fresh] += a * (v[ok & ~fresh] - f[ok & ~fresh])
-        airborne = np.array([s in AIRBORNE for s in fleet.states])
+        airborne = fleet.states.mask(AIRBORNE)
         for i in np.flatnonzero(airborne & (f < self.cfg.low_v) & (self.phase == NONE)):
             self._fire(fleet, int(i))
         for i in np.flatnonzero(self.phase != NONE):

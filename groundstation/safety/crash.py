@@ -44,7 +44,7 @@ class CrashFailsafe(Failsafe):
         if est is None:
             return
         states = fleet.states
-        airborne = np.array([s in AIRBORNE for s in states])
+        airborne = states.mask(AIRBORNE)
         tilt = self._tilts(fleet)
         fall = est.valid & (est.velocity[:, 2] < -self.cfg.fall_speed)
         bad = airborne & ((tilt > self.cfg.max_tilt) | fall)
@@ -58,7 +58,7 @@ class CrashFailsafe(Failsafe):
             fleet.estop(i, source=self.source)
             self.fire(i, "crash_detected", f"{why}: crash or motor failure, motors stopped, work reassigned")
             self.since[i] = np.nan
-        em = np.array([s == State.EMERGENCY for s in states])
+        em = states.mask(State.EMERGENCY)
         for i in map(int, np.flatnonzero(em & ~self.emergency)):
             self.hooks.mark_unavailable(i, "emergency")
         for i in map(int, np.flatnonzero(~em & self.emergency)):

@@ -16,7 +16,7 @@ import numpy as np
 
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
-from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.loop.statemachine import AIRBORNE, STEADY, State, TransitionError
 from groundstation.safety.config import GeofenceConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
 
@@ -123,7 +123,7 @@ class GeofenceFailsafe(Failsafe):
         est, t = fleet.estimate, fleet.clock.now()
         if est is None:
             return
-        flying = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states]) & est.valid
+        flying = fleet.states.mask(STEADY) & est.valid
         stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
         n = len(stop)
         out = self.outside(np.vstack((stop, fleet.targets)))  # one vectorised test of both

@@ -15,6 +15,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
+from drivers.base import TelemetryTable
 from groundstation.loop.authority import FAILSAFE_KINDS, Authority, failsafe
 
 if TYPE_CHECKING:  # the failsafes act on the loop; the loop never imports them
@@ -46,7 +47,7 @@ class SafetyHooks:
         self.on_drone_available: list[Callable[[str], None]] = []
         self.fired: list[Firing] = []
 
-    def telemetry(self, fleet: Fleet) -> list:
+    def telemetry(self, fleet: Fleet) -> TelemetryTable:
         """Every driver's telemetry of this tick (the fleet reads it once, before the failsafes)."""
         return fleet.telemetry
 

@@ -31,7 +31,7 @@ class LinkFailsafe(Failsafe):
         self.cfg = cfg
         self.lost = np.zeros(self.n, dtype=bool)
         self.t_lost = np.zeros(self.n)
-        self.was = list(fleet.states)
+        self.was_airborne = fleet.states.mask(AIRBORNE)
         self.low_since = np.full(self.n, np.nan)
         self.degraded = np.zeros(self.n, dtype=bool)
         self.moving = np.zeros(self.n, dtype=bool)  # reconnected airborne: flying to a clear point to land
@@ -40,12 +40,14 @@ class LinkFailsafe(Failsafe):
     def step(self, fleet: Fleet) -> None:
         t = fleet.clock.now()
         states = fleet.states
-        for i, s in enumerate(states):
+        lost_now = states.mask(State.LOST)
+        for i in np.flatnonzero(lost_now != self.lost).tolist():  # lost or back this tick
+            s = states[i]
             if s == State.LOST and not self.lost[i]:
                 self.lost[i] = True
                 self.t_lost[i] = t
                 self.hooks.mark_unavailable(i, "link_lost")
-                flying = self.was[i] in AIRBORNE
+                flying = bool(self.was_airborne[i])
                 text = ("lost while airborne: the firmware levels out after 0.5 s and stops its motors after 2 s; "
                         "its work is reassigned" if flying else "lost on the ground; its work is reassigned")
                 self.fire(i, "link_report", text)
@@ -61,10 +63,10 @@ class LinkFailsafe(Failsafe):
                 else:
                     self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
                               "old commands dropped; it needs a new take-off", "info")
-        self.was = list(states)
+        self.was_airborne = states.mask(AIRBORNE)
         for i in map(int, np.flatnonzero(self.moving)):
             self._advance(fleet, i)
-        q = np.array([t.link_quality for t in self.hooks.telemetry(fleet)], dtype=float)
+        q = self.hooks.telemetry(fleet).link_quality
         low = (q < self.cfg.min_quality) & ~self.lost
         self.low_since[low & np.isnan(self.low_since)] = t
         self.low_since[~low] = np.nan

@@ -23,7 +23,7 @@ from groundstation.control.attitude import body_to_world
 from groundstation.control.config import G
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
-from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.loop.statemachine import AIRBORNE, STEADY, State, TransitionError
 from groundstation.safety.config import MocapLossConfig
 from groundstation.safety.hooks import Failsafe, SafetyHooks
 from groundstation.safety.landing import clear_spot, floor_free_below
@@ -82,7 +82,7 @@ class MocapLossFailsafe(Failsafe):
         if est is None:
             return
         states = fleet.states
-        airborne = np.array([s in AIRBORNE for s in states])
+        airborne = states.mask(AIRBORNE)
         cmd = fleet.command
         seeing = est.pose_age <= c.gap_limit
         if cmd is not None and cmd.mode != "onboard":
@@ -105,7 +105,7 @@ class MocapLossFailsafe(Failsafe):
         """Hover thrust (N) = low-passed vertical lift in level, steady flight (hovering or
         cruising with |v_z| < 0.15 m/s): what this drone really needs to stay up, whatever its
         mass and motors; climbs and take-off transients are left out (vectorised)."""
-        steady = np.array([s in (State.HOVERING, State.FLYING) for s in fleet.states])
+        steady = fleet.states.mask(STEADY)
         learn = learn & steady & (np.abs(est.velocity[:, 2]) < 0.15)
         if not learn.any():
             return

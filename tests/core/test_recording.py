@@ -159,7 +159,7 @@ def test_station_killed_mid_run_is_recovered_losing_at_most_half_a_second(tmp_pa
     cfg = tmp_path / "kill.toml"
     cfg.write_text(KILL_CONFIG.format(port=port, folder=tmp_path / "rec"))
     proc = subprocess.Popen([sys.executable, "-m", "groundstation", "run", str(cfg)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     heard: list[float] = []  # station times of cf1's states as a bus listener got them
     watcher = None
     try:
@@ -168,7 +168,7 @@ def test_station_killed_mid_run_is_recovered_losing_at_most_half_a_second(tmp_pa
         watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
         watcher.subscribe("gs/drone/cf1/state", lambda k, p: heard.append(m.decode(m.DroneState, p).t))
         time.sleep(2.5)
-        os.kill(proc.pid, signal.SIGKILL)
+        os.killpg(proc.pid, signal.SIGKILL)  # the station and its telemetry process (a power cut)
         last_heard = max(heard)  # the station published at least this much before it died
         proc.wait(timeout=10)
     finally:
@@ -197,6 +197,33 @@ def test_station_killed_mid_run_is_recovered_losing_at_most_half_a_second(tmp_pa
     assert main(["recover", str(src), str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "already exists" in err, err
+
+
+@pytest.mark.timeout(120)
+def test_a_killed_station_leaves_a_complete_recording_its_telemetry_process_closes_it(tmp_path, port):
+    cfg = tmp_path / "kill.toml"
+    cfg.write_text(KILL_CONFIG.format(port=port, folder=tmp_path / "rec"))
+    proc = subprocess.Popen([sys.executable, "-m", "groundstation", "run", str(cfg)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert "station running" in proc.stdout.readline()
+        children = [int(c) for c in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+        assert children, "the station runs no telemetry process"
+        time.sleep(1.5)
+        os.kill(proc.pid, signal.SIGKILL)  # the station only
+        proc.wait(timeout=10)
+        end = time.monotonic() + 30
+        while any(Path(f"/proc/{c}").exists() and "zombie" not in Path(f"/proc/{c}/status").read_text()
+                  for c in children) and time.monotonic() < end:
+            time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    src = next((tmp_path / "rec").glob("*.mcap"))
+    s = summarize(src)
+    assert not s.truncated and s.messages > 100, s  # summary and footer written by the telemetry process
+    assert assert_every_reader_reads(src) == s.counts
 
 
 @contextlib.contextmanager

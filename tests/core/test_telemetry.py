@@ -1,10 +1,11 @@
-"""The tick's telemetry: the fleet-level message, the per-drone rate, the publishing thread."""
+"""The tick's telemetry: the fleet-level message, the per-drone rate, the snapshot's wire form."""
 import json
 
 import numpy as np
 
 from groundstation.bus import messages as m
 from groundstation.bus.tick_encoder import SETPOINT_KINDS, TickEncoder
+from groundstation.loop.statemachine import CODES, State
 from groundstation.loop.telemetry import TelemetryPublisher, TickSnapshot
 
 
@@ -19,8 +20,9 @@ def snapshot(t: float, n: int = 3) -> TickSnapshot:
     pos[1] = np.nan
     return TickSnapshot(t=t, valid=valid, position=pos, velocity=rng.normal(size=(n, 3)), yaw=rng.normal(size=n),
                         quaternion=np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), pose_age=np.array([0.01, np.inf, 0.0]),
-                        states=["hovering", "lost", "emergency"], onboard=["flying", "", "crashed"],
-                        battery_v=[3.9, float("nan"), 3.7], link_quality=[1.0, 0.0, 0.8], connected=[True, False, True],
+                        states=np.array([CODES[State(s)] for s in ("hovering", "lost", "emergency")], dtype=np.int8),
+                        onboard=["flying", "", "crashed"], battery_v=np.array([3.9, float("nan"), 3.7]),
+                        link_quality=np.array([1.0, 0.0, 0.8]), connected=np.array([True, False, True]),
                         target=np.zeros((n, 3)), cross_track_error=np.array([0.01, 0.0, 0.0]),
                         tasks=["event e1", "", ""], kinds=kinds, attitude=att, velocity_setpoint=np.zeros((n, 3)))
 
@@ -30,12 +32,12 @@ def sink():
     return got, lambda keys, payloads: got.extend(zip(keys, payloads))
 
 
-def publisher(publish, every=1, threaded=False):
+def publisher(publish, every=1):
     names = ["cf1", "cf2", "cf3"]
     enc = TickEncoder(names, ["udp://a", "udp://b", "udp://c"], names)
     return TelemetryPublisher(enc, publish, "gs/fleet/telemetry", [f"gs/drone/{n}/pose" for n in names],
                               [f"gs/drone/{n}/state" for n in names], [f"gs/drone/{n}/setpoint" for n in names],
-                              every=every, threaded=threaded)
+                              every=every)
 
 
 def test_the_fleet_message_matches_the_per_drone_messages_and_its_schema():
@@ -70,14 +72,15 @@ def test_per_drone_keys_every_kth_tick_the_fleet_message_every_tick():
     assert keys.count("gs/drone/cf1/state") == 2 and keys.count("gs/drone/cf3/setpoint") == 2
 
 
-def test_the_thread_publishes_the_same_messages_in_order_and_close_flushes_them():
-    inline, p1 = sink()
-    threaded, p2 = sink()
-    a, b = publisher(p1), publisher(p2, threaded=True)
-    for k in range(200):
+def test_a_snapshot_through_its_wire_form_publishes_the_same_bytes():
+    direct, p1 = sink()
+    wired, p2 = sink()
+    a, b = publisher(p1), publisher(p2)
+    for k in range(20):
         s = snapshot(k * 0.01)
         a.submit(s)
-        b.submit(s)
-    b.close()
-    assert b.published == 200 and b.backlog == 0
-    assert threaded == inline
+        b.submit(TickSnapshot.from_bytes(s.to_bytes()))
+    assert wired == direct and len(direct) > 20
+    back = TickSnapshot.from_bytes(snapshot(0.5).to_bytes())
+    assert back.tasks == ["event e1", "", ""] and back.onboard == ["flying", "", "crashed"]
+    assert np.isnan(back.position[1]).all() and back.pose_age[1] == np.inf and back.connected.tolist() == [True, False, True]

@@ -33,7 +33,7 @@ def _fly(batched: bool, seconds: float = 3.0) -> tuple[np.ndarray, list]:
         rows = np.array([0, 1, 2]) if k % 7 else np.array([0, 2])  # a drone left out now and then
         if batched:
             group.send_attitudes(rows, att[rows])
-            telemetry.append(group.telemetries())
+            telemetry.append(list(group.telemetry_table()))
         else:
             for r in rows:
                 drivers[NAMES[r]].send_attitude(*(float(v) for v in att[r]))
