@@ -80,8 +80,8 @@ class Station:
         init = {"bus": bus if self.bus is not None else None, "tick_keys": f.tick_keys,
                 "station_zid": self.bus.origin if self.bus is not None else "", "epoch_ns": self.outbox.epoch_ns,
                 "names": f.names, "uris": [d.uri for d in self.cfg.drones], "bodies": f.bodies, "prefix": keys.prefix,
-                "every": f.telemetry_every, "keys": {"fleet": keys.fleet_telemetry, "pose": f._pose_keys,
-                                                     "state": f._state_keys, "setpoint": f._setpoint_keys}}
+                "every": f.telemetry_every, "keys": {"fleet": keys.fleet_telemetry, "pose": f.pose_keys,
+                                                     "state": f.state_keys, "setpoint": f.setpoint_keys}}
         if self.bus is not None and bus.mode == "peer" and not mirror_endpoints(bus.listen)[0]:
             log.info("telemetry inline: the station listens on no fixed port the telemetry process could connect to")
             return

@@ -15,9 +15,9 @@ to the station reach it through Zenoh's gossip (a firewall must let that port th
 
 Frames both ways: 4-byte little-endian length, 1-byte kind, body. To the process: `I` init
 (pickled dict), `T` a snapshot, `M` (key, payload, log time ns) to record, `C` a control tuple
-("record", ...), ("stop_record",), ("close",). Back: pickled event tuples ("ready",),
+("record", ...), ("stop_record",), ("stats",), ("close",). Back: pickled event tuples ("ready",),
 ("recording", path, error), ("recording_failed", reason), ("stopped", path, failed),
-("closed", stats). If the process dies, the station alerts and publishes inline from then on.
+("stats", stats) for ("stats",), ("closed", stats). If the process dies, the station alerts and publishes inline from then on.
 """
 from __future__ import annotations
 
@@ -141,6 +141,14 @@ class TelemetryProcess:
         self._send(b"C", pickle.dumps(("stop_record",)))
         ev = self._wait("stopped", timeout)
         return self.dead if ev is None else ev[2]
+
+    def counts(self, timeout: float = 10.0) -> dict[str, Any]:
+        """The process's `stats` once everything sent so far is published ({} if it does not answer)."""
+        if self.dead is not None:
+            return {}
+        self._send(b"C", pickle.dumps(("stats",)))
+        ev = self._wait("stats", timeout)
+        return {} if ev is None else ev[1]
 
     def close(self, timeout: float = 30.0) -> None:
         """Publish and record everything sent so far, then end the process."""
@@ -270,6 +278,8 @@ class _Worker:
         self.publisher = TelemetryPublisher(enc, self.outbox.put_many, k["fleet"], k["pose"], k["state"], k["setpoint"],
                                             every=init["every"])
         self.recorder: Any = None
+        self.topics: dict[str, int] = {}
+        self.outbox.taps.append(self._count)
         if bus is not None and init.get("station_zid"):
             self._wait_for_station(init["station_zid"])
 
@@ -308,11 +318,21 @@ class _Worker:
                 self._record(*cmd[1:])
             elif cmd[0] == "stop_record":
                 self.emit("stopped", *self._stop_recording())
+            elif cmd[0] == "stats":
+                self.emit("stats", self.stats())
             elif cmd[0] == "close":
                 self.finish()
-                self.emit("closed", {"published": self.publisher.published, "messages": self.publisher.messages})
+                self.emit("closed", self.stats())
                 return False
         return True
+
+    def stats(self) -> dict[str, Any]:
+        """Snapshots and messages published so far, and messages by topic (the key's last part)."""
+        return {"published": self.publisher.published, "messages": self.publisher.messages, "topics": dict(self.topics)}
+
+    def _count(self, key: str, payload: bytes) -> None:
+        topic = key.rsplit("/", 1)[-1]
+        self.topics[topic] = self.topics.get(topic, 0) + 1
 
     def _record(self, path: str, flush_interval: float, foxglove_offset: float | None, keys: list[str]) -> None:
         from groundstation.interop.foxglove_schemas import translate
@@ -364,7 +384,10 @@ def _read_exact(f: Any, n: int) -> bytes | None:
 
 
 def main() -> int:
+    from groundstation.loop.priority import background_process
+
     logging.basicConfig(level=logging.WARNING, format="telemetry process: %(levelname)s %(message)s")
+    background_process()  # a snapshot written to it must not take the loop's core from the loop
     src = os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 20)
     events_fd = sys.stdout.fileno()
     os.set_blocking(events_fd, True)

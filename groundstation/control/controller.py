@@ -229,7 +229,7 @@ class FleetController:
             use_path = on_path
         else:
             use_path = np.zeros(n, dtype=bool)
-            sel = np.flatnonzero(on_path)
+            sel = on_path.nonzero()[0]
             if len(sel):
                 s, ext_ect[sel], fin = self._alternative(sel, x[sel])
                 ext_err[sel] = s - x[sel]
@@ -245,11 +245,12 @@ class FleetController:
             kernel.TickLimits(dt=float(dt), max_speed=c.max_speed, max_speed_z=c.max_speed_z, c_error=c.c_error,
                               decel=c.profile.decel, tilt_mode=c.mode == "position", tau=c.tilt_speed_tau,
                               max_tilt=c.max_tilt, thrust_max=c.thrust_max, max_yaw_rate=c.max_yaw_rate),
-            kernel.TickAvoidance(on=bool(c.avoidance and fly.any() and seen.sum() > 1), r=c.avoidance_radius,
+            kernel.TickAvoidance(on=bool(c.avoidance and np.count_nonzero(fly) and np.count_nonzero(seen) > 1),
+                                 r=c.avoidance_radius,
                                  bias=c.avoidance_bias, passes=c.avoidance_passes, repulsion=c.avoidance_repulsion,
                                  r_safe=c.avoidance_safe_distance, predict=c.avoidance_predict),
             self._out_arrays)
-        done = np.flatnonzero(out["finished"]) if alt_done is None else alt_done
+        done = out["finished"].nonzero()[0] if alt_done is None else alt_done
         if len(done):
             self.kind[done] = HOLD
             self.hold_pos[done] = self._W[done, self._nwp[done] - 1]

@@ -98,13 +98,13 @@ class FleetEstimator:
                        c.reacquire_after, status, jump, gate)
         rejected: list[Rejection] = []
         reacquired: list[str] = []
-        if np.any(status >= kernel.ST_REJECT):
-            for i in np.flatnonzero(status == kernel.ST_REJECT):
+        if np.count_nonzero(status >= kernel.ST_REJECT):
+            for i in (status == kernel.ST_REJECT).nonzero()[0]:
                 rej = Rejection(self.names[i], t, z[i].copy(), self.x[i, :, 0].copy(), float(jump[i]), float(gate[i]))
                 rejected.append(rej)
                 log.warning("mocap outlier for %s at t=%.3f: jump %.3f m > %.3f m allowed; pose dropped",
                             rej.name, t, rej.jump, rej.gate)
-            for i in np.flatnonzero(status == kernel.ST_REACQUIRE):
+            for i in (status == kernel.ST_REACQUIRE).nonzero()[0]:
                 reacquired.append(self.names[i])
                 log.warning("estimator for %s restarted on mocap after %d rejected poses", self.names[i],
                             c.reacquire_after)

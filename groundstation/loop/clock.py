@@ -28,6 +28,9 @@ class Clock(Protocol):
     def resync(self) -> None:
         """Anchor the pacing at this moment (called when a loop (re)starts)."""
 
+    def wall_of(self, t: float) -> float:
+        """The monotonic wall time (s) at which station time `t` is (was) reached (realtime clocks)."""
+
 
 class WallClock:
     """Monotonic wall time; `sleep_until` sleeps. `missed` counts calls made after their deadline."""
@@ -41,6 +44,9 @@ class WallClock:
 
     def resync(self) -> None:
         """Nothing to anchor: wall time is the pacing."""
+
+    def wall_of(self, t: float) -> float:
+        return t
 
     def sleep_until(self, t: float, wake: threading.Event | None = None) -> bool:
         dt = t - time.monotonic()
@@ -75,6 +81,9 @@ class SimClock:
     def resync(self) -> None:
         """Realtime: anchor the pacing at this moment (call when (re)starting a loop)."""
         self._wall0, self._sim0 = time.monotonic(), self._t
+
+    def wall_of(self, t: float) -> float:
+        return self._wall0 + (t - self._sim0) / self.speed
 
     def sleep_until(self, t: float, wake: threading.Event | None = None) -> bool:
         if t <= self._t:

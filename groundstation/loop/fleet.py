@@ -19,7 +19,7 @@ import threading
 import time
 from collections import deque
 from concurrent.futures import Future
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -76,6 +76,9 @@ class TickStats:
 
     durations: "deque[float]"  # wall-clock cost of the last ticks (bounded: one minute at 100 Hz)
     missed: int = 0
+    # wall-paced: per tick with a new mocap frame, the time from the oldest new frame's arrival to
+    # the setpoints that answer it leaving the drivers (s)
+    mocap_latency: "deque[float]" = field(default_factory=lambda: deque(maxlen=6000))
 
     def p99_ms(self) -> float:
         return float(np.percentile(self.durations, 99) * 1e3) if self.durations else 0.0
@@ -126,9 +129,9 @@ class Fleet:
         self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
         from groundstation.bus.keys import Keys
         self.keys = Keys(cfg.prefix)
-        self._pose_keys = [self.keys.pose(nm) for nm in self.names]
-        self._state_keys = [self.keys.state(nm) for nm in self.names]
-        self._setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
+        self.pose_keys = [self.keys.pose(nm) for nm in self.names]
+        self.state_keys = [self.keys.state(nm) for nm in self.names]
+        self.setpoint_keys = [self.keys.setpoint(nm) for nm in self.names]
         self._encoder = TickEncoder(self.names, [d.uri for d in cfg.drones], self.bodies)
         rate = cfg.station.drone_telemetry_rate
         self.telemetry_every = max(1, round(cfg.station.rate / rate)) if rate > 0 else 1  # per-drone keys every k-th tick
@@ -144,8 +147,8 @@ class Fleet:
         self.publish_many: Callable[[list[str], list[bytes]], None] = getattr(publish, "put_many", None) or publish_each
         # inline; a station paced by the wall clock replaces it by its telemetry process (same surface)
         self.telemetry_out: Any = TelemetryPublisher(
-            self._encoder, self.publish_many, self.keys.fleet_telemetry, self._pose_keys, self._state_keys,
-            self._setpoint_keys, every=self.telemetry_every)
+            self._encoder, self.publish_many, self.keys.fleet_telemetry, self.pose_keys, self.state_keys,
+            self.setpoint_keys, every=self.telemetry_every)
 
     # ---- connection -----------------------------------------------------------------------
     def connect_all(self, timeout: float = 10.0) -> None:
@@ -422,6 +425,8 @@ class Fleet:
         active = self.states.mask(AIRBORNE)
         self.command = cmd = self.controller.step(self.dt, est, active)
         self._send(cmd, active, est)
+        if self.clock.realtime and np.count_nonzero(fresh):
+            self.stats.mocap_latency.append(time.monotonic() - self.clock.wall_of(float(self.last_pose_t[fresh].min())))
         self._publish_tick(t, est, cmd, active)
         self.tick_count += 1
         self.stats.durations.append(time.perf_counter() - wall0)
@@ -478,7 +483,7 @@ class Fleet:
         done = self.controller.path_done() & ~(lost | back | onboard_fault)
         with np.errstate(invalid="ignore"):
             low = est.position[:, 2] < LANDED_HEIGHT
-        for i in np.flatnonzero(lost | back | onboard_fault).tolist():
+        for i in (lost | back | onboard_fault).nonzero()[0].tolist():
             s = st[i]
             if lost[i]:
                 st[i] = next_state(s, "link_lost")
@@ -495,7 +500,7 @@ class Fleet:
                 self.authority.take(i, "estop")
                 state = tel.onboard_state[i]
                 self.alert(i, state, f"drone reports {state}: motors stopped", "critical")
-        for i in np.flatnonzero(done & (st.mask(ARRIVING) | (st.mask(State.LANDING) & low))).tolist():
+        for i in (done & (st.mask(ARRIVING) | (st.mask(State.LANDING) & low))).nonzero()[0].tolist():
             s = st[i]
             if s == State.TAKING_OFF:
                 st[i] = next_state(s, "airborne")
@@ -511,10 +516,10 @@ class Fleet:
 
     def _send(self, cmd: AttitudeCommand, active: np.ndarray, est: Estimate) -> None:
         unlock = active & self._unlock
-        for i in np.flatnonzero(unlock):
+        for i in unlock.nonzero()[0]:
             self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
         self._unlock[unlock] = False
-        go = np.flatnonzero(active & ~unlock)
+        go = (active & ~unlock).nonzero()[0]
         if self.control.mode == "onboard":
             for i in go:  # the onboard controller needs the mocap pose in its estimator
                 d = self.drivers[i]
@@ -527,7 +532,7 @@ class Fleet:
             for i in go:
                 self.drivers[i].send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]),
                                               float(cmd.thrust[i]))
-        for k in np.flatnonzero(self.states.mask(State.EMERGENCY) & (self._stop_sent < 10)).tolist():
+        for k in (self.states.mask(State.EMERGENCY) & (self._stop_sent < 10)).nonzero()[0].tolist():
             self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
             self._stop_sent[k] += 1
 
@@ -581,7 +586,7 @@ class Fleet:
     @property
     def tick_keys(self) -> list[str]:
         """The bus keys every tick publishes on (pose, state, setpoint of every drone)."""
-        return [self.keys.fleet_telemetry] + self._pose_keys + self._state_keys + self._setpoint_keys
+        return [self.keys.fleet_telemetry] + self.pose_keys + self.state_keys + self.setpoint_keys
 
     @property
     def airborne(self) -> np.ndarray:

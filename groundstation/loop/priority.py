@@ -65,3 +65,15 @@ class LoopPriority:
         if self.active and self._high and self._before is not None:
             os.sched_setscheduler(0, self._before[0], self._before[1])
             self._high = False
+
+
+def background_process() -> None:
+    """Make the calling process a background worker of the loop (the telemetry and decision
+    processes): SCHED_BATCH, so waking it (the loop's pipe write) never preempts the loop on its
+    core; it still gets its full share of the CPU. Measured: a 2 KB pipe write that woke the
+    telemetry process cost the loop ~0.9 ms (the worker ran first) under SCHED_OTHER."""
+    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_BATCH"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+        except OSError as exc:  # not permitted in some containers: normal scheduling
+            log.info("background process keeps normal scheduling (%s)", exc)

@@ -82,7 +82,7 @@ class FleetStates:
     def __init__(self, states: Iterable[State]) -> None:
         self._list = list(states)
         self.codes = np.array([CODES[s] for s in self._list], dtype=np.int8)
-        self._luts: dict[frozenset[State], np.ndarray] = {}
+        self._luts: dict[State | frozenset[State], np.ndarray] = {}
 
     def __getitem__(self, i: int) -> State:
         return self._list[i]
@@ -103,12 +103,12 @@ class FleetStates:
     def __repr__(self) -> str:
         return f"FleetStates({[s.value for s in self._list]})"
 
-    def mask(self, states: "frozenset[State] | set[State] | State") -> np.ndarray:
+    def mask(self, states: "frozenset[State] | State") -> np.ndarray:
         """(n,) bool: which drones are in one of `states`."""
-        key = frozenset((states,)) if isinstance(states, State) else frozenset(states)
-        lut = self._luts.get(key)
+        lut = self._luts.get(states)
         if lut is None:
-            lut = self._luts[key] = np.array([s in key for s in _BY_CODE])
+            key = frozenset((states,)) if isinstance(states, State) else frozenset(states)
+            lut = self._luts[states] = np.array([s in key for s in _BY_CODE])
         return lut[self.codes]
 
     def values(self) -> list[str]:

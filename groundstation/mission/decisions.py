@@ -143,6 +143,9 @@ class InlineDecisions:
 
 
 def _serve(conn: Any, spec: MakerSpec) -> None:  # pragma: no cover - runs in the decision process
+    from groundstation.loop.priority import background_process
+
+    background_process()  # a decision sent to it must not take the loop's core from the loop
     maker = DecisionMaker(spec)
     while True:
         try:

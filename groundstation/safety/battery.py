@@ -49,9 +49,9 @@ class LowBatteryFailsafe(Failsafe):
         ok = np.isfinite(v) & (v > 0)
         f[ok & ~fresh] += a * (v[ok & ~fresh] - f[ok & ~fresh])
         airborne = fleet.states.mask(AIRBORNE)
-        for i in np.flatnonzero(airborne & (f < self.cfg.low_v) & (self.phase == NONE)):
+        for i in (airborne & (f < self.cfg.low_v) & (self.phase == NONE)).nonzero()[0]:
             self._fire(fleet, int(i))
-        for i in np.flatnonzero(self.phase != NONE):
+        for i in (self.phase != NONE).nonzero()[0]:
             self._advance(fleet, int(i))
 
     def _fire(self, fleet: Fleet, i: int) -> None:
@@ -103,7 +103,7 @@ class LowBatteryFailsafe(Failsafe):
         clear of drones on the floor to a reachable point; None when none is reachable."""
         xy = self.starts[i, :2]
         if len(self.spots):
-            taken = [tuple(self.spot[j, :2]) for j in np.flatnonzero(self.phase != NONE) if j != i]
+            taken = [tuple(self.spot[j, :2]) for j in (self.phase != NONE).nonzero()[0] if j != i]
             free = [s for s in self.spots if tuple(s) not in taken]
             if free:
                 free_a = np.array(free)

@@ -51,7 +51,7 @@ class CrashFailsafe(Failsafe):
         start = bad & np.isnan(self.since)
         self.since[start] = t
         self.since[~bad] = np.nan
-        for i in map(int, np.flatnonzero(bad & (t - self.since >= self.cfg.debounce - 1e-9))):
+        for i in map(int, (bad & (t - self.since >= self.cfg.debounce - 1e-9)).nonzero()[0]):
             self.hooks.claim(i, self.kind)
             why = (f"tilt {np.degrees(tilt[i]):.0f} deg" if tilt[i] > self.cfg.max_tilt
                    else f"falling at {-est.velocity[i, 2]:.2f} m/s")
@@ -59,9 +59,9 @@ class CrashFailsafe(Failsafe):
             self.fire(i, "crash_detected", f"{why}: crash or motor failure, motors stopped, work reassigned")
             self.since[i] = np.nan
         em = states.mask(State.EMERGENCY)
-        for i in map(int, np.flatnonzero(em & ~self.emergency)):
+        for i in map(int, (em & ~self.emergency).nonzero()[0]):
             self.hooks.mark_unavailable(i, "emergency")
-        for i in map(int, np.flatnonzero(~em & self.emergency)):
+        for i in map(int, (~em & self.emergency).nonzero()[0]):
             self.hooks.release(i, self.kind)
             self.hooks.mark_available(i, "emergency")
         self.emergency = em

@@ -105,10 +105,10 @@ class GeofenceFailsafe(Failsafe):
             return None
         pts = sample_path(wps, self.cfg.sample_step)
         out = self.outside(pts)
-        inside = np.flatnonzero(~out)
+        inside = (~out).nonzero()[0]
         if len(inside):  # a path that starts outside (the drone is there now) and goes in is not refused for it
             out[: inside[0]] = False
-        bad = np.flatnonzero(out)
+        bad = out.nonzero()[0]
         if not len(bad):
             return None
         reason = (f"it leaves the geofence at {np.round(pts[bad[0]], 2).tolist()} (walls and ceiling "
@@ -130,9 +130,9 @@ class GeofenceFailsafe(Failsafe):
         if fleet.command is not None:  # on a path (or at a hold point) inside the fence, tracking it: not tested
             flying &= ~((fleet.command.cross_track_error <= self.cfg.path_tolerance) & ~out[n:])
         breach = flying & (self.phase == NONE) & out[:n]
-        for i in map(int, np.flatnonzero(breach)):
+        for i in map(int, breach.nonzero()[0]):
             self._stop(fleet, i, t, f"heading out of the fence (stopping point {np.round(stop[i], 2).tolist()}): holding")
-        for i in map(int, np.flatnonzero(self.phase != NONE)):
+        for i in map(int, (self.phase != NONE).nonzero()[0]):
             self._advance(fleet, i, t)
 
     def _stop(self, fleet: Fleet, i: int, t: float, text: str) -> None:

@@ -41,7 +41,7 @@ class LinkFailsafe(Failsafe):
         t = fleet.clock.now()
         states = fleet.states
         lost_now = states.mask(State.LOST)
-        for i in np.flatnonzero(lost_now != self.lost).tolist():  # lost or back this tick
+        for i in (lost_now != self.lost).nonzero()[0].tolist():  # lost or back this tick
             s = states[i]
             if s == State.LOST and not self.lost[i]:
                 self.lost[i] = True
@@ -64,18 +64,18 @@ class LinkFailsafe(Failsafe):
                     self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
                               "old commands dropped; it needs a new take-off", "info")
         self.was_airborne = states.mask(AIRBORNE)
-        for i in map(int, np.flatnonzero(self.moving)):
+        for i in map(int, self.moving.nonzero()[0]):
             self._advance(fleet, i)
         q = self.hooks.telemetry(fleet).link_quality
         low = (q < self.cfg.min_quality) & ~self.lost
         self.low_since[low & np.isnan(self.low_since)] = t
         self.low_since[~low] = np.nan
-        for i in map(int, np.flatnonzero(low & ~self.degraded & (t - self.low_since >= self.cfg.debounce))):
+        for i in map(int, (low & ~self.degraded & (t - self.low_since >= self.cfg.debounce)).nonzero()[0]):
             self.degraded[i] = True
             self.fire(i, "link_degraded", f"link quality {q[i]:.2f} below {self.cfg.min_quality:g} "
                       f"for {self.cfg.debounce:g} s", "warning")
         recovered = self.degraded & (q >= min(1.0, self.cfg.min_quality + 0.1))
-        for i in map(int, np.flatnonzero(recovered)):
+        for i in map(int, recovered.nonzero()[0]):
             self.degraded[i] = False
             self.fire(i, "link_quality_ok", f"link quality back to {q[i]:.2f}", "info")
 

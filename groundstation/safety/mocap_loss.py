@@ -92,9 +92,9 @@ class MocapLossFailsafe(Failsafe):
             self.waiting.discard(i)
             self.hooks.mark_available(i, self.kind)
         fire = airborne & ~seeing & (self.phase == NONE) & np.isfinite(est.pose_age)
-        for i in map(int, np.flatnonzero(fire)):
+        for i in map(int, fire.nonzero()[0]):
             self._fire(fleet, i, t)
-        active = np.flatnonzero(self.phase != NONE)
+        active = (self.phase != NONE).nonzero()[0]
         if not len(active):
             return
         self._reckon(fleet, est, cmd, seeing)
@@ -107,7 +107,7 @@ class MocapLossFailsafe(Failsafe):
         mass and motors; climbs and take-off transients are left out (vectorised)."""
         steady = fleet.states.mask(STEADY)
         learn = learn & steady & (np.abs(est.velocity[:, 2]) < 0.15)
-        if not learn.any():
+        if not np.count_nonzero(learn):
             return
         lift = cmd.thrust * np.cos(cmd.roll) * np.cos(cmd.pitch)
         self._count[learn] += 1
@@ -154,7 +154,7 @@ class MocapLossFailsafe(Failsafe):
 
     def _reckon(self, fleet: Fleet, est, cmd, seeing: np.ndarray) -> None:
         """Replace the estimate of blind drones by dead reckoning (vectorised over them)."""
-        b = np.flatnonzero(self.blind & ~seeing)
+        b = (self.blind & ~seeing).nonzero()[0]
         if not len(b) or cmd is None:
             return
         dt = fleet.dt

@@ -17,7 +17,8 @@ import time
 import numpy as np
 import zenoh
 
-TOPICS = ("pose", "state", "setpoint")
+TOPICS = ("pose", "state", "setpoint", "telemetry")
+KEYS = {"pose": "drone/*/pose", "state": "drone/*/state", "setpoint": "drone/*/setpoint", "telemetry": "fleet/telemetry"}
 
 
 def main() -> None:
@@ -32,7 +33,7 @@ def main() -> None:
     stamps: dict[str, list] = {t: [] for t in TOPICS}
 
     fifo = zenoh.handlers.FifoChannel
-    subs = [(session.declare_subscriber(f"{prefix}/drone/*/{t}", fifo(1 << 20)), received[t].append, stamps[t].append)
+    subs = [(session.declare_subscriber(f"{prefix}/{KEYS[t]}", fifo(1 << 20)), received[t].append, stamps[t].append)
             for t in TOPICS]  # one per topic: no key parsing per sample
     now = time.time
     print("ready", flush=True)

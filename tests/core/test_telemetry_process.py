@@ -1,0 +1,110 @@
+"""The telemetry process of a wall-paced station: its telemetry reaches outside subscribers and the
+recording; when it dies the station says so and publishes from the loop, and the fleet flies on."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from groundstation.app.config import BusSection, load_config
+from groundstation.app.station import Station
+from groundstation.app.telemetry_process import mirror_endpoints
+from groundstation.bus import messages as m
+from groundstation.bus.session import Bus
+from groundstation.loop.statemachine import State
+from groundstation.recording.reader import summarize
+
+CONFIG = """
+[station]
+rate = 100.0
+clock = "realtime"
+[arena]
+size = [4.0, 4.0]
+resolution = 0.1
+[bus]
+listen = ["tcp/127.0.0.1:{port}"]
+[recording]
+folder = "{folder}"
+[[drone]]
+name = "cf1"
+start = [0.5, 0.5, 0.0]
+[[drone]]
+name = "cf2"
+start = [1.5, 0.5, 0.0]
+"""
+
+
+def test_mirrored_endpoints_reach_the_station_on_loopback_and_listen_on_any_port():
+    connect, listen = mirror_endpoints(["tcp/0.0.0.0:7447", "tcp/192.0.2.1:7448", "tcp/[::]:7449", "tcp/127.0.0.1:0"])
+    assert connect == ["tcp/127.0.0.1:7447", "tcp/192.0.2.1:7448", "tcp/[::1]:7449"]
+    assert listen == ["tcp/0.0.0.0:0", "tcp/192.0.2.1:0", "tcp/[::]:0", "tcp/127.0.0.1:0"]
+
+
+def station(tmp_path, port) -> Station:
+    p = tmp_path / "s.toml"
+    p.write_text(CONFIG.format(port=port, folder=tmp_path / "rec"))
+    st = Station(load_config(p), str(p), realtime=True)
+    assert st.telemetry_process is not None and st.telemetry_process.dead is None
+    return st
+
+
+@pytest.mark.timeout(90)
+def test_an_outside_subscriber_and_the_recording_get_every_tick_from_the_process(tmp_path, port):
+    st = station(tmp_path, port)
+    heard: list[float] = []
+    watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
+    try:
+        watcher.subscribe("gs/fleet/telemetry", lambda k, p: heard.append(m.decode(m.FleetTelemetry, p).t))
+        st.start()
+        time.sleep(1.0)  # the watcher links to the telemetry process (gossip)
+        f = st.fleet
+        f.takeoff(0)
+        t0 = st.clock.now()
+        first = len(heard)
+        st.run(lambda fl: st.clock.now() - t0 >= 2.0)
+        sent = st.telemetry_process.counts()["topics"]
+        time.sleep(0.3)
+        assert first > 0 and len(heard) - first >= 195  # 2 s at 100 Hz, nothing lost on the way
+        assert np.all(np.diff(heard) >= 0)  # in order
+        assert f.states[0] in (State.HOVERING, State.TAKING_OFF)
+    finally:
+        st.shutdown()
+        watcher.close()
+    s = summarize(st.recording)
+    final = st.telemetry_process.stats["topics"]  # everything it published until the station closed
+    assert sent["telemetry"] > 200 and not s.truncated and s.counts["gs/fleet/telemetry"] == final["telemetry"]
+    assert s.counts["gs/drone/cf1/state"] == final["state"] // 2 and "gs/alerts" in s.counts  # the station's own too
+
+
+@pytest.mark.timeout(90)
+def test_a_dead_telemetry_process_is_reported_and_the_loop_publishes_itself(tmp_path, port):
+    st = station(tmp_path, port)
+    heard: list[float] = []
+    watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
+    try:
+        watcher.subscribe("gs/fleet/telemetry", lambda k, p: heard.append(m.decode(m.FleetTelemetry, p).t))
+        st.start()
+        f = st.fleet
+        f.takeoff(0)
+        f.takeoff(1)
+        t0 = st.clock.now()
+        st.run(lambda fl: st.clock.now() - t0 >= 1.0)
+        os.kill(st.telemetry_process.proc.pid, signal.SIGKILL)
+        st.run(lambda fl: st.clock.now() - t0 >= 3.0)
+        kinds = [a.kind for a in f.alerts]
+        assert "telemetry_process" in kinds
+        alert = next(a for a in f.alerts if a.kind == "telemetry_process")
+        assert alert.severity == "critical" and "groundstation recover" in alert.text
+        assert st.outbox.recorder is None  # the recording ended with the process
+        time.sleep(0.3)
+        late = [t for t in heard if t > t0 + 2.0]
+        assert len(late) >= 90  # the loop's own publishing took over
+        assert all(s == State.HOVERING for s in f.states)  # flying on, under control
+        assert f.stats.missed < 20
+    finally:
+        st.shutdown()
+        watcher.close()
+    assert all(s == State.IDLE for s in st.fleet.states)
