@@ -364,12 +364,15 @@ class Station:
         f.run(stop_or_publish_clock, max_time=max_time)
 
     def shutdown(self, land_timeout: float = 20.0) -> None:
-        """Land whatever flies (under control), then stop all motors, stop recording, close the bus."""
+        """Land whatever flies (under control; clear of the drones lying on the floor), then stop
+        all motors, stop recording, close the bus."""
         if self._closed:
             return
         self._closed = True
         f = self.fleet
         try:
+            from groundstation.safety.landing import land_clear
+
             if self.group is not None:  # no new work; the station lands what flies
                 self.group.set_enabled(False)
                 self.group.release_all()
@@ -377,7 +380,7 @@ class Station:
                 if s in (State.TAKING_OFF, State.HOVERING, State.FLYING):
                     if f.authority.holder(i) != "estop":
                         f.authority.clear(i)
-                    f.land(i)
+                    land_clear(f, i)  # straight down unless a wreck or a landed drone lies below
             if any(s in AIRBORNE for s in f.states):
                 f.run(lambda fl: not any(s in AIRBORNE for s in fl.states), max_time=land_timeout)
         except Exception as exc:

@@ -280,14 +280,28 @@ class Fleet:
         self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} taking off to {h:.2f} m")
 
-    def land(self, i: int, *, source: str = "operator") -> msg.Reply:
+    def land(self, i: int, *, source: str = "operator", at: ArrayLike | None = None) -> msg.Reply:
+        """Land drone i straight down; with `at` (x, y, z), first along the planner's path to `at`
+        (e.g. a spot clear of a drone lying below, safety.landing), then straight down there."""
         self._authorize(i, source)
+        if at is None:
+            self._transition(i, "land")
+            p = self.position(i)
+            goal = np.array([p[0], p[1], 0.0])
+            self._set_path(i, np.stack([p, goal]), self.cfg.station.landing_speed, "land")
+            self.authority.take(i, source)
+            return msg.Reply(True, f"{self.names[i]} landing")
+        next_state(self.states[i], "land")  # refused before anything changes
+        spot = self.check_position(at)
+        wps = np.asarray(self.planner(self.position(i), spot), dtype=float)
+        reason = self.path_refused(i, wps, "landing", source)
+        if reason:
+            raise UserError(f"{self.names[i]}: landing at {np.round(spot, 2).tolist()} refused: {reason}")
         self._transition(i, "land")
-        p = self.position(i)
-        goal = np.array([p[0], p[1], 0.0])
-        self._set_path(i, np.stack([p, goal]), self.cfg.station.landing_speed, "land")
+        down = np.array([wps[-1, 0], wps[-1, 1], 0.0])
+        self._set_path(i, np.vstack([wps, down]), self.cfg.station.landing_speed, "land")
         self.authority.take(i, source)
-        return msg.Reply(True, f"{self.names[i]} landing")
+        return msg.Reply(True, f"{self.names[i]} landing at {np.round(down[:2], 2).tolist()}")
 
     def goto(self, i: int, position: ArrayLike, yaw: float = 0.0, task: str = "", *,
              source: str = "operator") -> msg.Reply:

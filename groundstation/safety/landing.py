@@ -12,15 +12,20 @@ candidate spot that is
   path checks (the geofence) accept that path.
 `clear_spot` returns None when no such spot is found: the failsafe then holds the drone and
 its alert says so, instead of landing on another drone. Every failsafe that lands a drone
-(battery, mocap loss, link loss) uses `clear_spot`.
+(battery, mocap loss, link loss) uses `clear_spot`, and so does the station that lands
+everyone at its shutdown (`land_clear`).
 """
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE
+
+log = logging.getLogger(__name__)
 
 MAX_PLANS = 16  # candidate spots tried with the planner per choice (nearest first)
 MIN_FLIGHT_HEIGHT = 0.3  # m: the failsafes fly to a landing spot at least this high
@@ -122,3 +127,23 @@ def floor_free_below(fleet: Fleet, i: int, xy) -> bool:
     floor = floor_occupants(fleet, i)
     xy = np.asarray(xy, dtype=float)[:2]
     return not len(floor) or bool(np.linalg.norm(floor - xy, axis=1).min() >= clearance)
+
+
+def land_clear(fleet: Fleet, i: int, source: str = "operator") -> str:
+    """Land drone i (taking off, hovering or flying) clear of the drones on the floor: straight
+    down when the floor below is free (`floor_free_below`), else first at its height (at least
+    0.3 m) to the nearest spot `clear_spot` finds, then down there. Only when no such spot is
+    reachable does it land straight down anyway (what a station that lands everyone must still
+    do). The fleet's reply message."""
+    p = fleet.position(i)
+    if not floor_free_below(fleet, i, p[:2]):
+        xy = clear_spot(fleet, i, p[:2], source)
+        if xy is not None:
+            try:
+                return fleet.land(i, source=source, at=[xy[0], xy[1], max(float(p[2]), MIN_FLIGHT_HEIGHT)]).message
+            except (UserError, ValueError) as exc:
+                log.warning("%s: landing clear of the floor refused (%s): landing where it is", fleet.names[i], exc)
+        else:
+            log.warning("%s: no landing spot clear of the drones on the floor is reachable: landing where it is",
+                        fleet.names[i])
+    return fleet.land(i, source=source).message

@@ -108,3 +108,35 @@ def test_with_no_reachable_spot_every_landing_failsafe_holds_and_says_so():
         assert not r.sim_events("crash"), r.sim_events("crash")
     finally:
         r.close()
+
+
+def test_the_station_lands_everyone_at_shutdown_clear_of_a_wreck_below():
+    """The 300-event soak's collision (seed 1): cf3 crashed onto the floor at 43.4 s; at the end
+    cf1 hovered at its coverage spot 0.09 m beside the wreck, 1 m up, and the station's shutdown
+    landed it straight down onto cf3. The shutdown lands it at the nearest clear spot instead;
+    a drone with a free floor below still lands straight down."""
+    r = Rig(station_config(n=3, starts=[[1.0, 1.0, 0.0], [2.0, 1.0, 0.0], [3.0, 3.0, 0.0]]))
+    f = r.fleet
+    closed = False
+    try:
+        r.hover_all()
+        r.world.inject(FaultSpec("motor_failure", "cf2", at=r.t, duration=5.0, magnitude=1.0, motor=1))
+        r.run_until(lambda fl: fl.states[1] == State.EMERGENCY and r.world.positions[1, 2] < 0.02, 10)
+        r.run_for(1.0)
+        wreck = r.world.positions[1].copy()
+        assert f.states[1] == State.EMERGENCY and wreck[2] < 0.02, (f.states[1], wreck)
+        f.goto(0, np.array([wreck[0] + 0.06, wreck[1] + 0.06, 1.0]))
+        r.run_until(lambda fl: fl.states[0] == State.HOVERING
+                    and np.linalg.norm(r.world.positions[0, :2] - wreck[:2] - 0.06) < 0.03, 15)
+        assert np.linalg.norm(r.world.positions[0, :2] - wreck[:2]) < 0.12  # right above the wreck
+        still = r.world.positions[2, :2].copy()
+        r.close()
+        closed = True
+        assert f.states[0] == State.IDLE and f.states[2] == State.IDLE, f.states
+        landed = r.world.positions[0]
+        assert landed[2] < 0.05 and np.linalg.norm(landed[:2] - wreck[:2]) >= 0.5, (landed, wreck)
+        assert np.linalg.norm(r.world.positions[2, :2] - still) < 0.1  # nothing below: straight down
+        assert not [a for a in r.sim_events("crash") if "collided" in a.text], r.sim_events("crash")
+    finally:
+        if not closed:
+            r.close()
