@@ -60,6 +60,9 @@ class SimMocap:
         self.world = world
         self.config = config or world.config
         self.names = list(names) if names is not None else list(world.names)
+        # pose times are capture times; a frame reaches the station this much later (a real
+        # mocap driver stamps arrival times and has no such attribute)
+        self.arrival_delay = self.config.mocap_latency
         self._idx = np.array([world.index(nm) for nm in self.names], dtype=np.int64)
         self._all = np.ones(len(self.names), dtype=bool)
         m = len(self.names)
@@ -113,9 +116,9 @@ class SimMocap:
     def _dropout_events(self, tf: float, keep: np.ndarray) -> None:
         back = keep & self._reported
         gone = ~keep & ~self._reported & self.seen & (tf - self.t >= DROPOUT_EVENT_S - 1e-9)
-        for j in np.flatnonzero(back):
+        for j in back.nonzero()[0]:
             self.world.emit(self.names[j], "mocap_recovered", "motion capture sees the body again", tf)
-        for j in np.flatnonzero(gone):
+        for j in gone.nonzero()[0]:
             self.world.emit(self.names[j], "mocap_dropout",
                             f"no motion capture frame for {DROPOUT_EVENT_S:g} s", tf)
         self._reported = (self._reported & ~keep) | gone

@@ -68,6 +68,7 @@ class FleetController:
         self.idx = np.zeros(n, dtype=int)
         self._paths: list[np.ndarray] = [np.zeros((2, 3))] * n
         self._speeds: list[np.ndarray] = [np.ones(1)] * n
+        self._radii: list[np.ndarray] = [waypoint_radii(self._paths[0])] * n  # per path, computed once
         self._repack()
         self.i_pos = np.zeros((n, 3))
         self.i_vel = np.zeros((n, 3))
@@ -113,8 +114,8 @@ class FleetController:
         if len(w) < 2:
             self.set_hold(i, w[-1])
             return
-        self._paths[i], self._speeds[i] = w, s
-        self._repack()
+        self._paths[i], self._speeds[i], self._radii[i] = w, s, waypoint_radii(w)
+        self._pack_row(i)
         self.kind[i] = PATH
         self.idx[i] = 0
         self.arriving[i] = False
@@ -167,15 +168,33 @@ class FleetController:
                                        vki=g["vel_ki"], vilim=g["vel_ilim"], yaw_kp=g["yaw_kp"], mass=g["mass"])
 
     def _repack(self) -> None:
+        """Every drone's path into the padded arrays the kernel reads (K = the longest path)."""
         K = max(len(w) for w in self._paths)
         self._W, self._T, _ = pack_paths(self._paths, K)
         self._S = np.ones((self.n, K - 1))
         self._R = np.full((self.n, K), np.inf)
         for j, (w, s) in enumerate(zip(self._paths, self._speeds)):
             self._S[j, : len(s)] = s
-            self._R[j, : len(w)] = waypoint_radii(w)
+            self._R[j, : len(w)] = self._radii[j]
         self._nwp = np.array([len(w) for w in self._paths])
         self._nseg = self._nwp - 1
+
+    def _pack_row(self, i: int) -> None:
+        """Drone i's new path into the padded arrays (all of them only when it is the longest yet):
+        a decision sending ten drones costs ten rows, not ten repacks of the fleet."""
+        w, s = self._paths[i], self._speeds[i]
+        K = self._W.shape[1]
+        if len(w) > K:
+            self._repack()
+            return
+        W, T, _ = pack_paths([w], K)
+        self._W[i], self._T[i] = W[0], T[0]
+        self._S[i] = 1.0
+        self._S[i, : len(s)] = s
+        self._R[i] = np.inf
+        self._R[i, : len(w)] = self._radii[i]
+        self._nwp[i] = len(w)
+        self._nseg[i] = len(w) - 1
 
     def _alternative(self, sel: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Appendix C methods for drones `sel`: (setpoint (m, 3), cross-track (m,), finished (m,))."""

@@ -439,8 +439,9 @@ class Fleet:
         active = self.states.mask(AIRBORNE)
         self.command = cmd = self.controller.step(self.dt, est, active)
         self._send(cmd, active, est)
-        if self.clock.realtime and np.count_nonzero(fresh):
-            self.stats.mocap_latency.append(time.monotonic() - self.clock.wall_of(float(self.last_pose_t[fresh].min())))
+        if self.clock.realtime and np.count_nonzero(fresh):  # from the oldest new frame's arrival
+            arrived = float(self.last_pose_t[fresh].min()) + getattr(self.pose_source, "arrival_delay", 0.0)
+            self.stats.mocap_latency.append(time.monotonic() - self.clock.wall_of(arrived))
         self._publish_tick(t, est, cmd, active)
         self.tick_count += 1
         self.stats.durations.append(time.perf_counter() - wall0)
