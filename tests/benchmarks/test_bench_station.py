@@ -119,6 +119,7 @@ def every_message_received(r: dict) -> bool:
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(900)
 def test_station_50_drones_100hz(tmp_path):
     inline = run_station(tmp_path, "normal", telemetry="inline", duration=min(DURATION, 30.0))  # the old path
     normal = run_station(tmp_path, "normal")  # the default
@@ -130,6 +131,7 @@ def test_station_50_drones_100hz(tmp_path):
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(3600)
 def test_station_50_drones_with_a_cpu_hog(tmp_path):
     inline = run_station(tmp_path, telemetry="inline", hog=True, duration=min(HOG_DURATION, 60.0))  # the old path
     r = run_station(tmp_path, hog=True, duration=HOG_DURATION)
@@ -139,6 +141,7 @@ def test_station_50_drones_with_a_cpu_hog(tmp_path):
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(3600)
 def test_station_100_drones_quiet(tmp_path):
     inline = run_station(tmp_path, n=100, telemetry="inline", duration=min(DURATION_100, 60.0))  # the old path
     r = run_station(tmp_path, n=100, duration=DURATION_100)
