@@ -96,6 +96,10 @@ class Station:
         """An event of the telemetry process (loop thread)."""
         if event[0] == "recording_failed":
             self._recording_failed(event[1])
+        elif event[0] == "lagging":
+            self.fleet.alert(None, "telemetry_lag", f"the telemetry process is {event[1]} ticks behind: telemetry and "
+                             "the recording arrive late (fewer drones, a lower drone_telemetry_rate, or no Foxglove "
+                             "view in the recording); nothing is dropped", "warning")
         elif event[0] == "died":
             had = self.outbox.recorder is not None
             self.outbox.recorder = None

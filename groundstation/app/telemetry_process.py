@@ -42,6 +42,7 @@ _FRAME = struct.Struct("<IB")
 PIPE_SIZE = 1 << 20  # bytes of pipe buffer (~100 ticks of 50 drones)
 F_SETPIPE_SZ = 1031  # fcntl command (Linux)
 START_TIMEOUT = 30.0  # s for the process to import, open its session and reach the station's
+LAG_TICKS = 100  # snapshots queued beyond the pipe: the process cannot keep up (an alert, once per episode)
 Event = tuple
 
 
@@ -90,6 +91,7 @@ class TelemetryProcess:
                 pass
             os.set_blocking(fd, False)
         self._out = bytearray()
+        self._lagging = False
         self._lock = threading.Lock()
         self._in = bytearray()
         self._events: list[Event] = []
@@ -110,7 +112,14 @@ class TelemetryProcess:
         """One tick's snapshot (loop thread): queued for the process without waiting."""
         self.submitted += 1
         if self.dead is None:
-            self._send(b"T", snapshot.to_bytes())
+            data = snapshot.to_bytes()
+            self._send(b"T", data)
+            behind = len(self._out) // max(len(data), 1)  # snapshots the pipe could not take yet
+            if behind >= LAG_TICKS and not self._lagging:
+                self._lagging = True
+                self._events.append(("lagging", behind))
+            elif behind == 0:
+                self._lagging = False
         if self.dead is not None:
             self._fallback(snapshot)
         if self._events or self._readable():

@@ -58,6 +58,7 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
     rt: list[bool] = []
     hogger = None
     sent: dict[str, int] = {}
+    lag = 0.0
     try:
         station.start()
         assert listener.stdout is not None and listener.stdout.readline().strip() == "ready"
@@ -73,7 +74,7 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
             topic = key.rsplit("/", 1)[-1]
             counted[topic] = counted.get(topic, 0) + 1
 
-        before = proc.counts()["topics"] if proc is not None else {}
+        before = proc.counts(timeout=600)["topics"] if proc is not None else {}
         if proc is None:
             station.outbox.taps.append(count)
         if hog:
@@ -90,7 +91,9 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
         lat = np.array(f.stats.mocap_latency)
         missed = station.clock.missed - missed0
         if proc is not None:
-            after = proc.counts()["topics"]
+            lag = time.monotonic()
+            after = proc.counts(timeout=600)["topics"]  # waits for what the process still has queued
+            lag = time.monotonic() - lag
             sent = {k: after.get(k, 0) - before.get(k, 0) for k in ("pose", "state", "setpoint", "telemetry")}
         else:
             station.outbox.taps.remove(count)
@@ -105,12 +108,14 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
     r = {"priority": priority, "telemetry": telemetry, "n": n, "hog": hog, "fifo": bool(rt and rt[0]),
          "ticks": len(ticks), "p50": float(np.median(ticks) * 1e3), "p99": float(np.percentile(ticks, 99) * 1e3),
          "max": float(ticks.max() * 1e3), "missed": missed, "mocap_p50": float(np.median(lat) * 1e3),
-         "mocap_p99": float(np.percentile(lat, 99) * 1e3), "sent": sent, "got": got, "airborne": airborne}
+         "mocap_p99": float(np.percentile(lat, 99) * 1e3), "sent": sent, "got": got, "airborne": airborne,
+         "lag": lag, "alerts": sorted({a.kind for a in station.fleet.alerts})}
     print(f"\nstation {n} drones @100 Hz for {duration:.0f} s, priority {priority} (SCHED_FIFO {r['fifo']}), telemetry "
           f"{telemetry}{', CPU hog' if hog else ''}: ticks {r['ticks']}, tick p50 {r['p50']:.2f} ms p99 {r['p99']:.2f} ms "
           f"max {r['max']:.2f} ms, missed {missed}; mocap->setpoint p50 {r['mocap_p50']:.2f} ms p99 {r['mocap_p99']:.2f} ms;"
           f" published {sent}, received {got['counts']}, latency p50 {got['p50_ms']:.3f} ms p99 {got['p99_ms']:.3f} ms "
-          f"max {got['max_ms']:.2f} ms; airborne {airborne}/{n}")
+          f"max {got['max_ms']:.2f} ms; airborne {airborne}/{n}; telemetry process behind at the end by {lag:.1f} s; "
+          f"alert kinds {r['alerts']}")
     return r
 
 
