@@ -143,16 +143,16 @@ class SimDriverGroup:
         if not self._identity:
             v, states = v[self._index], [states[i] for i in self._index.tolist()]
         up = np.array([d.connected for d in self.drivers]) & ~w.link_down[self._index]
-        if up.all():
+        if np.count_nonzero(up) == len(up):
             self._last_t[:], self._last_v[:], self._last_state = w.t, v, states
             return TelemetryTable(np.full(len(up), w.t), v, 1.0 - w.packet_loss[self._index], states, up)
         self._last_t[up], self._last_v[up] = w.t, v[up]
         last = list(self._last_state) if len(self._last_state) == len(up) else list(states)
-        for k in np.flatnonzero(up).tolist():
+        for k in up.nonzero()[0].tolist():
             last[k] = states[k]
         self._last_state = last
         never = ~up & np.isnan(self._last_t)
-        for k in np.flatnonzero(never).tolist():  # down before its first table: the driver's own last values
+        for k in never.nonzero()[0].tolist():  # down before its first table: the driver's own last values
             x = self.drivers[k].telemetry()
             self._last_t[k], self._last_v[k], last[k] = x.t, x.battery_v, x.onboard_state
         quality = np.where(up, 1.0 - w.packet_loss[self._index], 0.0)

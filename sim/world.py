@@ -288,7 +288,7 @@ class SimWorld:
         if ext and not self._all_fed:
             self._all_fed = bool(self.fwi[:, I_EXT_FED].all())
         if flagged:
-            for p in np.flatnonzero(results):
+            for p in results.nonzero()[0]:
                 name = self.names[int(packets[p, 0])]
                 if results[p] == R_UNLOCKED:
                     self.emit(name, "thrust_unlocked", "zero-thrust setpoint received: thrust unlocked")
@@ -307,7 +307,7 @@ class SimWorld:
         rows = np.asarray(rows, dtype=np.int64)
         arrived = ~np.asarray(self._link_down, dtype=bool)[rows]
         loss = self.packet_loss[rows]
-        lossy = np.flatnonzero(arrived & (loss > 0.0))
+        lossy = (arrived & (loss > 0.0)).nonzero()[0]
         if len(lossy):  # one draw per lossy packet, in row order, as `_send` draws them
             arrived[lossy] = self._rng_link.random(len(lossy)) >= loss[lossy]
         k = int(arrived.sum())
@@ -446,9 +446,9 @@ class SimWorld:
         if self._status_key != key:
             self._status_key = key
             names = [STATE_NAMES[s] for s in self.fwi[:, I_STATE].tolist()]
-            for i in np.flatnonzero(self.motor_fault):
+            for i in self.motor_fault.nonzero()[0]:
                 names[i] = "motor_fault"
-            for i in np.flatnonzero(self.fwi[:, I_CRASHED]):
+            for i in (self.fwi[:, I_CRASHED]).nonzero()[0]:
                 names[i] = "crashed"
             self._status = (self.fw[:, F_VBAT].tolist(), names)
         return self._status
