@@ -34,7 +34,8 @@ HOG = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\
 def fleet_config(tmp_path: Path, n: int, port: int, priority: str = "normal", telemetry: str = "process") -> Path:
     lines = [f"[station]\nrate = 100.0\nclock = \"realtime\"\npriority = \"{priority}\"\ntelemetry = \"{telemetry}\"\n",
              "[arena]\nsize = [24.0, 24.0]\nresolution = 0.1\n",
-             f"[bus]\nlisten = [\"tcp/127.0.0.1:{port}\"]\n", f"[recording]\nfolder = \"{tmp_path}\"\n"]
+             f"[bus]\nlisten = [\"tcp/127.0.0.1:{port}\"]\n", f"[recording]\nfolder = \"{tmp_path}\"\n",
+             "[sim]\nbattery_capacity_mah = 1000.0\n"]  # a 10-minute hover on one battery (a 250 mAh one lasts ~7)
     side = int(np.ceil(np.sqrt(n)))
     for k in range(n):
         x, y = 1.0 + 2.0 * (k % side), 1.0 + 2.0 * (k // side)
