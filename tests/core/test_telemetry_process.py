@@ -16,25 +16,9 @@ from groundstation.bus import messages as m
 from groundstation.bus.session import Bus
 from groundstation.loop.statemachine import State
 from groundstation.recording.reader import summarize
+from tests.core.test_recording import KILL_CONFIG
 
-CONFIG = """
-[station]
-rate = 100.0
-clock = "realtime"
-[arena]
-size = [4.0, 4.0]
-resolution = 0.1
-[bus]
-listen = ["tcp/127.0.0.1:{port}"]
-[recording]
-folder = "{folder}"
-[[drone]]
-name = "cf1"
-start = [0.5, 0.5, 0.0]
-[[drone]]
-name = "cf2"
-start = [1.5, 0.5, 0.0]
-"""
+CONFIG = KILL_CONFIG.replace("[station]\n", "[station]\nclock = \"realtime\"\n")  # 2 drones, recording on
 
 
 def test_mirrored_endpoints_reach_the_station_on_loopback_and_listen_on_any_port():
@@ -51,13 +35,19 @@ def station(tmp_path, port) -> Station:
     return st
 
 
+def watch_fleet_telemetry(port: int) -> tuple[Bus, list[float]]:
+    """An outside session on the station's endpoint noting the time of every FleetTelemetry it gets."""
+    heard: list[float] = []
+    watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
+    watcher.subscribe("gs/fleet/telemetry", lambda k, p: heard.append(m.decode(m.FleetTelemetry, p).t))
+    return watcher, heard
+
+
 @pytest.mark.timeout(90)
 def test_an_outside_subscriber_and_the_recording_get_every_tick_from_the_process(tmp_path, port):
     st = station(tmp_path, port)
-    heard: list[float] = []
-    watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
+    watcher, heard = watch_fleet_telemetry(port)
     try:
-        watcher.subscribe("gs/fleet/telemetry", lambda k, p: heard.append(m.decode(m.FleetTelemetry, p).t))
         st.start()
         time.sleep(1.0)  # the watcher links to the telemetry process (gossip)
         f = st.fleet
@@ -82,10 +72,8 @@ def test_an_outside_subscriber_and_the_recording_get_every_tick_from_the_process
 @pytest.mark.timeout(90)
 def test_a_dead_telemetry_process_is_reported_and_the_loop_publishes_itself(tmp_path, port):
     st = station(tmp_path, port)
-    heard: list[float] = []
-    watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
+    watcher, heard = watch_fleet_telemetry(port)
     try:
-        watcher.subscribe("gs/fleet/telemetry", lambda k, p: heard.append(m.decode(m.FleetTelemetry, p).t))
         st.start()
         f = st.fleet
         f.takeoff(0)
