@@ -24,6 +24,12 @@ instead of only not closer (outside that distance Algorithm 1 lets drones hover 
 A third, for estimates that coast: a drone whose last mocap pose is `age` s old may be
 `avoidance_uncertainty_rate * age` (capped) from where the estimate puts it, so r and r_safe
 of its pairs grow by that much (`grow`).
+And one for neighbours that do not avoid (not flown, or flying on without a link: the firmware
+keeps the last setpoint for 0.5 s). Algorithm 1 relies on both drones of a pair removing their
+own approach speed; against a neighbour that does not, the rule is applied to the velocity
+relative to the neighbour's (so a drone backs off at least as fast as the other closes), and the
+pair is judged at its closest approach within the prediction horizon, not at its end (two fast
+drones crossing have "passed" each other 0.3 s ahead while their true distance still closes).
 """
 from __future__ import annotations
 
@@ -46,7 +52,7 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover - compiled
+def avoid_kernel(p, vel, predict, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover
     n = p.shape[0]
     for _ in range(passes):
         for a in range(n):
@@ -58,6 +64,13 @@ def avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modi
                 g = grow[a] + grow[b]  # position uncertainty of the pair
                 rab = r + g
                 dx, dy, dz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
+                ux, uy, uz = vel[b, 0] - vel[a, 0], vel[b, 1] - vel[a, 1], vel[b, 2] - vel[a, 2]
+                u2 = ux * ux + uy * uy + uz * uz  # judge the pair at its closest approach within the horizon
+                tc = min(max(-(dx * ux + dy * uy + dz * uz) / u2, 0.0), predict) if u2 > 1e-12 else predict
+                wx = wy = wz = 0.0  # the neighbour's own velocity, when it does not avoid (not flown, no link)
+                if not act[b]:
+                    wx, wy, wz = vel[b, 0], vel[b, 1], vel[b, 2]
+                dx, dy, dz = dx + tc * ux, dy + tc * uy, dz + tc * uz
                 d2 = dx * dx + dy * dy + dz * dz
                 if not (d2 < rab * rab) or d2 < 1e-18:
                     continue
@@ -65,7 +78,8 @@ def avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modi
                 px, py, pz = dx / d, dy / d, dz / d
                 # allowed speed towards b: 0 (Algorithm 1), or moving apart inside r_safe
                 safe = r_safe + g if r_safe > 0.0 else 0.0
-                vn = px * v[a, 0] + py * v[a, 1] + pz * v[a, 2] + repulsion * max(safe - d, 0.0)
+                vn = (px * (v[a, 0] - wx) + py * (v[a, 1] - wy) + pz * (v[a, 2] - wz)
+                      + repulsion * max(safe - d, 0.0))
                 if vn <= 1e-12:
                     continue
                 v[a, 0] -= vn * px
@@ -92,7 +106,8 @@ def avoid_kernel(p, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modi
 
 def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = None, bias: float = 0.0,
           passes: int = 1, repulsion: float = 0.0, r_safe: float = 0.0,
-          obstacles: np.ndarray | None = None, grow: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+          obstacles: np.ndarray | None = None, grow: np.ndarray | None = None,
+          velocity: np.ndarray | None = None, predict: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on world-frame velocities: p, v (n, 3) -> new v (n, 3), modified (n,) bool.
 
     Drones with `active` True avoid; drones with `obstacles` True (default: the active ones)
@@ -103,6 +118,10 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     may be at most -repulsion * (r_safe - d), i.e. drones that got too close move apart.
     `grow` (n,) m widens r and r_safe of every pair by grow[a] + grow[b]: the position
     uncertainty of drones whose estimate coasts without mocap (default: none).
+    `velocity` (n, 3) m/s is every drone's estimated velocity (default: at rest) and `predict`
+    (s) the horizon: pairs of avoiders are judged at p + predict * velocity; a pair with an
+    obstacle that does not avoid at its closest approach within [0, predict], with the rule on
+    the velocity relative to the obstacle's.
     Compiled (numba): the pair loop is O(n^2) scalar work, microseconds for 50 drones.
     """
     p = np.ascontiguousarray(p, dtype=np.float64)
@@ -113,9 +132,11 @@ def avoid(p: np.ndarray, v: np.ndarray, r: float, active: np.ndarray | None = No
     act = act & finite
     obst = act if obstacles is None else np.ascontiguousarray(obstacles, dtype=np.bool_) & finite
     g = np.zeros(n) if grow is None else np.ascontiguousarray(grow, dtype=np.float64)
+    vel = np.zeros((n, 3)) if velocity is None else np.ascontiguousarray(velocity, dtype=np.float64)
     modified = np.zeros(n, dtype=np.bool_)
     if n >= 2:
-        avoid_kernel(p, out, act, obst, g, float(r), float(bias), int(passes), float(repulsion), float(r_safe), modified)
+        avoid_kernel(p, vel, float(predict), out, act, obst, g, float(r), float(bias), int(passes), float(repulsion),
+                     float(r_safe), modified)
     return out, modified
 
 

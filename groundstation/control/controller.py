@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.control import kernel
-from groundstation.control.config import GAIN_FIELDS, ControlConfig, DroneGains
+from groundstation.control.config import GAIN_FIELDS, ControlConfig, DroneGains, G
 from groundstation.control.estimator import Estimate
 from groundstation.control.pathfollow import dedupe_waypoints, pack_paths
 from groundstation.control.profile import segment_speeds, waypoint_radii
@@ -75,6 +75,8 @@ class FleetController:
         self._sat_v = np.zeros((n, 3), dtype=bool)
         self._sat_a = np.zeros((n, 3), dtype=bool)
         self._lo, self._hi = alt.box_arrays(obstacles)
+        c = self.cfg  # reach of an unsteered neighbour over the avoidance horizon: 1/2 g tan(max_tilt) T^2
+        self._drift = 0.5 * G * np.tan(c.max_tilt) * c.avoidance_predict ** 2
         self._ext_err = np.zeros((n, 3))
         self._ext_sp = np.zeros((n, 3))
         self._ext_ect = np.zeros(n)
@@ -238,6 +240,9 @@ class FleetController:
         age = np.where(seen & np.isfinite(est.pose_age), np.maximum(est.pose_age, 0.0), 0.0)
         grow = np.minimum(c.avoidance_uncertainty_rate * age, c.avoidance_uncertainty_max)  # coasting estimates
         seen &= fly | (x_seen[:, 2] >= c.avoidance_floor_height)  # not flown and on the floor: no obstacle
+        # a neighbour nobody steers (link lost: the firmware holds its last attitude for 0.5 s) may
+        # accelerate at up to g tan(max_tilt): over the horizon it reaches that much further
+        grow = np.where(seen & ~fly, grow + self._drift, grow)
         yaw = np.ascontiguousarray(est.yaw, dtype=float)
         unset = np.isnan(self.yaw_ref) & fly
         self.yaw_ref[unset] = yaw[unset]

@@ -266,8 +266,7 @@ def control_tick(inp, paths, gains, mem, lim, avoid, out):  # pragma: no cover -
             vcmd[i, a] = vff[a] + kp[i, a] * err[a] + ip + kd[i, a] * (vff[a] - v[i, a])
         _clip_v(vcmd, sat_v, i, max_speed, max_speed_z)
     if avoid_on:  # flying drones avoid every drone the estimator sees (flying, landed, lost)
-        pa = x_seen + predict * v  # positions `predict` s ahead (lag compensation)
-        avoid_kernel(pa, vcmd, fly, seen, grow, r, bias, passes, repulsion, r_safe, avoiding)
+        avoid_kernel(x_seen, v, predict, vcmd, fly, seen, grow, r, bias, passes, repulsion, r_safe, avoiding)
         scratch = np.zeros((n, 3), dtype=np.bool_)  # re-clip; saturation flags stay from the first clip
         for i in range(n):
             if avoiding[i]:

@@ -62,9 +62,10 @@ def reference_step(self, dt: float, est, active: np.ndarray):
         xs = np.where(fly[:, None], x, x_raw)[f]
         age = np.where(np.isfinite(est.pose_age), np.maximum(est.pose_age, 0.0), 0.0)[f]
         grow = np.minimum(c.avoidance_uncertainty_rate * age, c.avoidance_uncertainty_max)
-        vf, mod = avoid(xs + c.avoidance_predict * v[f], v_cmd[f], c.avoidance_radius, fly[f], c.avoidance_bias,
+        grow = grow + np.where(fly[f], 0.0, 0.5 * 9.81 * np.tan(c.max_tilt) * c.avoidance_predict ** 2)  # unsteered reach
+        vf, mod = avoid(xs, v_cmd[f], c.avoidance_radius, fly[f], c.avoidance_bias,
                         c.avoidance_passes, c.avoidance_repulsion, c.avoidance_safe_distance, obstacles=np.ones(len(f), bool),
-                        grow=grow)
+                        grow=grow, velocity=v[f], predict=c.avoidance_predict)
         v_cmd[f] = np.where(fly[f][:, None], vf, v_cmd[f])
         avoiding[f] = mod
         v_cmd, _ = clip_velocity(v_cmd, c.max_speed, c.max_speed_z)

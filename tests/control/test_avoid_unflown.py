@@ -66,3 +66,24 @@ def test_controller_keeps_neighbours_further_from_a_drone_without_mocap():
     assert seen.velocity_setpoint[0, 0] > 0.3 and not seen.avoiding[0]
     blind = _two_drones(1.0)  # last pose 1 s old: r grows by min(0.35 * 1.0, 0.3) = 0.3 m
     assert blind.avoiding[0] and blind.velocity_setpoint[0, 0] <= 1e-9
+
+
+def test_a_neighbour_that_does_not_avoid_is_backed_off_from_at_its_own_speed():
+    p = np.array([[0.0, 0.0, 1.0], [0.4, 0.0, 1.0]])
+    v = np.zeros((2, 3))  # drone 0 wants to hover; drone 1 closes on it at 0.6 m/s
+    vel = np.array([[0.0, 0.0, 0.0], [-0.6, 0.0, 0.0]])
+    both = np.array([True, True])
+    coop, mod = avoid(p, v, 0.5, active=both, velocity=vel, predict=0.3)
+    assert not mod[0] and coop[0] == pytest.approx(v[0])  # drone 1 avoids too: hovering is enough
+    out, mod = avoid(p, v, 0.5, active=np.array([True, False]), obstacles=both, velocity=vel, predict=0.3)
+    assert mod[0] and out[0, 0] <= -0.6 + 1e-9  # drone 1 does not: drone 0 backs off at least as fast
+
+
+def test_crossing_pairs_are_judged_at_their_closest_approach():
+    p = np.array([[0.0, 0.0, 1.0], [0.3, 0.2, 1.0]])
+    vel = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # 0.15 s from passing 0.2 m apart
+    v = np.array([[1.0, 0.2, 0.0], [-1.0, 0.0, 0.0]])  # drone 0 wants to drift towards drone 1's line
+    horizon_end, mod = avoid(p + 0.3 * vel, v, 0.5, passes=1)  # 0.3 s ahead they have passed
+    assert not mod[0]  # judged there, the pair "moves apart" and drone 0 keeps its drift
+    out, mod = avoid(p, v, 0.5, passes=1, velocity=vel, predict=0.3)
+    assert mod[0] and out[0, 1] <= 1e-9  # at the closest approach (0.15 s): no speed towards drone 1

@@ -48,7 +48,7 @@ class SoakConfig:
     drones: int = 10
     events: int = 10000
     seed: int = 1
-    rate: float = 1.5  # events/s (10 drones serve about 2/s; faster only grows the queue)
+    rate: float = 0.8  # events/s: 10 drones serve ~0.96/s (a fifth need two UAVs); faster only grows the queue
     service: float = 0.5  # s at the event position
     fault_interval: float = 12.0  # s, mean time between faults (whole fleet)
     motor_failures: int = 2  # at most this many (a crashed drone stays out)
