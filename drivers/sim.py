@@ -39,12 +39,23 @@ def _pwm(thrust_n: float) -> int:
 class SimDriver:
     """Driver for drone `index` (named `name`) of a SimWorld."""
 
+    links_changed = 0  # connected set or cleared on any SimDriver so far (SimDriverGroup caches on it)
+
     def __init__(self, world: SimWorld, index: int, name: str) -> None:
         self.world = world
         self.index = index
         self.name = name
-        self.connected = False
+        self._connected = False
         self._last: Telemetry | None = None
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    @connected.setter
+    def connected(self, value: bool) -> None:
+        self._connected = value
+        SimDriver.links_changed += 1
 
     # ---- link ------------------------------------------------------------------------------
     def connect(self, timeout: float = 5.0) -> None:
@@ -123,26 +134,46 @@ class SimDriverGroup:
         self._last_v = np.zeros(len(self.drivers))
         self._last_state: list[str] = []
         self._identity = bool(np.array_equal(self._index, np.arange(len(self._index))))
+        self._links_seen = -1  # SimDriver.links_changed when `_connected` was read
+        self._connected = np.zeros(len(self.drivers), dtype=bool)  # each driver's `connected`
+        self._all_connected = False
+
+    def _links(self) -> np.ndarray:
+        """Every driver's `connected` (read again only after some SimDriver's changed)."""
+        if self._links_seen != SimDriver.links_changed:
+            self._links_seen = SimDriver.links_changed
+            self._connected = np.array([d.connected for d in self.drivers], dtype=bool)
+            self._all_connected = bool(self._connected.all())
+        return self._connected
 
     def send_attitudes(self, rows: np.ndarray, attitude: np.ndarray) -> None:
         rows = np.asarray(rows, dtype=np.int64)
         if not len(rows):
             return
-        closed = [r for r in rows.tolist() if not self.drivers[r].connected]
-        if closed:
-            self.drivers[closed[0]]._check()  # DriverError naming the drone, as send_attitude raises
-        self.world.send_setpoints(self._index[rows], units.attitudes_to_cflib(attitude))
+        connected = self._links()
+        if not self._all_connected:
+            closed = [r for r in rows.tolist() if not connected[r]]
+            if closed:
+                self.drivers[closed[0]]._check()  # DriverError naming the drone, as send_attitude raises
+        self.world.send_setpoints(rows if self._identity else self._index[rows], units.attitudes_to_cflib(attitude))
 
     def telemetry_table(self) -> TelemetryTable:
         """Every drone's `SimDriver.telemetry()` as one table, from the world's status table (made
         once per physics step) in a few array operations: fresh values where the link is up, the
         last ones received (link quality 0, connected False) where it is not."""
         w = self.world
+        connected = self._links()
+        if self._identity and self._all_connected and w.link_up_all():  # the usual case: all fresh
+            v, states = w.status_arrays()
+            self._last_t.fill(w.t)
+            self._last_v[:] = v
+            self._last_state = states
+            return TelemetryTable(self._last_t.copy(), v, w.link_quality.copy(), states, connected.copy())
         battery, states = w.status()
         v = np.array(battery)
         if not self._identity:
             v, states = v[self._index], [states[i] for i in self._index.tolist()]
-        up = np.array([d.connected for d in self.drivers]) & ~w.link_down[self._index]
+        up = connected & ~w.link_down[self._index]
         if np.count_nonzero(up) == len(up):
             self._last_t[:], self._last_v[:], self._last_state = w.t, v, states
             return TelemetryTable(np.full(len(up), w.t), v, 1.0 - w.packet_loss[self._index], states, up)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 # Förster 2015, table "thrust vs PWM" (per motor, newtons).
 THRUST_A = 2.130295e-11
@@ -58,9 +59,34 @@ def attitudes_to_cflib(attitude: np.ndarray) -> np.ndarray:
     """`attitude_to_cflib` for many drones: (k, 4) roll, pitch (rad), yaw rate (rad/s), thrust (N)
     -> (k, 4) roll, pitch (deg), yaw rate (deg/s, cflib's sign), PWM (whole numbers, as floats)."""
     a = np.asarray(attitude, dtype=float).reshape(-1, 4)
-    pwm = np.round(thrust_to_pwm(a[:, 3]))
-    pwm[pwm < PWM_MIN_EFFECTIVE] = 0.0
-    return np.column_stack([np.degrees(a[:, 0]), np.degrees(a[:, 1]), -np.degrees(a[:, 2]), pwm])
+    out = np.empty((len(a), 4))
+    _attitudes_to_cflib(a, out)  # one compiled call; the operations of thrust_to_pwm and np.degrees
+    return out
+
+
+_RAD2DEG = 180.0 / math.pi  # what np.degrees and math.degrees multiply by
+
+
+@njit("void(float64[:, :], float64[:, :])", cache=True, error_model="numpy")
+def _attitudes_to_cflib(a, out):
+    """attitudes_to_cflib's arithmetic, row by row, in the same float operations and order as the
+    array version it replaced (np.degrees; thrust_to_pwm's maximum / clip, which pass NaN on;
+    round half to even), so the result is the same bit for bit."""
+    for r in range(a.shape[0]):
+        out[r, 0] = a[r, 0] * _RAD2DEG
+        out[r, 1] = a[r, 1] * _RAD2DEG
+        out[r, 2] = -(a[r, 2] * _RAD2DEG)
+        t = a[r, 3]
+        f = (t if (t >= 0.0 or t != t) else 0.0) / 4.0
+        g = f - THRUST_C
+        g = g if (g >= 0.0 or g != g) else 0.0
+        pwm = (-THRUST_B + math.sqrt(THRUST_B * THRUST_B + 4.0 * THRUST_A * g)) / (2.0 * THRUST_A)
+        if pwm < 0.0:
+            pwm = 0.0
+        elif pwm > PWM_MAX:
+            pwm = float(PWM_MAX)
+        pwm = np.rint(pwm)
+        out[r, 3] = 0.0 if pwm < PWM_MIN_EFFECTIVE else pwm
 
 
 def cflib_to_attitude(roll_deg: float, pitch_deg: float, yawrate_deg: float, thrust: int) -> tuple[float, float, float, float]:

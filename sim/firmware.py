@@ -54,6 +54,8 @@ NI = 13
 # onboard states (Telemetry.onboard_state strings in STATE_NAMES order)
 S_LOCKED, S_READY, S_FLYING, S_LEVEL, S_CUT, S_CRASHED = range(6)
 STATE_NAMES = ("locked", "ready", "flying", "watchdog_level", "watchdog_cut", "crashed")
+S_MOTOR_FAULT = 6  # not a firmware state: what the status read-out reports for a failed motor
+ONBOARD_NAMES = STATE_NAMES + ("motor_fault",)  # by onboard_codes' codes
 # setpoint modes; sp[i] holds (roll deg, pitch deg, yaw rate deg/s CCW, thrust PWM) for ATT,
 # (vx, vy, vz, yaw rate) for VEL, (body vx, body vy, yaw rate, z) for HOVER, (x, y, z, yaw deg) for POS
 M_NONE, M_ATT, M_VEL, M_HOVER, M_POS, M_STOP = range(6)
@@ -328,3 +330,33 @@ def inbox_flush(fw, fwi, sp, packets, k, results):
         if results[p] != R_OK:
             flagged += 1
     return flagged
+
+
+@njit("void(int64[:], float64[:, :], float64[:, :])", cache=True, error_model="numpy")
+def attitude_packets(rows, rpyt, out):
+    """The inbox rows of RPYT setpoints: out[p] = (rows[p], M_ATT, rpyt[p, 0..3], 0, 0, 0)
+    (the packets `SimWorld.send_setpoint` queues one by one)."""
+    for p in range(rows.shape[0]):
+        out[p, 0] = rows[p]
+        out[p, 1] = M_ATT
+        for c in range(4):
+            out[p, 2 + c] = rpyt[p, c]
+        for c in range(6, 9):
+            out[p, c] = 0.0
+
+
+@njit("boolean(int64[:, :], boolean[:], int64[:])", cache=True, error_model="numpy")
+def onboard_codes(fwi, motor_fault, codes):
+    """Each drone's reported onboard state into codes (ONBOARD_NAMES): crashed over a motor fault
+    over the firmware state. Returns whether any code changed."""
+    changed = False
+    for i in range(codes.shape[0]):
+        c = fwi[i, I_STATE]
+        if fwi[i, I_CRASHED] != 0:
+            c = S_CRASHED
+        elif motor_fault[i]:
+            c = S_MOTOR_FAULT
+        if codes[i] != c:
+            codes[i] = c
+            changed = True
+    return changed

@@ -74,6 +74,7 @@ class SimMocap:
         self.quat = np.tile([0.0, 0.0, 0.0, 1.0], (m, 1))
         self.seen = np.zeros(m, dtype=bool)
         self._reported = np.zeros(m, dtype=bool)
+        self._any_reported = False  # == self._reported.any()
         self._poses: dict[str, Pose] = {}
         self._stale = False
         self.closed = False
@@ -84,6 +85,8 @@ class SimMocap:
     def _process(self) -> None:
         w = self.world
         total = int(w.counters[kernel.C_RING])
+        if self._next >= total:  # no new frame recorded since the last call
+            return
         nring = len(w.ring)
         self._next = max(self._next, total - nring + 1)
         now = w.t + 1e-9
@@ -107,7 +110,7 @@ class SimMocap:
                 self._dropout_events(tf, keep)
             else:
                 _measure(w.ring, slot, self._idx, noise, sigma, self._all, tf, self.pos, self.quat, self.t, self.seen)
-                if self._reported.any():
+                if self._any_reported:
                     self._dropout_events(tf, self._all)
             changed = True
         if changed:
@@ -122,6 +125,7 @@ class SimMocap:
             self.world.emit(self.names[j], "mocap_dropout",
                             f"no motion capture frame for {DROPOUT_EVENT_S:g} s", tf)
         self._reported = (self._reported & ~keep) | gone
+        self._any_reported = bool(self._reported.any())
 
     def latest(self) -> dict[str, Pose]:
         """Most recent measured pose of each body seen so far (bodies never seen are absent)."""

@@ -57,6 +57,7 @@ from sim.firmware import (
     M_VEL,
     NF,
     NI,
+    ONBOARD_NAMES,
     P_EXTPOSE,
     P_NOTIFY,
     P_STOP,
@@ -64,8 +65,10 @@ from sim.firmware import (
     R_UNLOCKED,
     S_LOCKED,
     STATE_NAMES,
+    attitude_packets,
     inbox_flush,
     ocv,
+    onboard_codes,
 )
 from sim.params import QuadParams
 
@@ -118,7 +121,10 @@ class SimWorld:
         self.k = 0
         self._flushes = 0  # inbox flushes so far (firmware state may change at each)
         self._status_key: tuple[int, int] | None = None
-        self._status: tuple[list[float], list[str]] = ([], [])
+        self._status: tuple[list[float], list[str]] | None = None  # status() of _status_key
+        self._status_codes = np.full(n, -1, dtype=np.int64)  # onboard_codes of _status_key
+        self._status_names: list[str] = []  # their names (a new list only when a code changed)
+        self._status_v = np.zeros(n)  # battery (V) at _status_key
         ss = np.random.SeedSequence(config.seed if seed is None else seed)
         rng_bias, self._rng_noise, self._rng_link = (np.random.default_rng(s) for s in ss.spawn(3))
         self.prm = self.params.as_array()
@@ -154,7 +160,13 @@ class SimWorld:
         self.packet_loss = np.zeros(n)
         self._link_down = [False] * n
         self._loss = [0.0] * n
-        self._inbox: list[Sequence[float]] = []  # packets (row, mode, 7 values) in arrival order
+        # packets (row, mode, 7 values) in arrival order: one tuple each, or a (k, 9) array of k
+        # packets from `send_setpoints`
+        self._inbox: list[Sequence[float] | np.ndarray] = []
+        self._inbox_blocks = 0  # how many of them are arrays
+        self._radio_clean = True  # no link_loss or packet_loss fault now: every packet arrives
+        self._link_any_down = False
+        self.link_quality = np.ones(n)  # 1 - packet_loss
         self.motor_fault: np.ndarray = np.zeros(n, dtype=bool)
         self._health, self._drop, self._wind = self.faults.arrays(0)
         for f in config.faults:
@@ -246,6 +258,9 @@ class SimWorld:
         self.packet_loss = self.faults.magnitudes("packet_loss", step)
         self._link_down = self.link_down.tolist()  # plain lists: read per packet
         self._loss = self.packet_loss.tolist()
+        self._link_any_down = any(self._link_down)
+        self._radio_clean = not (self._link_any_down or any(p > 0.0 for p in self._loss))
+        self.link_quality = 1.0 - self.packet_loss
         self.motor_fault = np.any(self._health < 1.0, axis=1)
 
     def mocap_dropout_at(self, step: int) -> np.ndarray:
@@ -266,6 +281,10 @@ class SimWorld:
     def link_up(self, i: int) -> bool:
         return not self._link_down[i]
 
+    def link_up_all(self) -> bool:
+        """No drone's link is down (no link_loss fault active)."""
+        return not self._link_any_down
+
     def _send(self, packet: tuple) -> bool:
         i = packet[0]
         if self._link_down[i]:
@@ -281,7 +300,13 @@ class SimWorld:
             return
         self._flushes += 1
         inbox, self._inbox = self._inbox, []
-        packets = np.array(inbox, dtype=float)
+        blocks, self._inbox_blocks = self._inbox_blocks, 0
+        if not blocks:
+            packets = np.array(inbox, dtype=float)
+        elif len(inbox) == 1:
+            packets = inbox[0]  # type: ignore[assignment]  # one tick's batch: the usual case
+        else:
+            packets = np.concatenate([np.asarray(p, dtype=float).reshape(-1, 9) for p in inbox])
         ext, self._ext_sent = self._ext_sent, False
         results = np.zeros(len(packets), dtype=np.int64)
         flagged = inbox_flush(self.fw, self.fwi, self.sp, packets, self.k, results)
@@ -305,18 +330,24 @@ class SimWorld:
         """`send_setpoint` for drones `rows` (k,) at once: rpyt (k, 4) roll, pitch (deg), yaw rate
         (deg/s), thrust (PWM). Returns which packets arrived (the radio faults act per packet)."""
         rows = np.asarray(rows, dtype=np.int64)
-        arrived = ~np.asarray(self._link_down, dtype=bool)[rows]
-        loss = self.packet_loss[rows]
-        lossy = (arrived & (loss > 0.0)).nonzero()[0]
-        if len(lossy):  # one draw per lossy packet, in row order, as `_send` draws them
-            arrived[lossy] = self._rng_link.random(len(lossy)) >= loss[lossy]
-        k = int(arrived.sum())
-        if k:
-            packets = np.zeros((k, 9))
-            packets[:, 0] = rows[arrived]
-            packets[:, 1] = M_ATT
-            packets[:, 2:6] = np.asarray(rpyt, dtype=float)[arrived]
-            self._inbox.extend(packets.tolist())
+        rpyt = np.asarray(rpyt, dtype=float)
+        if rows.ndim != 1 or rpyt.shape != (len(rows), 4):
+            raise SimError(f"sim: send_setpoints needs rows (k,) and rpyt (k, 4), got {rows.shape} and {rpyt.shape}")
+        if self._radio_clean:  # no radio fault: every packet arrives, no draws
+            packets = np.empty((len(rows), 9))
+            attitude_packets(rows, rpyt, packets)
+            arrived = np.ones(len(rows), dtype=bool)
+        else:
+            arrived = ~np.asarray(self._link_down, dtype=bool)[rows]
+            loss = self.packet_loss[rows]
+            lossy = (arrived & (loss > 0.0)).nonzero()[0]
+            if len(lossy):  # one draw per lossy packet, in row order, as `_send` draws them
+                arrived[lossy] = self._rng_link.random(len(lossy)) >= loss[lossy]
+            packets = np.empty((int(np.count_nonzero(arrived)), 9))
+            attitude_packets(rows[arrived], rpyt[arrived], packets)
+        if len(packets):
+            self._inbox.append(packets)
+            self._inbox_blocks += 1
         return arrived
 
     def send_velocity_world_setpoint(self, i: int, vx: float, vy: float, vz: float, yawrate_deg: float) -> bool:
@@ -438,20 +469,30 @@ class SimWorld:
         self._flush()
         return self.fwi[:, I_CRASHED].astype(bool)
 
-    def status(self) -> tuple[list[float], list[str]]:
-        """Every drone's battery (V) and onboard state (`onboard_state` names) as Python lists,
-        made once per physics step and inbox flush (all the sim drivers' telemetry of a tick)."""
+    def _read_status(self) -> None:
+        """Battery and onboard states, once per physics step and inbox flush."""
         self._flush()
         key = (self.k, self._flushes)
         if self._status_key != key:
             self._status_key = key
-            names = [STATE_NAMES[s] for s in self.fwi[:, I_STATE].tolist()]
-            for i in self.motor_fault.nonzero()[0]:
-                names[i] = "motor_fault"
-            for i in (self.fwi[:, I_CRASHED]).nonzero()[0]:
-                names[i] = "crashed"
-            self._status = (self.fw[:, F_VBAT].tolist(), names)
+            self._status = None
+            if onboard_codes(self.fwi, self.motor_fault, self._status_codes):
+                self._status_names = [ONBOARD_NAMES[c] for c in self._status_codes.tolist()]
+            self._status_v = self.fw[:, F_VBAT].copy()
+
+    def status(self) -> tuple[list[float], list[str]]:
+        """Every drone's battery (V) and onboard state (`onboard_state` names) as Python lists,
+        made once per physics step and inbox flush (all the sim drivers' telemetry of a tick).
+        The lists are shared by every caller: read them, do not change them."""
+        self._read_status()
+        if self._status is None:
+            self._status = (self._status_v.tolist(), self._status_names)
         return self._status
+
+    def status_arrays(self) -> tuple[np.ndarray, list[str]]:
+        """`status()` with the batteries as a new array (V), for readers of the whole fleet."""
+        self._read_status()
+        return self._status_v.copy(), self._status_names
 
     def onboard_state(self, i: int) -> str:
         """One of drivers.base.Telemetry's onboard_state strings."""

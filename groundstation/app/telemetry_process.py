@@ -284,11 +284,12 @@ class _Worker:
         self.outbox = Outbox(bus, lambda: self.t, epoch_ns=init["epoch_ns"])
         enc = TickEncoder(init["names"], init["uris"], init["bodies"])
         k = init["keys"]
-        self.publisher = TelemetryPublisher(enc, self.outbox.put_many, k["fleet"], k["pose"], k["state"], k["setpoint"],
+        self.publisher = TelemetryPublisher(enc, self._publish, k["fleet"], k["pose"], k["state"], k["setpoint"],
                                             every=init["every"])
         self.recorder: Any = None
         self.topics: dict[str, int] = {}
-        self.outbox.taps.append(self._count)
+        # a tick's key list (the publisher's lists repeat tick after tick) -> its publishers, its messages by topic
+        self._batches: dict[tuple[str, ...], tuple[list[Any], list[tuple[str, int]]]] = {}
         if bus is not None and init.get("station_zid"):
             self._wait_for_station(init["station_zid"])
 
@@ -339,9 +340,36 @@ class _Worker:
         """Snapshots and messages published so far, and messages by topic (the key's last part)."""
         return {"published": self.publisher.published, "messages": self.publisher.messages, "topics": dict(self.topics)}
 
-    def _count(self, key: str, payload: bytes) -> None:
-        topic = key.rsplit("/", 1)[-1]
-        self.topics[topic] = self.topics.get(topic, 0) + 1
+    def _publish(self, keys: list[str], payloads: list[bytes]) -> None:
+        """A tick's messages: what `Outbox.put_many` does (recording, taps, then the bus), with the
+        key list's publishers and per-topic counts looked up once per distinct list, not per message."""
+        out = self.outbox
+        batch = tuple(keys)
+        known = self._batches.get(batch)
+        if known is None:
+            counts: dict[str, int] = {}
+            for key in keys:
+                topic = key.rsplit("/", 1)[-1]
+                counts[topic] = counts.get(topic, 0) + 1
+            pubs = self.bus.declare_publishers(keys) if self.bus is not None else []  # declared at start
+            if len(self._batches) >= 16:
+                self._batches.clear()
+            known = self._batches[batch] = pubs, list(counts.items())
+        pubs, by_topic = known
+        out.count += len(keys)
+        rec = out.recorder
+        if rec is not None:
+            rec.write_many(keys, payloads, out.log_time_ns())
+        topics = self.topics
+        for topic, n in by_topic:
+            topics[topic] = topics.get(topic, 0) + n
+        for tap in out.taps:
+            for k, p in zip(keys, payloads):
+                tap(k, p)
+        if self.bus is not None:
+            out.before_bus()
+            for pub, p in zip(pubs, payloads):
+                pub.put(p)
 
     def _record(self, path: str, flush_interval: float, foxglove_offset: float | None, keys: list[str]) -> None:
         from groundstation.interop.foxglove_schemas import translate

@@ -87,10 +87,10 @@ class Bus:
             pub = self._declare(key)
         pub.put(payload)
 
-    def declare_publishers(self, keys: list[str]) -> None:
-        """Declare publishers ahead of their first message (declaring one takes a fraction of a ms)."""
-        for key in keys:
-            self._declare(key)
+    def declare_publishers(self, keys: list[str]) -> list[Any]:
+        """Declare publishers ahead of their first message (declaring one takes a fraction of a ms);
+        returns them in the order of `keys` (each has `put(payload)`), for callers that batch."""
+        return [self._declare(key) for key in keys]
 
     def _declare(self, key: str) -> Any:
         with self._lock:

@@ -53,29 +53,49 @@ def side_direction(phat: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def avoid_kernel(p, vel, predict, v, act, obst, grow, r, bias, passes, repulsion, r_safe, modified):  # pragma: no cover
+    """The pair rule of `avoid` in place on v (n, 3); `modified` (n,) set where it acted."""
     n = p.shape[0]
+    # Which pairs are within reach, and their directions p^, depends on positions and estimated
+    # velocities only, not on the commands v the passes change: found once, and the passes
+    # visit only those (for drone a: its neighbours start[a]..start[a + 1] - 1, in index order).
+    near = np.empty(n * n, dtype=np.int64)
+    geo = np.empty((n * n, 5))  # p^ (3), distance, grow of the pair
+    start = np.zeros(n + 1, dtype=np.int64)
+    span = abs(predict)  # |closest approach time| <= span
+    m = 0
+    for a in range(n):
+        start[a] = m
+        if not act[a]:
+            continue
+        for b in range(n):
+            if b == a or not obst[b]:
+                continue
+            g = grow[a] + grow[b]  # position uncertainty of the pair
+            rab = r + g
+            dx, dy, dz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
+            ux, uy, uz = vel[b, 0] - vel[a, 0], vel[b, 1] - vel[a, 1], vel[b, 2] - vel[a, 2]
+            far = rab + 1e-9 * (1.0 + rab)  # an axis this far apart all over the horizon: out of reach
+            if abs(dx) - span * abs(ux) > far or abs(dy) - span * abs(uy) > far:
+                continue
+            u2 = ux * ux + uy * uy + uz * uz  # judge the pair at its closest approach within the horizon
+            tc = min(max(-(dx * ux + dy * uy + dz * uz) / u2, 0.0), predict) if u2 > 1e-12 else predict
+            dx, dy, dz = dx + tc * ux, dy + tc * uy, dz + tc * uz
+            d2 = dx * dx + dy * dy + dz * dz
+            if not (d2 < rab * rab) or d2 < 1e-18:
+                continue
+            d = np.sqrt(d2)
+            near[m] = b
+            geo[m, 0], geo[m, 1], geo[m, 2], geo[m, 3], geo[m, 4] = dx / d, dy / d, dz / d, d, g
+            m += 1
+    start[n] = m
     for _ in range(passes):
         for a in range(n):
-            if not act[a]:
-                continue
-            for b in range(n):  # neighbours in index order, as Algorithm 1's inner loop
-                if b == a or not obst[b]:
-                    continue
-                g = grow[a] + grow[b]  # position uncertainty of the pair
-                rab = r + g
-                dx, dy, dz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
-                ux, uy, uz = vel[b, 0] - vel[a, 0], vel[b, 1] - vel[a, 1], vel[b, 2] - vel[a, 2]
-                u2 = ux * ux + uy * uy + uz * uz  # judge the pair at its closest approach within the horizon
-                tc = min(max(-(dx * ux + dy * uy + dz * uz) / u2, 0.0), predict) if u2 > 1e-12 else predict
+            for j in range(start[a], start[a + 1]):  # neighbours in index order, as Algorithm 1's inner loop
+                b = near[j]
+                px, py, pz, d, g = geo[j, 0], geo[j, 1], geo[j, 2], geo[j, 3], geo[j, 4]
                 wx = wy = wz = 0.0  # the neighbour's own velocity, when it does not avoid (not flown, no link)
                 if not act[b]:
                     wx, wy, wz = vel[b, 0], vel[b, 1], vel[b, 2]
-                dx, dy, dz = dx + tc * ux, dy + tc * uy, dz + tc * uz
-                d2 = dx * dx + dy * dy + dz * dz
-                if not (d2 < rab * rab) or d2 < 1e-18:
-                    continue
-                d = np.sqrt(d2)
-                px, py, pz = dx / d, dy / d, dz / d
                 # allowed speed towards b: 0 (Algorithm 1), or moving apart inside r_safe
                 safe = r_safe + g if r_safe > 0.0 else 0.0
                 vn = (px * (v[a, 0] - wx) + py * (v[a, 1] - wy) + pz * (v[a, 2] - wz)

@@ -215,7 +215,7 @@ class ControlConfig:
     avoidance_radius: float = 0.5  # m, r of Algorithm 1 (report: 50 cm)
     avoidance_bias: float = 1.0  # tangential bias: removed approach speed re-added to the right (0 = report)
     avoidance_passes: int = 3  # sweeps over the neighbours (1 = Algorithm 1 exactly)
-    avoidance_predict: float = 0.3  # s, rule evaluated on positions predicted this far ahead (0 = report)
+    avoidance_predict: float = 0.3  # s, pairs judged at their closest approach within this horizon (0 = report)
     avoidance_repulsion: float = 2.0  # 1/s, closer than safe distance: move apart at repulsion*(safe - d) (0 = report)
     avoidance_safe_distance: float = 0.42  # m, < avoidance_radius; holds closer than this are pushed apart
     # a drone's estimate coasts (dead reckoning) once mocap stops: its pairs' radius and safe

@@ -17,7 +17,9 @@ Active drones without a valid estimate get a level attitude at hover thrust (wha
 firmware's watchdog would do); idle or inactive drones get zeros. Everything is arrays over
 drones. The tick itself runs in the compiled kernel (kernel.control_tick), which does the
 arithmetic of the numpy laws (pathfollow, position, velocity, avoidance, attitude) in one
-pass; the Appendix C selectors stay numpy. tests/control/test_kernel.py checks both agree.
+pass, from the raw estimate (who flies and who is an obstacle are found per drone there,
+kernel.fleet_view); the Appendix C selectors stay numpy. tests/control/test_kernel.py checks
+the kernel against the laws composed in numpy (tests/control/reference_step.py).
 """
 from __future__ import annotations
 
@@ -69,21 +71,26 @@ class FleetController:
         self._paths: list[np.ndarray] = [np.zeros((2, 3))] * n
         self._speeds: list[np.ndarray] = [np.ones(1)] * n
         self._radii: list[np.ndarray] = [waypoint_radii(self._paths[0])] * n  # per path, computed once
-        self._repack()
         self.i_pos = np.zeros((n, 3))
         self.i_vel = np.zeros((n, 3))
         self._sat_v = np.zeros((n, 3), dtype=bool)
         self._sat_a = np.zeros((n, 3), dtype=bool)
         self._lo, self._hi = alt.box_arrays(obstacles)
-        c = self.cfg  # reach of an unsteered neighbour over the avoidance horizon: 1/2 g tan(max_tilt) T^2
-        self._drift = 0.5 * G * np.tan(c.max_tilt) * c.avoidance_predict ** 2
-        self._ext_err = np.zeros((n, 3))
+        self._ext_err = np.zeros((n, 3))  # Appendix C setpoints, computed in numpy (`_alternative`)
         self._ext_sp = np.zeros((n, 3))
         self._ext_ect = np.zeros(n)
-        self._out = {k: np.zeros(n) for k in ("roll", "pitch", "yaw_rate", "thrust", "ect")}
-        self._out.update(vcmd=np.zeros((n, 3)), sp=np.zeros((n, 3)), avoiding=np.zeros(n, dtype=bool),
-                         finished=np.zeros(n, dtype=bool))
-        self._out_arrays = kernel.TickOutput(**self._out)
+        self._ext_fin = np.zeros(n, dtype=bool)
+        self._out = kernel.TickOutput(roll=np.zeros(n), pitch=np.zeros(n), yaw_rate=np.zeros(n), thrust=np.zeros(n),
+                                      vcmd=np.zeros((n, 3)), sp=np.zeros((n, 3)), ect=np.zeros(n),
+                                      avoiding=np.zeros(n, dtype=bool), finished=np.zeros(n, dtype=bool))
+        # the kernel's argument groups, built once (their arrays are updated in place, never rebound;
+        # _repack rebuilds the paths' group): plain tuples, as numba types a NamedTuple of arrays
+        # in Python, ~10 us a call
+        self._k_out = tuple(self._out)
+        self._k_mem = tuple(kernel.TickMemory(i_pos=self.i_pos, i_vel=self.i_vel, sat_v=self._sat_v,
+                                              sat_a=self._sat_a, yaw_ref=self.yaw_ref))
+        self._repack()
+        self._build_limits()
 
     # ---- targets --------------------------------------------------------------------------
     def set_hold(self, i: int, position: np.ndarray, yaw: float | None = None) -> None:
@@ -112,11 +119,14 @@ class FleetController:
             w = w[keep]
         else:
             w = dedupe_waypoints(w)
-            s = segment_speeds(w, self.cfg.profile) if len(w) >= 2 else np.ones(0)
+            s = None
         if len(w) < 2:
             self.set_hold(i, w[-1])
             return
-        self._paths[i], self._speeds[i], self._radii[i] = w, s, waypoint_radii(w)
+        radii = waypoint_radii(w)
+        if s is None:
+            s = segment_speeds(w, self.cfg.profile, radii)
+        self._paths[i], self._speeds[i], self._radii[i] = w, s, radii
         self._pack_row(i)
         self.kind[i] = PATH
         self.idx[i] = 0
@@ -166,8 +176,9 @@ class FleetController:
             "mass": col["mass"],
         }
         g = self._g
-        self._gains = kernel.TickGains(kp=g["pos_kp"], ki=g["pos_ki"], kd=g["pos_kd"], ilim=g["pos_ilim"], vkp=g["vel_kp"],
-                                       vki=g["vel_ki"], vilim=g["vel_ilim"], yaw_kp=g["yaw_kp"], mass=g["mass"])
+        self._gains = tuple(kernel.TickGains(kp=g["pos_kp"], ki=g["pos_ki"], kd=g["pos_kd"], ilim=g["pos_ilim"],
+                                             vkp=g["vel_kp"], vki=g["vel_ki"], vilim=g["vel_ilim"],
+                                             yaw_kp=g["yaw_kp"], mass=g["mass"]))
 
     def _repack(self) -> None:
         """Every drone's path into the padded arrays the kernel reads (K = the longest path)."""
@@ -180,6 +191,31 @@ class FleetController:
             self._R[j, : len(w)] = self._radii[j]
         self._nwp = np.array([len(w) for w in self._paths])
         self._nseg = self._nwp - 1
+        self._build_paths()
+
+    def _build_paths(self) -> None:
+        self._k_paths = tuple(kernel.TickPaths(
+            kind=self.kind, hold_pos=self.hold_pos, arriving=self.arriving, W=self._W, T=self._T, S=self._S,
+            nseg=self._nseg, idx=self.idx, ext_err=self._ext_err, ext_sp=self._ext_sp, ext_ect=self._ext_ect,
+            ext_fin=self._ext_fin))
+
+    def _build_limits(self) -> None:
+        """The config's scalars for the kernel (the config is frozen: once, or when replaced);
+        as floats, so that one compiled kernel serves every config."""
+        c = self._k_cfg = self.cfg
+        f = float
+        self._k_lim = tuple(kernel.TickLimits(
+            max_speed=f(c.max_speed), max_speed_z=f(c.max_speed_z), cross_track=c.path_method == "cross_track",
+            c_error=f(c.c_error), decel=f(c.profile.decel), arrive_radius=f(c.arrive_radius),
+            tilt_mode=c.mode == "position", tau=f(c.tilt_speed_tau), max_tilt=f(c.max_tilt),
+            thrust_max=f(c.thrust_max), max_yaw_rate=f(c.max_yaw_rate)))
+        # reach of an unsteered neighbour over the avoidance horizon: 1/2 g tan(max_tilt) T^2
+        self._drift = 0.5 * G * np.tan(c.max_tilt) * c.avoidance_predict ** 2
+        self._k_avoid = tuple(kernel.TickAvoidance(
+            on=bool(c.avoidance), r=f(c.avoidance_radius), bias=f(c.avoidance_bias), passes=int(c.avoidance_passes),
+            repulsion=f(c.avoidance_repulsion), r_safe=f(c.avoidance_safe_distance), predict=f(c.avoidance_predict),
+            grow_rate=f(c.avoidance_uncertainty_rate), grow_max=f(c.avoidance_uncertainty_max),
+            floor=f(c.avoidance_floor_height), drift=f(self._drift)))
 
     def _pack_row(self, i: int) -> None:
         """Drone i's new path into the padded arrays (all of them only when it is the longest yet):
@@ -225,61 +261,42 @@ class FleetController:
 
     # ---- the tick -------------------------------------------------------------------------
     def step(self, dt: float, est: Estimate, active: np.ndarray) -> AttitudeCommand:
-        """Compute this tick's command for every drone from the fleet estimate."""
-        c, n = self.cfg, self.n
-        active = np.asarray(active, dtype=bool)
-        x_raw = est.position
-        fly = active & est.valid & (self.kind != IDLE) & np.all(np.isfinite(x_raw), axis=1)
-        blind = active & (self.kind != IDLE) & ~fly
-        x = np.where(fly[:, None], x_raw, 0.0)
-        v = np.ascontiguousarray(est.velocity, dtype=float)
-        # obstacles for avoidance: every drone with a valid estimate, flown or not (a drone lost
-        # by radio still flies for a while), except unflown ones lying on the floor
-        seen = fly | (est.valid & np.all(np.isfinite(x_raw), axis=1) & np.all(np.isfinite(v), axis=1))
-        x_seen = np.where(seen[:, None], x_raw, 0.0)
-        age = np.where(seen & np.isfinite(est.pose_age), np.maximum(est.pose_age, 0.0), 0.0)
-        grow = np.minimum(c.avoidance_uncertainty_rate * age, c.avoidance_uncertainty_max)  # coasting estimates
-        seen &= fly | (x_seen[:, 2] >= c.avoidance_floor_height)  # not flown and on the floor: no obstacle
-        # a neighbour nobody steers (link lost: the firmware holds its last attitude for 0.5 s) may
-        # accelerate at up to g tan(max_tilt): over the horizon it reaches that much further
-        grow = np.where(seen & ~fly, grow + self._drift, grow)
-        yaw = np.ascontiguousarray(est.yaw, dtype=float)
-        unset = np.isnan(self.yaw_ref) & fly
-        self.yaw_ref[unset] = yaw[unset]
-        on_path = fly & (self.kind == PATH)
-        ext_err, ext_sp, ext_ect = self._ext_err, self._ext_sp, self._ext_ect
-        alt_done = None
-        if c.path_method == "cross_track":
-            use_path = on_path
-        else:
-            use_path = np.zeros(n, dtype=bool)
-            sel = on_path.nonzero()[0]
+        """Compute this tick's command for every drone from the fleet estimate.
+
+        Who is controlled, and who is an obstacle (found per drone in kernel.fleet_view): an
+        active, not idle drone with a valid finite estimate flies; an active, not idle drone
+        without one flies blind (level, hover thrust). Avoidance obstacles are every drone with a
+        valid estimate, flown or not (a drone lost by radio still flies for a while), except
+        unflown ones lying on the floor (below avoidance_floor_height); their radius grows with
+        the age of a coasting estimate, and, for a neighbour nobody steers (link lost: the
+        firmware holds its last attitude for 0.5 s, so it may accelerate at up to
+        g tan(max_tilt)), by the reach over the prediction horizon (`_drift`).
+        """
+        c = self.cfg
+        if c is not self._k_cfg:
+            self._build_limits()
+        f64, one, three = np.float64, (self.n,), (self.n, 3)
+        x = _rows(est.position, f64, three)
+        active = _rows(active, bool, one)
+        inp = (x, _rows(est.velocity, f64, three), _rows(est.yaw, f64, one), _rows(est.valid, bool, one),
+               _rows(est.pose_age, f64, one), active)
+        if c.path_method != "cross_track":  # Appendix C: the setpoints of drones on a path, in numpy
+            fly = active & inp[3] & (self.kind != IDLE) & np.all(np.isfinite(x), axis=1)
+            sel = (fly & (self.kind == PATH)).nonzero()[0]
             if len(sel):
-                s, ext_ect[sel], fin = self._alternative(sel, x[sel])
-                ext_err[sel] = s - x[sel]
-                ext_sp[sel] = s
-                alt_done = sel[fin]
-        out = self._out
-        kernel.control_tick(
-            kernel.TickInput(x=x, v=v, yaw=yaw, fly=fly, blind=blind, seen=seen, x_seen=x_seen, grow=grow),
-            kernel.TickPaths(kind=self.kind, hold_pos=self.hold_pos, W=self._W, T=self._T, S=self._S, nseg=self._nseg,
-                             idx=self.idx, use_path=use_path, ext_err=ext_err, ext_sp=ext_sp, ext_ect=ext_ect),
-            self._gains,
-            kernel.TickMemory(i_pos=self.i_pos, i_vel=self.i_vel, sat_v=self._sat_v, sat_a=self._sat_a, yaw_ref=self.yaw_ref),
-            kernel.TickLimits(dt=float(dt), max_speed=c.max_speed, max_speed_z=c.max_speed_z, c_error=c.c_error,
-                              decel=c.profile.decel, tilt_mode=c.mode == "position", tau=c.tilt_speed_tau,
-                              max_tilt=c.max_tilt, thrust_max=c.thrust_max, max_yaw_rate=c.max_yaw_rate),
-            kernel.TickAvoidance(on=bool(c.avoidance and np.count_nonzero(fly) and np.count_nonzero(seen) > 1),
-                                 r=c.avoidance_radius,
-                                 bias=c.avoidance_bias, passes=c.avoidance_passes, repulsion=c.avoidance_repulsion,
-                                 r_safe=c.avoidance_safe_distance, predict=c.avoidance_predict),
-            self._out_arrays)
-        done = out["finished"].nonzero()[0] if alt_done is None else alt_done
-        if len(done):
-            self.kind[done] = HOLD
-            self.hold_pos[done] = self._W[done, self._nwp[done] - 1]
-            self.arriving[done] = True
-        settle = self.arriving & fly & (np.linalg.norm(self.hold_pos - x, axis=1) < c.arrive_radius)
-        self.arriving[settle] = False
-        return AttitudeCommand(out["roll"].copy(), out["pitch"].copy(), out["yaw_rate"].copy(), out["thrust"].copy(),
-                       out["vcmd"].copy(), out["sp"].copy(), out["ect"].copy(), out["avoiding"].copy(), c.mode)
+                xs = x[sel]
+                s, self._ext_ect[sel], self._ext_fin[sel] = self._alternative(sel, xs)
+                self._ext_err[sel] = s - xs
+                self._ext_sp[sel] = s
+        kernel.control_tick(float(dt), inp, self._k_paths, self._gains, self._k_mem, self._k_lim, self._k_avoid,
+                            self._k_out)
+        o = self._out
+        return AttitudeCommand(o.roll.copy(), o.pitch.copy(), o.yaw_rate.copy(), o.thrust.copy(), o.vcmd.copy(),
+                               o.sp.copy(), o.ect.copy(), o.avoiding.copy(), c.mode)
+
+
+def _rows(a, dtype, shape: tuple[int, ...]) -> np.ndarray:
+    """`a` as a C-contiguous array of `shape` for the kernel (which reads it unchecked):
+    as it is if it already is one, else converted or broadcast (ValueError if it cannot be)."""
+    a = np.ascontiguousarray(a, dtype=dtype)
+    return a if a.shape == shape else np.ascontiguousarray(np.broadcast_to(a, shape))

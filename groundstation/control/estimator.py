@@ -5,8 +5,9 @@ acceleration Q = filterpy's `Q_discrete_white_noise(2, dt, accel_std^2)`, measur
 position with R = meas_std^2. The three axes and all drones share F, Q and R, so the filters
 are run as one batch: state (n, 3, 2), covariance (n, 2, 2) (identical for the three axes of a
 drone). This is exactly filterpy's `KalmanFilter.predict/update` per drone (tests compare them
-number for number) but one tick for 50 drones costs microseconds instead of ~3 ms; the
-per-drone arithmetic runs compiled in kernel.kf_tick.
+number for number) but one tick for 50 drones costs microseconds instead of ~3 ms: the
+per-drone arithmetic, the yaw update and the estimate's arrays are one compiled call per tick
+(kernel.kf_tick, kernel.kf_estimate).
 
 Missing poses (NaN rows) only predict: the filter coasts through dropouts. A pose further
 from the prediction than `gate_margin + max_accel * age^2 / 2` (age: time since the last
@@ -72,8 +73,15 @@ class FleetEstimator:
         self._R = cfg.meas_std ** 2
         self._q_cache: dict[float, np.ndarray] = {}
         self._Q0 = np.zeros((2, 2))
+        self._q_last: tuple[float, np.ndarray] = (np.nan, self._Q0)
+        self._status = np.zeros(n, dtype=np.int64)  # the kernel's per-tick scratch
+        self._jump = np.zeros(n)
+        self._gate = np.zeros(n)
+        self._no_yaw = np.full(n, np.nan)
 
     def _Q(self, dt: float) -> np.ndarray:
+        if dt == self._q_last[0]:  # the loop's dt, every tick
+            return self._q_last[1]
         key = round(dt, 9)
         q = self._q_cache.get(key)
         if q is None:
@@ -81,24 +89,27 @@ class FleetEstimator:
             if len(self._q_cache) > 64:
                 self._q_cache.clear()
             self._q_cache[key] = q
+        self._q_last = (dt, q)
         return q
 
     def update(self, t: float, positions: np.ndarray, yaws: np.ndarray | None = None) -> Estimate:
         """Predict to time t, fuse the new poses (NaN rows: none), return the estimate."""
-        z = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(len(self.names), 3))
+        n = len(self.names)
+        z = np.ascontiguousarray(positions, dtype=np.float64).reshape(n, 3)
+        y = self._no_yaw if yaws is None else np.ascontiguousarray(yaws, dtype=np.float64)
+        if y.shape != (n,):
+            y = np.ascontiguousarray(np.broadcast_to(y, (n,)))
         dt = 0.0 if self.t is None else t - self.t
         self.t = t
-        n = len(self.names)
-        status = np.zeros(n, dtype=np.int64)
-        jump = np.zeros(n)
-        gate = np.zeros(n)
+        status, jump, gate = self._status, self._jump, self._gate
         c = self.cfg
-        kernel.kf_tick(self.x, self.P, z, dt, self._Q(dt) if dt > 0 else self._Q0, self._R, self.seen,
-                       self.last_accept, self.reject_count, float(t), c.gate_margin, c.max_accel,
-                       c.reacquire_after, status, jump, gate)
+        out = self._new_estimate(n)
+        bad = kernel.kf_tick(self.x, self.P, z, y, self.yaw, dt, self._Q(dt) if dt > 0 else self._Q0, self._R,
+                             self.seen, self.last_accept, self.reject_count, float(t), c.gate_margin, c.max_accel,
+                             c.reacquire_after, status, jump, gate, c.max_pose_age, out)
         rejected: list[Rejection] = []
         reacquired: list[str] = []
-        if np.count_nonzero(status >= kernel.ST_REJECT):
+        if bad:
             for i in (status == kernel.ST_REJECT).nonzero()[0]:
                 rej = Rejection(self.names[i], t, z[i].copy(), self.x[i, :, 0].copy(), float(jump[i]), float(gate[i]))
                 rejected.append(rej)
@@ -108,23 +119,28 @@ class FleetEstimator:
                 reacquired.append(self.names[i])
                 log.warning("estimator for %s restarted on mocap after %d rejected poses", self.names[i],
                             c.reacquire_after)
-        if yaws is not None:
-            y = np.asarray(yaws, dtype=float)
-            ok = np.isfinite(y) & self.seen & np.all(np.isfinite(z), axis=1)
-            self.yaw[ok] = y[ok]
-        return self.estimate(t, rejected, reacquired)
+        return Estimate(t, *out, rejected, reacquired)
+
+    @staticmethod
+    def _new_estimate(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Fresh arrays for one estimate (consumers keep and amend them): position, velocity,
+        yaw, valid, pose age."""
+        return np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n, dtype=bool), np.empty(n)
 
     def estimate(self, t: float, rejected: list[Rejection] | None = None,
                  reacquired: list[str] | None = None) -> Estimate:
-        age = np.where(self.seen, t - self.last_accept, np.inf)
-        pos = np.where(self.seen[:, None], self.x[:, :, 0], np.nan)
-        vel = np.where(self.seen[:, None], self.x[:, :, 1], 0.0)
-        valid = self.seen & (age <= self.cfg.max_pose_age)
-        return Estimate(t, pos, vel, self.yaw.copy(), valid, age, rejected or [], reacquired or [])
+        """The estimate at time t without a new measurement (kernel.kf_estimate)."""
+        out = self._new_estimate(len(self.names))
+        kernel.kf_estimate(self.x, self.seen, self.last_accept, self.yaw, float(t), self.cfg.max_pose_age, *out)
+        return Estimate(t, *out, rejected or [], reacquired or [])
 
 
 def yaw_from_quaternion(q: np.ndarray) -> np.ndarray:
     """Yaw (rad) of quaternions (..., 4) in (x, y, z, w) order, ZYX convention."""
     q = np.asarray(q, dtype=float)
+    if q.ndim == 2 and q.shape[1] == 4 and q.flags.c_contiguous:  # the fleet's (n, 4): compiled, same arithmetic
+        out = np.empty(len(q))
+        kernel.quat_yaw(q, out)
+        return out
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

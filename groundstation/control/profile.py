@@ -83,8 +83,9 @@ def desired_speed(r: np.ndarray, profile: ProfileConfig) -> np.ndarray:
     return f_of_r(r, profile.v_max, profile.v_min, profile.c) + profile.v_min
 
 
-def segment_speeds(waypoints: np.ndarray, profile: ProfileConfig) -> np.ndarray:
-    """Speed (k-1,) of each segment: the slower of its two end vertices' v_des.
+def segment_speeds(waypoints: np.ndarray, profile: ProfileConfig, radii: np.ndarray | None = None) -> np.ndarray:
+    """Speed (k-1,) of each segment: the slower of its two end vertices' v_des (`radii`: the
+    path's `waypoint_radii`, if the caller has them).
 
     With `profile.decel` > 0 a backward pass then caps each segment so that decelerating
     at `decel` over its length reaches the next segment's speed (no overshoot into a turn).
@@ -93,7 +94,7 @@ def segment_speeds(waypoints: np.ndarray, profile: ProfileConfig) -> np.ndarray:
     w = np.asarray(waypoints, dtype=float)
     if len(w) < 2:
         raise ValueError("a path needs at least 2 waypoints")
-    r = waypoint_radii(w)
+    r = waypoint_radii(w) if radii is None else np.array(radii, dtype=float)
     if len(w) >= 3:
         r[0], r[-1] = r[1], r[-2]
     vv = desired_speed(r, profile)

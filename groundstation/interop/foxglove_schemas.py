@@ -322,3 +322,6 @@ _TRANSLATORS = {
     "gs.Arena": _arena,
     "gs.Regions": _regions,
 }
+# what `translate` draws: a recorder gives keys of any other message type (the fleet's telemetry, the
+# clock) no view work at all rather than parsing each of their messages to draw nothing
+translate.message_types = frozenset(_TRANSLATORS)  # type: ignore[attr-defined]

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from drivers.base import Driver, DriverGroup, Pose, PoseArrays, PoseSource, TelemetryTable
@@ -45,6 +46,7 @@ LANDED_HEIGHT = 0.06  # m: below this at the end of a landing, the motors are cu
 UNLINKED = frozenset({State.DISCONNECTED, State.LOST})
 ARRIVING = frozenset({State.TAKING_OFF, State.FLYING})  # a path done: hovering
 ONBOARD_FAULTS = frozenset({"crashed", "motor_fault"})  # the firmware's: the fleet stops the motors
+PATH_EVENTS = ARRIVING | {State.LANDING}  # the states in which a path done is an event
 NONE, STOP, ATTITUDE, VELOCITY = (SETPOINT_KINDS.index(k) for k in ("none", "stop", "attitude", "velocity"))
 Publish = Callable[[str, Any], None]  # (key, message)
 Planner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (start(3,), goal(3,)) -> waypoints (k,3)
@@ -54,6 +56,43 @@ Done = Callable[[msg.Reply], None]
 COMMANDS_PER_TICK = 64  # queued commands applied per tick beyond the emergency stops (the rest next tick)
 GIL_SWITCH_INTERVAL = 0.0005  # s (Python's default 5 ms is half a tick: the telemetry thread could hold it that long)
 COMMAND_BUDGET_S = 0.002  # and no more than this long on them once every origin had its turn
+
+
+@njit("void(float64[:], float64[:, :], float64[:, :], boolean[:], float64[:], float64[:, :], float64[:, :], boolean[:])",
+      cache=True, error_model="numpy")
+def merge_poses(t_src, pos, quat, seen, last_t, quats, meas, fresh):
+    """A pose source's arrays (row i: drone i) into the loop's: fresh[i] = seen and newer than
+    last_t[i]; where fresh, meas[i] = pos[i] and quats / last_t take the frame's; NaN elsewhere."""
+    for i in range(fresh.shape[0]):
+        f = seen[i] and t_src[i] > last_t[i]
+        fresh[i] = f
+        if f:
+            last_t[i] = t_src[i]
+            for a in range(3):
+                meas[i, a] = pos[i, a]
+            for a in range(4):
+                quats[i, a] = quat[i, a]
+        else:
+            for a in range(3):
+                meas[i, a] = np.nan
+
+
+@njit("void(int8[:], int8[:], float64[:], float64[:], float64[:], float64[:], float64[:, :], int8[:], float64[:, :], "
+      "float64[:, :])", cache=True, error_model="numpy")
+def setpoint_columns(codes, kind_of, roll, pitch, yaw_rate, thrust, velocity, kinds, attitude, velocity_out):
+    """A snapshot's setpoint columns: kinds[i] = kind_of[codes[i]]; the attitude (roll, pitch, yaw
+    rate, thrust) and velocity setpoints times 1 where that is drone i's kind, times 0 elsewhere."""
+    for i in range(codes.shape[0]):
+        k = kind_of[codes[i]]
+        kinds[i] = k
+        a = 1.0 if k == ATTITUDE else 0.0
+        attitude[i, 0] = roll[i] * a
+        attitude[i, 1] = pitch[i] * a
+        attitude[i, 2] = yaw_rate[i] * a
+        attitude[i, 3] = thrust[i] * a
+        v = 1.0 if k == VELOCITY else 0.0
+        for c in range(3):
+            velocity_out[i, c] = velocity[i, c] * v
 
 
 @dataclass
@@ -119,6 +158,12 @@ class Fleet:
         self.authority = Authority(self.names)
         self.path_checks: list[PathCheck] = []
         self._unlock = np.zeros(n, dtype=bool)  # send one zero-thrust setpoint first
+        self._unlock_any = False  # some _unlock set (takeoff sets it): only then _send looks at it
+        # per State code (in State order): the setpoint kind a drone in it gets; airborne: attitude,
+        # or velocity in the onboard mode; emergency: stop
+        self._kind_of = {onboard: np.array([(VELOCITY if onboard else ATTITUDE) if s in AIRBORNE else
+                                            STOP if s == State.EMERGENCY else NONE for s in State], dtype=np.int8)
+                         for onboard in (False, True)}
         self._stop_sent = np.zeros(n, dtype=int)
         self.stats = TickStats(durations=deque(maxlen=6000))
         self.wall_deadlines = wall_deadlines
@@ -137,6 +182,7 @@ class Fleet:
         self.telemetry_every = max(1, round(cfg.station.rate / rate)) if rate > 0 else 1  # per-drone keys every k-th tick
         self.quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
         self._rows_of: tuple[Any, np.ndarray | None] = (None, None)  # (pose source, its row per drone)
+        self._rows_identity = False  # that source's rows are this fleet's, in order
         self.telemetry = self._read_telemetry()
 
         def publish_each(keys: list[str], payloads: list[bytes]) -> None:
@@ -277,6 +323,7 @@ class Fleet:
         self._transition(i, "takeoff")
         self._set_path(i, np.stack([p, goal]), self.cfg.station.takeoff_speed, "takeoff")
         self._unlock[i] = True
+        self._unlock_any = True
         self.authority.take(i, source)
         return msg.Reply(True, f"{self.names[i]} taking off to {h:.2f} m")
 
@@ -453,16 +500,21 @@ class Fleet:
             names = list(src.names) if isinstance(src, PoseArrays) else []
             rows = np.array([names.index(b) for b in self.bodies]) if all(b in names for b in self.bodies) else None
             self._rows_of = (src, rows)
+            self._rows_identity = rows is not None and names == self.bodies
         return self._rows_of[1]
 
     def _read_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """New mocap positions (n, 3) (NaN where none) and which drones got one; quaternions and
         pose times are kept in `quats` / `last_pose_t`."""
         n = len(self.names)
-        meas = np.full((n, 3), np.nan)
         rows = self._pose_rows()  # only for a source with the array fast path (drivers.base.PoseArrays)
         arrays: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = getattr(
             self.pose_source, "arrays", None)  # not isinstance: a protocol check costs ~20 us per tick
+        if rows is not None and arrays is not None and self._rows_identity:  # no row lookups: one compiled call
+            meas, fresh = np.empty((n, 3)), np.empty(n, dtype=bool)
+            merge_poses(*arrays(), self.last_pose_t, self.quats, meas, fresh)
+            return meas, fresh
+        meas = np.full((n, 3), np.nan)
         if rows is not None and arrays is not None:
             t_src, pos, quat, seen = arrays()
             t = t_src[rows]
@@ -489,15 +541,21 @@ class Fleet:
 
     def _advance_states(self, est: Estimate) -> None:
         """The state machine's automatic events (link lost / back, an onboard fault, a path done),
-        found for the whole fleet with array masks; the Python below runs only for drones with one."""
+        found for the whole fleet with array masks; the Python below runs only for drones with one.
+        Integer checks first: with every link up, no drone lost and no onboard fault reported
+        (the usual tick) only a path done can be an event, and only for a drone taking off,
+        flying or landing."""
         tel, st = self.telemetry, self.states
+        if (st.count(State.LOST) == 0 and np.count_nonzero(tel.connected) == len(st) and (
+                not st.count(AIRBORNE) or ("crashed" not in tel.onboard_state and "motor_fault" not in tel.onboard_state))):
+            if st.count(PATH_EVENTS):
+                self._paths_done(est)
+            return
         linked = ~st.mask(UNLINKED)
         lost = linked & ~tel.connected
         back = st.mask(State.LOST) & tel.connected
         onboard_fault = np.array([o in ONBOARD_FAULTS for o in tel.onboard_state]) & st.mask(AIRBORNE) & ~lost
         done = self.controller.path_done() & ~(lost | back | onboard_fault)
-        with np.errstate(invalid="ignore"):
-            low = est.position[:, 2] < LANDED_HEIGHT
         for i in (lost | back | onboard_fault).nonzero()[0].tolist():
             s = st[i]
             if lost[i]:
@@ -515,7 +573,20 @@ class Fleet:
                 self.authority.take(i, "estop")
                 state = tel.onboard_state[i]
                 self.alert(i, state, f"drone reports {state}: motors stopped", "critical")
-        for i in (done & (st.mask(ARRIVING) | (st.mask(State.LANDING) & low))).nonzero()[0].tolist():
+        self._paths_done(est, done)
+
+    def _paths_done(self, est: Estimate, done: np.ndarray | None = None) -> None:
+        """The events of drones whose path is done (`done`: the controller's path_done, less the
+        drones that had another event this tick): taking off or flying -> hovering, landing
+        (and low) -> idle."""
+        st = self.states
+        if done is None:
+            done = self.controller.path_done()
+        due = st.mask(ARRIVING)
+        if st.count(State.LANDING):
+            with np.errstate(invalid="ignore"):
+                due |= st.mask(State.LANDING) & (est.position[:, 2] < LANDED_HEIGHT)
+        for i in (done & due).nonzero()[0].tolist():
             s = st[i]
             if s == State.TAKING_OFF:
                 st[i] = next_state(s, "airborne")
@@ -530,11 +601,15 @@ class Fleet:
                 self.tasks[i] = ""
 
     def _send(self, cmd: AttitudeCommand, active: np.ndarray, est: Estimate) -> None:
-        unlock = active & self._unlock
-        for i in unlock.nonzero()[0]:
-            self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
-        self._unlock[unlock] = False
-        go = (active & ~unlock).nonzero()[0]
+        if self._unlock_any:
+            unlock = active & self._unlock
+            for i in unlock.nonzero()[0]:
+                self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
+            self._unlock[unlock] = False
+            self._unlock_any = bool(self._unlock.any())
+            go = (active & ~unlock).nonzero()[0]
+        else:
+            go = active.nonzero()[0]
         if self.control.mode == "onboard":
             for i in go:  # the onboard controller needs the mocap pose in its estimator
                 d = self.drivers[i]
@@ -542,30 +617,34 @@ class Fleet:
                     d.send_external_pose(Pose(t=self.last_pose_t[i], position=est.position[i], quaternion=self.quats[i]))
                 d.send_velocity(cmd.velocity_setpoint[i], float(cmd.yaw_rate[i]))
         elif self.group is not None:
-            self.group.send_attitudes(go, np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust])[go])
+            if len(go):
+                att = np.array((cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust), dtype=float).T  # (n, 4)
+                self.group.send_attitudes(go, att if len(go) == len(att) else att[go])
         else:
             for i in go:
                 self.drivers[i].send_attitude(float(cmd.roll[i]), float(cmd.pitch[i]), float(cmd.yaw_rate[i]),
                                               float(cmd.thrust[i]))
-        for k in (self.states.mask(State.EMERGENCY) & (self._stop_sent < 10)).nonzero()[0].tolist():
-            self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
-            self._stop_sent[k] += 1
+        if self.states.count(State.EMERGENCY):
+            for k in (self.states.mask(State.EMERGENCY) & (self._stop_sent < 10)).nonzero()[0].tolist():
+                self.drivers[k].stop()  # repeat a few times: a lost packet must not leave motors running
+                self._stop_sent[k] += 1
 
     def _publish_tick(self, t: float, est: Estimate, cmd: AttitudeCommand, active: np.ndarray) -> None:
         """The tick's snapshot to the telemetry publisher (loop/telemetry.py): copies only; the
-        encoding and publishing happen off the loop thread when it is paced."""
+        encoding and publishing happen off the loop thread when it is paced. The setpoint kinds
+        come from the state codes (`active` is this tick's airborne mask of the same codes)."""
         tel = self.telemetry
-        onboard = self.control.mode == "onboard"
-        emergency = self.states.mask(State.EMERGENCY)
-        kinds = np.where(active, VELOCITY if onboard else ATTITUDE, np.where(emergency, STOP, NONE)).astype(np.int8)
-        attitude = np.column_stack([cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust]) * (kinds == ATTITUDE)[:, None]
+        codes = self.states.codes.copy()
+        n = len(codes)
+        kinds, attitude, velocity = np.empty(n, dtype=np.int8), np.empty((n, 4)), np.empty((n, 3))
+        setpoint_columns(codes, self._kind_of[self.control.mode == "onboard"], cmd.roll, cmd.pitch, cmd.yaw_rate,
+                         cmd.thrust, cmd.velocity_setpoint, kinds, attitude, velocity)
         self.telemetry_out.submit(TickSnapshot(
             t=t, valid=est.valid.copy(), position=est.position.copy(), velocity=est.velocity.copy(), yaw=est.yaw.copy(),
-            quaternion=self.quats.copy(), pose_age=np.array(est.pose_age, dtype=float), states=self.states.codes.copy(),
+            quaternion=self.quats.copy(), pose_age=np.array(est.pose_age, dtype=float), states=codes,
             onboard=list(tel.onboard_state), battery_v=tel.battery_v, link_quality=tel.link_quality,
             connected=tel.connected, target=self.targets.copy(), cross_track_error=np.array(cmd.cross_track_error, dtype=float),
-            tasks=list(self.tasks), kinds=kinds, attitude=attitude,
-            velocity_setpoint=cmd.velocity_setpoint * (kinds == VELOCITY)[:, None]))
+            tasks=list(self.tasks), kinds=kinds, attitude=attitude, velocity_setpoint=velocity))
 
     # ---- running --------------------------------------------------------------------------
     def run(self, until: Callable[["Fleet"], bool], max_time: float | None = None) -> None:

@@ -83,13 +83,20 @@ class FleetStates:
         self._list = list(states)
         self.codes = np.array([CODES[s] for s in self._list], dtype=np.int8)
         self._luts: dict[State | frozenset[State], np.ndarray] = {}
+        self._counts = [0] * len(_BY_CODE)  # drones per State code, kept by __setitem__
+        for s in self._list:
+            self._counts[CODES[s]] += 1
+        self._code_sets: dict[State | frozenset[State], tuple[int, ...]] = {}
 
     def __getitem__(self, i: int) -> State:
         return self._list[i]
 
     def __setitem__(self, i: int, state: State) -> None:
+        code = CODES[state]
+        self._counts[CODES[self._list[i]]] -= 1
+        self._counts[code] += 1
         self._list[i] = state
-        self.codes[i] = CODES[state]
+        self.codes[i] = code
 
     def __len__(self) -> int:
         return len(self._list)
@@ -110,6 +117,15 @@ class FleetStates:
             key = frozenset((states,)) if isinstance(states, State) else frozenset(states)
             lut = self._luts[states] = np.array([s in key for s in _BY_CODE])
         return lut[self.codes]
+
+    def count(self, states: "frozenset[State] | State") -> int:
+        """How many drones are in one of `states` (plain integers: no array operation)."""
+        codes = self._code_sets.get(states)
+        if codes is None:
+            key = frozenset((states,)) if isinstance(states, State) else frozenset(states)
+            codes = self._code_sets[states] = tuple(sorted(CODES[s] for s in key))
+        counts = self._counts
+        return sum([counts[c] for c in codes])
 
     def values(self) -> list[str]:
         return [s.value for s in self._list]

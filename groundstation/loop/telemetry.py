@@ -1,7 +1,8 @@
 """The tick's telemetry: a snapshot of the fleet's arrays, encoded and published.
 
 The loop only copies what a tick produced into a `TickSnapshot` right after the setpoints
-left. `TelemetryPublisher` encodes a snapshot (orjson) and hands the messages to a sink (the
+left. `TelemetryPublisher` encodes a snapshot (`TickEncoder.tick`: every message of the tick
+from one numpy pass and one orjson call per field) and hands the messages to a sink (the
 station's outbox: bus and recording). In a lockstep simulation it runs inline, in order
 (deterministic); a station paced by the wall clock sends the snapshots as bytes (`to_bytes`,
 ~20 us for 50 drones) to its telemetry process (app/telemetry_process.py), which runs the same
@@ -15,13 +16,13 @@ no DronePose.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 import orjson
 
-from groundstation.bus.tick_encoder import TickEncoder
+from groundstation.bus.tick_encoder import FIELDS, TickEncoder
 from groundstation.loop.statemachine import State
 
 PublishMany = Callable[[list[str], list[bytes]], None]
@@ -30,6 +31,8 @@ STATE_VALUES = [s.value for s in State]  # by State code (statemachine.CODES)
 FLOATS = (("position", 3), ("velocity", 3), ("yaw", 1), ("quaternion", 4), ("pose_age", 1), ("battery_v", 1),
           ("link_quality", 1), ("target", 3), ("cross_track_error", 1), ("attitude", 4), ("velocity_setpoint", 3))
 WIDTH = sum(w for _, w in FLOATS)
+# the wire form's float block is the encoder's block of numbers (`TickEncoder.tick(block=...)`)
+assert [(name, w) for name, _, w in FIELDS] == list(FLOATS)
 _HEAD = struct.Struct("<dII")  # t, n drones, length of the strings part
 
 
@@ -55,6 +58,9 @@ class TickSnapshot:
     kinds: np.ndarray  # (n,) setpoint kind codes (tick_encoder.SETPOINT_KINDS)
     attitude: np.ndarray  # (n, 4) roll, pitch (rad), yaw rate (rad/s), thrust (N); 0 unless attitude
     velocity_setpoint: np.ndarray  # (n, 3) m/s; 0 unless velocity
+    # (n, WIDTH): the float columns as one block, when the snapshot came from its wire form (the
+    # columns above are views of it); the encoder takes it as is
+    floats: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def to_bytes(self) -> bytes:
         """Wire form: header, the float columns as one float64 block, four uint8 columns, the strings."""
@@ -76,7 +82,7 @@ class TickSnapshot:
             cols[name] = floats[:, k] if w == 1 else floats[:, k:k + w]
             k += w
         return cls(t=t, valid=codes[:, 0].astype(bool), states=codes[:, 1].astype(np.int8), kinds=codes[:, 2].astype(np.int8),
-                   connected=codes[:, 3].astype(bool), onboard=text[:n], tasks=text[n:], **cols)
+                   connected=codes[:, 3].astype(bool), onboard=text[:n], tasks=text[n:], floats=floats, **cols)
 
 
 class TelemetryPublisher:
@@ -90,26 +96,31 @@ class TelemetryPublisher:
         self.fleet_key = fleet_key
         self.pose_keys, self.state_keys, self.setpoint_keys = pose_keys, state_keys, setpoint_keys
         self.every = every
+        self._fleet_keys = [fleet_key]
+        self._all_keys = [fleet_key, *pose_keys, *state_keys, *setpoint_keys]  # a tick where every drone has a fix
         self.count = 0
         self.published = 0  # snapshots published
         self.messages = 0  # messages published (fleet and per drone)
 
     def submit(self, s: TickSnapshot) -> None:
-        enc = self.encoder
+        """Encode and hand on one snapshot. The key lists handed to `publish_many` are reused from
+        tick to tick (a sink must not change them); the payload list is new each time."""
         t = round(float(s.t), 6)
         states = [STATE_VALUES[c] for c in s.states.tolist()]
-        valid = s.valid.tolist()
-        keys = [self.fleet_key]
-        payloads = [enc.fleet(t, valid, s.position, s.velocity, s.yaw, s.quaternion, s.pose_age, states, s.onboard,
-                              s.battery_v, s.link_quality, s.connected.tolist(), s.target, s.cross_track_error,
-                              s.tasks, s.kinds, s.attitude, s.velocity_setpoint)]
-        if self.count % self.every == 0:
-            poses = enc.poses(t, s.position, s.velocity, s.yaw, s.quaternion, s.pose_age)
-            state_msgs = enc.states(t, states, s.onboard, s.battery_v, s.link_quality, s.connected.tolist(), s.target,
-                                    s.cross_track_error, s.tasks)
-            setpoints = enc.setpoints(t, s.kinds, s.attitude, s.velocity_setpoint, np.zeros((len(valid), 3)))
-            keys += [k for k, ok in zip(self.pose_keys, valid) if ok] + self.state_keys + self.setpoint_keys
-            payloads += [p for p, ok in zip(poses, valid) if ok] + state_msgs + setpoints  # no pose before a mocap fix
+        per_drone = self.count % self.every == 0
+        fleet, poses, state_msgs, setpoints = self.encoder.tick(
+            t, s.valid, s.position, s.velocity, s.yaw, s.quaternion, s.pose_age, states, s.onboard, s.battery_v,
+            s.link_quality, s.connected, s.target, s.cross_track_error, s.tasks, s.kinds, s.attitude,
+            s.velocity_setpoint, per_drone=per_drone, block=s.floats)
+        if not per_drone:
+            keys, payloads = self._fleet_keys, [fleet]
+        elif s.valid.all():
+            keys, payloads = self._all_keys, [fleet, *poses, *state_msgs, *setpoints]
+        else:  # no pose before a mocap fix
+            valid = s.valid.tolist()
+            keys = [self.fleet_key, *[k for k, ok in zip(self.pose_keys, valid) if ok], *self.state_keys,
+                    *self.setpoint_keys]
+            payloads = [fleet, *[p for p, ok in zip(poses, valid) if ok], *state_msgs, *setpoints]
         self.count += 1
         self.publish_many(keys, payloads)
         self.published += 1

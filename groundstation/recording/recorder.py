@@ -31,7 +31,7 @@ import threading
 import time
 import zlib
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Collection
 
 import numpy as np
 import zstandard
@@ -52,9 +52,16 @@ _FOOTER_HEAD = struct.Struct("<BQQQ")  # opcode, length, summary start, summary 
 _NO_VIEW, _POSE_VIEW, _VIEW = 0, 1, 2  # Foxglove view of a key: none, throttled, every message
 CHUNK_EARLY = 0.9  # a chunk ends once 90 % of flush_interval passed: a kill loses at most flush_interval
 MAX_BACKLOG = 256 << 20  # bytes of finished chunks waiting for a slow disk before recording gives up
+# zstd level of the chunks. 1, not 3: on a 50-drone recording's chunks (0.5 s of 100 Hz ticks) it
+# compresses as well (ratio 8.2 vs 8.0) and costs ~30 % less CPU per tick, most of it because its
+# small tables stay in cache between one tick's compress call and the next (level 3's do not)
+ZSTD_LEVEL = 1
+MAX_BATCHES = 16  # key lists whose channels `write_many` keeps (a tick's keys repeat tick after tick)
 
 # (bus key, payload, station->Unix offset s) -> [(topic, schema name, JSON schema, data)], e.g.
-# groundstation.interop.foxglove_schemas.translate: the Foxglove view of a message
+# groundstation.interop.foxglove_schemas.translate: the Foxglove view of a message. A view function
+# may name the message types it draws in a `message_types` attribute (translate does): keys of any
+# other known type then get no view work at all (it would draw nothing for them anyway).
 ViewFn = Callable[[str, bytes, float], list[tuple[str, str, Any, bytes]]]
 
 
@@ -85,18 +92,36 @@ class _Chunk:
         self.t0, self.t1, self.size = t0, t1, size
 
 
+class _Batch:
+    """What `write_many` works out once for a list of keys it is given again and again (a tick's)."""
+
+    __slots__ = ("ch", "viewed", "vch", "every", "pose", "dated")
+
+    def __init__(self, ch: np.ndarray, view: np.ndarray) -> None:
+        self.ch = ch  # channel of each message
+        kind = view[ch]
+        self.viewed = np.flatnonzero(kind)  # positions of the messages whose key has a Foxglove view
+        self.vch = ch[self.viewed]
+        self.every = kind[self.viewed] == _VIEW  # views of every message
+        self.pose = kind[self.viewed] == _POSE_VIEW  # views throttled to the pose view's rate
+        self.dated = False  # every throttled channel has its next view's time
+
+
 class McapRecorder:
     """Thread-safe MCAP writer keyed by bus topic: `write(key, payload, log_time_ns)`."""
 
     def __init__(self, path: str | Path, keys: Keys, flush_interval: float = 0.5,
                  foxglove_offset: float | None = None, foxglove_pose_rate: float = 10.0,
                  view: ViewFn | None = None, on_error: Callable[[str], None] | None = None,
-                 write: Callable[[int, bytes | bytearray | memoryview], None] = write_all) -> None:
+                 write: Callable[[int, bytes | bytearray | memoryview], None] = write_all,
+                 view_types: Collection[str] | None = None) -> None:
         """`foxglove_offset` (s, station time -> Unix time): also write the Foxglove-schema view
         of each message (`view`, e.g. `groundstation.interop.foxglove_schemas.translate`), poses at most
         `foxglove_pose_rate` Hz per drone, so a recording shows in Foxglove as the live view does. None: off.
         `on_error(reason)`: called once, from the writer thread, when a write fails and recording stops.
-        `write(fd, data)`: how bytes reach the file (tests inject a failing one). Opening the file and
+        `write(fd, data)`: how bytes reach the file (tests inject a failing one). `view_types`: the message
+        types `view` draws (default: its `message_types` attribute, if any; None: any key may have a
+        view); a key whose message type is known and not one of them gets none. Opening the file and
         writing its header happen here: an unwritable folder raises OSError to the caller."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -120,6 +145,8 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._channel_records: list[Channel] = []
         self._route: dict[str, int] = {}  # bus key -> channel id
+        self._batches: dict[tuple[str, ...], _Batch] = {}  # key lists seen before
+        self._slices: dict[int, list[slice]] = {}  # the record headers' places in `_pack`'s header block, by count
         # per channel id (grown with the channels): messages, Foxglove view kind, next pose view (s)
         self._per_channel = np.zeros(64, dtype=np.int64)
         self._view = np.zeros(64, dtype=np.int8)
@@ -135,8 +162,10 @@ class McapRecorder:
         self._on_error = on_error
         self._fox_offset = foxglove_offset if view is not None else None
         self._translate = view
+        types = getattr(view, "message_types", None) if view_types is None else view_types
+        self._view_types = None if types is None else frozenset(types)
         self._fox_period = 1.0 / foxglove_pose_rate
-        self._zstd = zstandard.ZstdCompressor(level=3)
+        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
         self._zc = self._zstd.compressobj()  # the current chunk's zstd frame
         self._zbuf = bytearray()  # its compressed bytes so far
         self._raw = 0  # its uncompressed bytes fed to the frame
@@ -207,18 +236,29 @@ class McapRecorder:
                 self._give_up(f"recording stopped: {type(exc).__name__}: {exc}")
 
     def _write_many(self, keys: list[str], payloads: list[bytes], n: int, t_ns: int) -> None:
-        route = self._route
-        chs = [route.get(k) for k in keys]
-        if None in chs:
-            chs = [c if c is not None else self._route_key(k) for k, c in zip(keys, chs)]
-        ch = np.array(chs, dtype=np.int64)
+        key = tuple(keys) if n > 8 else None  # a tick's keys: the same list tick after tick
+        batch = self._batches.get(key) if key is not None else None
+        if batch is None:
+            route = self._route
+            chs = [route.get(k) for k in keys]
+            if None in chs:
+                chs = [c if c is not None else self._route_key(k) for k, c in zip(keys, chs)]
+            batch = _Batch(np.array(chs, dtype=np.int64), self._view)
+            if key is not None:
+                if len(self._batches) >= MAX_BATCHES:
+                    self._batches.clear()
+                self._batches[key] = batch
+        ch = batch.ch
+        if self._fox_offset is not None and len(batch.viewed):
+            views = self._write_views(keys, payloads, batch, t_ns)
+            if views is not None:  # the views' records right after the messages', as one pack
+                ch = np.concatenate([ch, np.array(views[0], dtype=np.int64)])
+                payloads = payloads + views[1]
         self._pack(ch, payloads, t_ns)
         if self._t0 is None or t_ns < self._t0:
             self._t0 = t_ns
         if t_ns > self._t1:
             self._t1 = t_ns
-        if self._fox_offset is not None:
-            self._write_views(keys, payloads, ch, t_ns)
         self._feed()
         if time.monotonic() - self._chunk_started >= self._interval * CHUNK_EARLY:
             self._end_chunk()
@@ -237,8 +277,13 @@ class McapRecorder:
         head["pub"] = t_ns
         hb = head.tobytes()
         w = _HEAD.itemsize
+        at = self._slices.get(n)
+        if at is None:
+            if len(self._slices) > 64:
+                self._slices.clear()
+            at = self._slices[n] = [slice(j, j + w) for j in range(0, n * w, w)]
         parts = [b""] * (2 * n)
-        parts[0::2] = [hb[j:j + w] for j in range(0, n * w, w)]
+        parts[0::2] = map(hb.__getitem__, at)
         parts[1::2] = payloads
         self._buf += b"".join(parts)
         ends = np.cumsum(lengths + 9)  # record = opcode + length + content
@@ -246,7 +291,7 @@ class McapRecorder:
         self._pos += int(ends[-1])
         self._seq += n
         self.count += n
-        np.add.at(self._per_channel, ch, 1)
+        self._per_channel[:ch.max() + 1] += np.bincount(ch)
 
     def prepare(self, keys: list[str]) -> None:
         """Channels (and their schemas) for keys that will be written, ahead of the first message."""
@@ -260,40 +305,40 @@ class McapRecorder:
         self._view[ch] = self._view_kind(key)
         return ch
 
-    def _write_views(self, keys: list[str], payloads: list[bytes], ch: np.ndarray, t_ns: int) -> None:
-        """Foxglove views: every message of the keys that have one, poses at most `foxglove_pose_rate`
-        per drone with the drones staggered over the period (a few views per tick, not all in one)."""
-        kind = self._view[ch]
-        if not kind.any():
-            return
+    def _write_views(self, keys: list[str], payloads: list[bytes], batch: _Batch,
+                     t_ns: int) -> tuple[list[int], list[bytes]] | None:
+        """Foxglove views (channels, payloads; None for none): every message of the keys that have
+        one, poses at most `foxglove_pose_rate` per drone with the drones staggered over the period
+        (a few views per tick, not all in one)."""
+        ch, pose = batch.vch, batch.pose
         t, period = t_ns / 1e9, self._fox_period
         due = self._due[ch]
-        new = (kind == _POSE_VIEW) & np.isnan(due)
-        if new.any():  # first pose of a drone: its slot in the period
-            slots = (np.arange(new.sum()) + self._posed) % 10
-            self._posed += int(new.sum())
-            due[new] = t + slots * period / 10
-            self._due[ch[new]] = due[new]
-        fire = (kind == _VIEW) | ((kind == _POSE_VIEW) & (t + 1e-6 >= due))
-        fired = np.flatnonzero(fire)
+        if not batch.dated:
+            new = pose & np.isnan(due)
+            if new.any():  # first pose of a drone: its slot in the period
+                slots = (np.arange(new.sum()) + self._posed) % 10
+                self._posed += int(new.sum())
+                due[new] = t + slots * period / 10
+                self._due[ch[new]] = due[new]
+            batch.dated = True
+        fired = np.flatnonzero(batch.every | (pose & (t + 1e-6 >= due)))
         if not len(fired):
-            return
-        throttled = ch[fired[kind[fired] == _POSE_VIEW]]
+            return None
+        throttled = ch[fired[pose[fired]]]
         if len(throttled):
             nxt = self._due[throttled] + period
             self._due[throttled] = np.where(nxt > t, nxt, t + period)
         passthrough = self._passthrough
         out_ch: list[int] = []
         out_data: list[bytes] = []
-        for j, c in zip(fired.tolist(), ch[fired].tolist()):
+        for j, c in zip(batch.viewed[fired].tolist(), ch[fired].tolist()):
             dst = passthrough.get(c)
             if dst is not None:  # the view is the message itself under another topic (states): no parsing
                 out_ch.append(dst)
                 out_data.append(payloads[j])
             else:
                 self._write_foxglove(keys[j], payloads[j], c, out_ch, out_data)
-        if out_ch:
-            self._pack(np.array(out_ch, dtype=np.int64), out_data, t_ns)
+        return (out_ch, out_data) if out_ch else None
 
     def _view_kind(self, key: str) -> int:
         """Whether a key gets a Foxglove view: no (setpoints; commands), throttled to the pose view's
@@ -304,6 +349,9 @@ class McapRecorder:
         tail = key.rsplit("/", 1)[-1]
         if tail == "setpoint" or key.endswith("/cmd") or key.endswith("/reply"):
             return _NO_VIEW
+        tp = self._keys.message_type(key) if self._view_types is not None else None
+        if tp is not None and messages.type_name(tp) not in self._view_types:  # type: ignore[operator]
+            return _NO_VIEW  # e.g. the fleet's telemetry: the view would parse it every tick to draw nothing
         return _POSE_VIEW if tail in ("pose", "state") else _VIEW
 
     def _write_foxglove(self, key: str, payload: bytes, source: int, out_ch: list[int], out_data: list[bytes]) -> None:

@@ -12,18 +12,37 @@ HOLD, the alert says so) and looks again every 0.5 s; it never lands onto anothe
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
 from groundstation.safety.config import BatteryConfig
-from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.hooks import Failsafe, SafetyHooks, state_table
 from groundstation.safety.landing import clear_spot, floor_free_below
 
 NONE, RETURN, LAND, DONE, WAIT, HOLD = 0, 1, 2, 3, 4, 5  # WAIT: low, but a higher failsafe has the drone;
 # HOLD: no landing spot clear of the drones on the floor is reachable, and one lies below
 RETRY = 0.5  # s between searches for a landing spot while holding
 ARRIVED = 0.15  # m, horizontal distance to the spot that counts as arrived
+
+
+@njit(cache=True)
+def battery_kernel(v, filtered, a, codes, airborne, phase, low_v, fire):  # pragma: no cover
+    """Low-pass the measured voltages `v` into `filtered` (factor `a`; the first value as is;
+    non-finite or non-positive readings skipped); `fire` = airborne, filtered below `low_v`, not
+    in the failsafe. Returns (fires, drones in the failsafe)."""
+    fires = 0
+    active = 0
+    for i in range(v.size):
+        if not np.isfinite(filtered[i]):
+            filtered[i] = v[i]
+        elif np.isfinite(v[i]) and v[i] > 0:
+            filtered[i] += a * (v[i] - filtered[i])
+        fire[i] = airborne[codes[i]] and filtered[i] < low_v and phase[i] == NONE
+        fires += fire[i]
+        active += phase[i] != NONE
+    return fires, active
 
 
 class LowBatteryFailsafe(Failsafe):
@@ -39,20 +58,20 @@ class LowBatteryFailsafe(Failsafe):
         self.spots = np.array(cfg.landing_spots, dtype=float).reshape(-1, 2)
         self.resumes = np.zeros(self.n, dtype=int)
         self.t_try = np.zeros(self.n)
+        self._fires = np.zeros(self.n, dtype=bool)
+        self._airborne = state_table(AIRBORNE)
 
     def step(self, fleet: Fleet) -> None:
-        v = self.hooks.telemetry(fleet).battery_v
-        a = min(1.0, fleet.dt / self.cfg.filter_tau)
-        f = self.filtered
-        fresh = ~np.isfinite(f)
-        f[fresh] = v[fresh]
-        ok = np.isfinite(v) & (v > 0)
-        f[ok & ~fresh] += a * (v[ok & ~fresh] - f[ok & ~fresh])
-        airborne = fleet.states.mask(AIRBORNE)
-        for i in (airborne & (f < self.cfg.low_v) & (self.phase == NONE)).nonzero()[0]:
-            self._fire(fleet, int(i))
-        for i in (self.phase != NONE).nonzero()[0]:
-            self._advance(fleet, int(i))
+        fires, active = battery_kernel(self.hooks.telemetry(fleet).battery_v, self.filtered,
+                                       min(1.0, fleet.dt / self.cfg.filter_tau), fleet.states.codes, self._airborne,
+                                       self.phase, self.cfg.low_v, self._fires)
+        if fires:
+            for i in self._fires.nonzero()[0]:
+                self._fire(fleet, int(i))
+            active = np.count_nonzero(self.phase != NONE)
+        if active:
+            for i in (self.phase != NONE).nonzero()[0]:
+                self._advance(fleet, int(i))
 
     def _fire(self, fleet: Fleet, i: int) -> None:
         if not self.hooks.claim(i, self.kind):

@@ -12,13 +12,16 @@ inside (another drone may hover at that very point). The floor is not fenced
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
+from numba import njit
 
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, STEADY, State, TransitionError
 from groundstation.safety.config import GeofenceConfig
-from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.hooks import Failsafe, SafetyHooks, state_table
 
 NONE, HOLD, RETURN = 0, 1, 2
 ARRIVED = 0.10  # m
@@ -77,6 +80,49 @@ def nearest_inside(p: np.ndarray, size: np.ndarray, ceiling: float, margin: floa
     return cand[np.argmin(np.linalg.norm(cand - p, axis=1))]
 
 
+@njit(cache=True)
+def _outside(p, lo, hi_x, hi_y, top, box_lo, box_hi):  # pragma: no cover
+    """`outside_fence` of one point p (3,); boxes (k, dim) grown by the margin already."""
+    if not (np.isfinite(p[0]) and np.isfinite(p[1]) and np.isfinite(p[2])):
+        return True
+    if not (p[0] >= lo and p[1] >= lo and p[0] <= hi_x and p[1] <= hi_y and p[2] <= top):
+        return True
+    for b in range(box_lo.shape[0]):
+        hit = True
+        for a in range(box_lo.shape[1]):
+            hit = hit and p[a] >= box_lo[b, a] and p[a] <= box_hi[b, a]
+        if hit:
+            return True
+    return False
+
+
+@njit(cache=True)
+def geofence_kernel(codes, steady, valid, pos, vel, targets, on_path, xte, tol, phase, lo, hi_x, hi_y, top, box_lo,
+                    box_hi, latency, brake2, breach, stop):  # pragma: no cover
+    """`breach` = steady, valid, not in the failsafe, not tracking (when `on_path`: cross-track
+    error <= `tol` to a target inside) and stopping point (`stopping_points`, into `stop`)
+    outside the fence (walls lo..hi, ceiling `top`, grown boxes). Returns (breaches, drones in
+    the failsafe)."""
+    breaches = 0
+    active = 0
+    for i in range(codes.size):
+        breach[i] = False
+        if phase[i] != NONE:
+            active += 1
+            continue
+        if not (steady[codes[i]] and valid[i]):
+            continue
+        if on_path and xte[i] <= tol and not _outside(targets[i], lo, hi_x, hi_y, top, box_lo, box_hi):
+            continue
+        speed = np.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
+        for a in range(3):
+            stop[i, a] = pos[i, a] + vel[i, a] * latency + vel[i, a] * speed / brake2
+        if _outside(stop[i], lo, hi_x, hi_y, top, box_lo, box_hi):
+            breach[i] = True
+            breaches += 1
+    return breaches, active
+
+
 class GeofenceFailsafe(Failsafe):
     kind = "geofence"
 
@@ -89,6 +135,9 @@ class GeofenceFailsafe(Failsafe):
         self.phase = np.zeros(self.n, dtype=int)
         self.t0 = np.zeros(self.n)
         self.goal = np.zeros((self.n, 3))
+        self._steady = state_table(STEADY)
+        self._breach, self._stop_at = np.zeros(self.n, dtype=bool), np.zeros((self.n, 3))
+        self._fence: tuple = ()  # (arena, its obstacles, grown box minima, maxima) for the kernel
         fleet.path_checks.append(self.check_path)
 
     def check_path(self, i: int, waypoints: np.ndarray, purpose: str, source: str) -> str | None:
@@ -123,17 +172,30 @@ class GeofenceFailsafe(Failsafe):
         est, t = fleet.estimate, fleet.clock.now()
         if est is None:
             return
-        flying = fleet.states.mask(STEADY) & est.valid
-        stop = stopping_points(est.position, est.velocity, self.cfg.brake_decel, self.cfg.latency)
-        n = len(stop)
-        out = self.outside(np.vstack((stop, fleet.targets)))  # one vectorised test of both
-        if fleet.command is not None:  # on a path (or at a hold point) inside the fence, tracking it: not tested
-            flying &= ~((fleet.command.cross_track_error <= self.cfg.path_tolerance) & ~out[n:])
-        breach = flying & (self.phase == NONE) & out[:n]
-        for i in map(int, breach.nonzero()[0]):
-            self._stop(fleet, i, t, f"heading out of the fence (stopping point {np.round(stop[i], 2).tolist()}): holding")
-        for i in map(int, (self.phase != NONE).nonzero()[0]):
-            self._advance(fleet, i, t)
+        c, cmd = self.cfg, fleet.command
+        box_lo, box_hi = self._boxes(fleet.cfg.arena)
+        breaches, active = geofence_kernel(
+            fleet.states.codes, self._steady, est.valid, est.position, est.velocity, fleet.targets, cmd is not None,
+            est.yaw if cmd is None else cmd.cross_track_error, c.path_tolerance, self.phase, c.margin,
+            self.size[0] - c.margin, self.size[1] - c.margin, self.ceiling - c.margin, box_lo, box_hi, c.latency,
+            2.0 * c.brake_decel, self._breach, self._stop_at)
+        if breaches:
+            stop = self._stop_at
+            for i in map(int, self._breach.nonzero()[0]):
+                self._stop(fleet, i, t, f"heading out of the fence (stopping point {np.round(stop[i], 2).tolist()}): holding")
+            active = np.count_nonzero(self.phase != NONE)
+        if active:
+            for i in map(int, (self.phase != NONE).nonzero()[0]):
+                self._advance(fleet, i, t)
+
+    def _boxes(self, arena) -> tuple[np.ndarray, np.ndarray]:
+        """The arena's obstacles grown by the margin, (k, dim) minima and maxima (cached)."""
+        if not self._fence or self._fence[0] is not arena or self._fence[1] != arena.obstacles:
+            m, d = self.cfg.margin, arena.dim
+            lo = np.array([np.asarray(b.min, dtype=float) - m for b in arena.obstacles]).reshape(-1, d)
+            hi = np.array([np.asarray(b.max, dtype=float) + m for b in arena.obstacles]).reshape(-1, d)
+            self._fence = (arena, copy.deepcopy(arena.obstacles), lo, hi)
+        return self._fence[2], self._fence[3]
 
     def _stop(self, fleet: Fleet, i: int, t: float, text: str) -> None:
         if not self.hooks.claim(i, self.kind):

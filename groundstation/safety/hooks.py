@@ -13,10 +13,13 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Iterable
+
+import numpy as np
 
 from drivers.base import TelemetryTable
 from groundstation.loop.authority import FAILSAFE_KINDS, Authority, failsafe
+from groundstation.loop.statemachine import CODES, State
 
 if TYPE_CHECKING:  # the failsafes act on the loop; the loop never imports them
     from groundstation.loop.fleet import Fleet
@@ -24,6 +27,14 @@ if TYPE_CHECKING:  # the failsafes act on the loop; the loop never imports them
 log = logging.getLogger(__name__)
 
 PRIORITY = {kind: k for k, kind in enumerate(FAILSAFE_KINDS)}  # crash first
+
+
+def state_table(states: Iterable[State]) -> np.ndarray:
+    """(len(State),) bool by state code (`FleetStates.codes`): True for `states`; for the kernels."""
+    table = np.zeros(len(CODES), dtype=np.bool_)
+    for s in states:
+        table[CODES[s]] = True
+    return table
 
 
 @dataclass(frozen=True)

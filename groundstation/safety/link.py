@@ -12,15 +12,49 @@ unavailable for new work until that landing is over.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
-from groundstation.loop.statemachine import AIRBORNE, State, TransitionError
+from groundstation.loop.statemachine import AIRBORNE, CODES, State, TransitionError
 from groundstation.safety.config import LinkConfig
-from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.hooks import Failsafe, SafetyHooks, state_table
 from groundstation.safety.landing import clear_spot, floor_free_below
 
 ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived
+LOST_CODE = CODES[State.LOST]
+
+
+@njit(cache=True)
+def link_kernel(codes, lost_code, lost, airborne, airborne_now, moving, q, min_q, ok_q, low_since, degraded, t, debounce,
+                degrade, recover):  # pragma: no cover
+    """One tick's array work of the link failsafe when no drone is lost or back (`codes == lost_code`
+    is `lost`): `airborne_now` = airborne; quality below `min_q` (not lost) for `debounce` s
+    (`low_since` updated: start, NaN when not low) -> `degrade` (not degraded yet); degraded (or
+    degrading) with quality >= `ok_q` -> `recover`. Returns (lost flips, moving, degrades, recoveries);
+    with a flip only the flips are counted and nothing is written."""
+    n = codes.size
+    flips = 0
+    for i in range(n):
+        flips += (codes[i] == lost_code) != lost[i]
+    if flips:
+        return flips, 0, 0, 0
+    n_moving = 0
+    degrades = 0
+    recoveries = 0
+    for i in range(n):
+        airborne_now[i] = airborne[codes[i]]
+        n_moving += moving[i]
+        low = q[i] < min_q and not lost[i]
+        if not low:
+            low_since[i] = np.nan
+        elif np.isnan(low_since[i]):
+            low_since[i] = t
+        degrade[i] = low and not degraded[i] and t - low_since[i] >= debounce
+        recover[i] = (degraded[i] or degrade[i]) and q[i] >= ok_q
+        degrades += degrade[i]
+        recoveries += recover[i]
+    return flips, n_moving, degrades, recoveries
 
 
 class LinkFailsafe(Failsafe):
@@ -36,12 +70,35 @@ class LinkFailsafe(Failsafe):
         self.degraded = np.zeros(self.n, dtype=bool)
         self.moving = np.zeros(self.n, dtype=bool)  # reconnected airborne: flying to a clear point to land
         self.goal = np.zeros((self.n, 3))
+        self._airborne = state_table(AIRBORNE)
+        self._was_airborne = self.was_airborne.copy()  # the kernel's output: next tick's `was_airborne`
+        self._degrade, self._recover = np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool)
 
     def step(self, fleet: Fleet) -> None:
         t = fleet.clock.now()
         states = fleet.states
-        lost_now = states.mask(State.LOST)
-        for i in (lost_now != self.lost).nonzero()[0].tolist():  # lost or back this tick
+        c = self.cfg
+        q = self.hooks.telemetry(fleet).link_quality
+        flips, moving, degrades, recoveries = link_kernel(
+            states.codes, LOST_CODE, self.lost, self._airborne, self._was_airborne, self.moving, q, c.min_quality,
+            min(1.0, c.min_quality + 0.1), self.low_since, self.degraded, t, c.debounce, self._degrade, self._recover)
+        if flips:  # lost or back this tick: the link-quality work below sees the new `lost`
+            self._flip(fleet, t)
+            self.was_airborne = states.mask(AIRBORNE)
+        else:  # the kernel wrote this tick's airborne mask into the spare array
+            self.was_airborne, self._was_airborne = self._was_airborne, self.was_airborne
+        if moving or flips:  # (a drone back in the air this tick may be moving now)
+            for i in map(int, self.moving.nonzero()[0]):
+                self._advance(fleet, i)
+        if flips:
+            self._quality(t, q)
+        elif degrades or recoveries:
+            self._report_quality(q, self._degrade, self._recover)
+
+    def _flip(self, fleet: Fleet, t: float) -> None:
+        """Report drones lost or back this tick."""
+        states = fleet.states
+        for i in (states.mask(State.LOST) != self.lost).nonzero()[0].tolist():
             s = states[i]
             if s == State.LOST and not self.lost[i]:
                 self.lost[i] = True
@@ -63,19 +120,22 @@ class LinkFailsafe(Failsafe):
                 else:
                     self.fire(i, "link_restored", f"link back after {t - self.t_lost[i]:.2f} s; drone idle, "
                               "old commands dropped; it needs a new take-off", "info")
-        self.was_airborne = states.mask(AIRBORNE)
-        for i in map(int, self.moving.nonzero()[0]):
-            self._advance(fleet, i)
-        q = self.hooks.telemetry(fleet).link_quality
+
+    def _quality(self, t: float, q: np.ndarray) -> None:
+        """Link quality below `min_quality` for `debounce` s, and back (what `link_kernel` does)."""
         low = (q < self.cfg.min_quality) & ~self.lost
         self.low_since[low & np.isnan(self.low_since)] = t
         self.low_since[~low] = np.nan
-        for i in map(int, (low & ~self.degraded & (t - self.low_since >= self.cfg.debounce)).nonzero()[0]):
+        degrade = low & ~self.degraded & (t - self.low_since >= self.cfg.debounce)
+        recover = (self.degraded | degrade) & (q >= min(1.0, self.cfg.min_quality + 0.1))
+        self._report_quality(q, degrade, recover)
+
+    def _report_quality(self, q: np.ndarray, degrade: np.ndarray, recover: np.ndarray) -> None:
+        for i in map(int, degrade.nonzero()[0]):
             self.degraded[i] = True
             self.fire(i, "link_degraded", f"link quality {q[i]:.2f} below {self.cfg.min_quality:g} "
                       f"for {self.cfg.debounce:g} s", "warning")
-        recovered = self.degraded & (q >= min(1.0, self.cfg.min_quality + 0.1))
-        for i in map(int, recovered.nonzero()[0]):
+        for i in map(int, recover.nonzero()[0]):
             self.degraded[i] = False
             self.fire(i, "link_quality_ok", f"link quality back to {q[i]:.2f}", "info")
 

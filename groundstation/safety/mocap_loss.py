@@ -18,6 +18,7 @@ once mocap is back it is handed to the operator, still holding.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from groundstation.control.attitude import body_to_world
 from groundstation.control.config import G
@@ -25,7 +26,7 @@ from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, STEADY, State, TransitionError
 from groundstation.safety.config import MocapLossConfig
-from groundstation.safety.hooks import Failsafe, SafetyHooks
+from groundstation.safety.hooks import Failsafe, SafetyHooks, state_table
 from groundstation.safety.landing import clear_spot, floor_free_below
 
 NONE, HOVER, LAND, MOVE, HOLD = 0, 1, 2, 3, 4  # MOVE: flying to a landing point clear of drones on the floor;
@@ -58,6 +59,34 @@ def dead_reckon(pos: np.ndarray, vel: np.ndarray, roll: np.ndarray, pitch: np.nd
     return p, v
 
 
+@njit(cache=True)
+def mocap_kernel(codes, airborne, steady, pose_age, valid, velocity, blind, phase, learn, thrust, roll, pitch, a_min,
+                 count, lift, hover_thrust, gap_limit, fresh_age, fire):  # pragma: no cover
+    """One tick of the failsafe's array work. When `learn`: hover thrust (N) = low-passed vertical
+    lift (`count`, `lift`, `hover_thrust` updated) of airborne drones seen `fresh_age` ago, not
+    blind, with thrust, in level steady flight (hovering or cruising with |v_z| < 0.15 m/s):
+    what the drone really needs to stay up, whatever its mass and motors; climbs and take-off
+    transients are left out. `fire` = airborne, pose older than `gap_limit` (finite), not in
+    the failsafe. Returns (fires, drones in the failsafe)."""
+    fires = 0
+    active = 0
+    for i in range(codes.size):
+        c = codes[i]
+        if (learn and airborne[c] and valid[i] and pose_age[i] <= fresh_age and not blind[i] and thrust[i] > 0
+                and steady[c] and np.abs(velocity[i, 2]) < 0.15):
+            li = thrust[i] * np.cos(roll[i]) * np.cos(pitch[i])
+            count[i] += 1
+            if not np.isfinite(lift[i]):
+                lift[i] = li
+            else:  # running mean at first (no start-up bias), then a low-pass with time constant tau
+                lift[i] += max(a_min, 1.0 / max(count[i], 1.0)) * (li - lift[i])
+            hover_thrust[i] = lift[i]
+        fire[i] = airborne[c] and not pose_age[i] <= gap_limit and phase[i] == NONE and np.isfinite(pose_age[i])
+        fires += fire[i]
+        active += phase[i] != NONE
+    return fires, active
+
+
 class MocapLossFailsafe(Failsafe):
     kind = "mocap_loss"
 
@@ -76,48 +105,37 @@ class MocapLossFailsafe(Failsafe):
         self.waiting: set[int] = set()  # failsafe over, unavailable until idle with mocap
         self.goal = np.zeros((n, 3))  # MOVE: the clear point (at flight height) it flies to
         self.t_try = np.zeros(n)  # HOLD: when a clear point was last looked for
+        self._fires = np.zeros(n, dtype=bool)
+        self._airborne, self._steady = state_table(AIRBORNE), state_table(STEADY)
 
     def step(self, fleet: Fleet) -> None:
         est, t, c = fleet.estimate, fleet.clock.now(), self.cfg
         if est is None:
             return
-        states = fleet.states
-        airborne = states.mask(AIRBORNE)
         cmd = fleet.command
+        if cmd is not None and cmd.mode != "onboard":  # the hover thrust is learnt from attitude commands
+            learn, thrust, roll, pitch = True, cmd.thrust, cmd.roll, cmd.pitch
+        else:
+            learn, thrust, roll, pitch = False, est.yaw, est.yaw, est.yaw  # not read
+        fires, active = mocap_kernel(fleet.states.codes, self._airborne, self._steady, est.pose_age, est.valid,
+                                     est.velocity, self.blind, self.phase, learn, thrust, roll, pitch,
+                                     fleet.dt / c.hover_thrust_tau, self._count, self._lift, self.hover_thrust,
+                                     c.gap_limit, FRESH, self._fires)
+        if not (self.waiting or fires or active):
+            return
+        states = fleet.states
         seeing = est.pose_age <= c.gap_limit
-        if cmd is not None and cmd.mode != "onboard":
-            fresh = est.pose_age <= FRESH
-            self._learn(fleet, est, cmd, airborne & est.valid & fresh & ~self.blind & (cmd.thrust > 0))
         for i in [i for i in self.waiting if seeing[i] and states[i] == State.IDLE]:
             self.waiting.discard(i)
             self.hooks.mark_available(i, self.kind)
-        fire = airborne & ~seeing & (self.phase == NONE) & np.isfinite(est.pose_age)
-        for i in map(int, fire.nonzero()[0]):
+        for i in map(int, self._fires.nonzero()[0]):
             self._fire(fleet, i, t)
-        active = (self.phase != NONE).nonzero()[0]
-        if not len(active):
+        active_i = (self.phase != NONE).nonzero()[0]
+        if not len(active_i):
             return
         self._reckon(fleet, est, cmd, seeing)
-        for i in map(int, active):
+        for i in map(int, active_i):
             self._advance(fleet, i, t, bool(seeing[i]))
-
-    def _learn(self, fleet: Fleet, est, cmd, learn: np.ndarray) -> None:
-        """Hover thrust (N) = low-passed vertical lift in level, steady flight (hovering or
-        cruising with |v_z| < 0.15 m/s): what this drone really needs to stay up, whatever its
-        mass and motors; climbs and take-off transients are left out (vectorised)."""
-        steady = fleet.states.mask(STEADY)
-        learn = learn & steady & (np.abs(est.velocity[:, 2]) < 0.15)
-        if not np.count_nonzero(learn):
-            return
-        lift = cmd.thrust * np.cos(cmd.roll) * np.cos(cmd.pitch)
-        self._count[learn] += 1
-        # running mean at first (no start-up bias), then a low-pass with time constant tau
-        a = np.maximum(fleet.dt / self.cfg.hover_thrust_tau, 1.0 / np.maximum(self._count, 1))
-        new = learn & ~np.isfinite(self._lift)
-        self._lift[new] = lift[new]
-        upd = learn & ~new
-        self._lift[upd] += a[upd] * (lift[upd] - self._lift[upd])
-        self.hover_thrust[learn] = self._lift[learn]
 
     # ---- per drone in the failsafe (rare: a Python loop over those only) --------------------
     def _fire(self, fleet: Fleet, i: int, t: float) -> None:

@@ -104,3 +104,22 @@ def test_path_following_to_done():
     assert ctl.path_speeds(0) == pytest.approx(np.full(2, ControlConfig().profile.v_max))
     with pytest.raises(ValueError):
         ctl.set_path(0, np.array([[0, 0, np.nan], [1, 0, 1]]))
+
+
+def test_scalar_active_and_estimate_fields_broadcast():
+    """The compiled tick reads its arrays unchecked: a scalar `active` or pose age is broadcast
+    over the fleet (as numpy would), arrays of the wrong length are refused."""
+    ctl = FleetController(3, ControlConfig())
+    for i in range(3):
+        ctl.set_hold(i, [float(i), 0.0, 1.0], 0.0)
+    other = FleetController(3, ControlConfig())
+    for i in range(3):
+        other.set_hold(i, [float(i), 0.0, 1.0], 0.0)
+    pos = [[0.1, 0, 1.0], [1.0, 0.2, 1.0], [2.0, 0, 0.9]]
+    a = ctl.step(0.01, _est(pos), True)
+    e = _est(pos)
+    e.pose_age = 0.0
+    b = other.step(0.01, e, np.ones(3, bool))
+    assert a.thrust == pytest.approx(b.thrust) and a.velocity_setpoint == pytest.approx(b.velocity_setpoint)
+    with pytest.raises(ValueError):
+        ctl.step(0.01, _est(pos), np.ones(2, bool))

@@ -136,6 +136,7 @@ def test_disconnect_stops_a_flying_drone():
 def test_realtime_clock_paces_the_simulation():
     clock = SimClock(realtime=True)
     world, drivers, mocap = make_sim_fleet(["cf1"], STARTS[:1], clock, SimConfig(), seed=1)
+    clock.resync()  # paced from here: building the world (compiled kernels loading) may take over a tick
     t0 = time.monotonic()
     for k in range(20):
         clock.sleep_until((k + 1) * 0.01)
