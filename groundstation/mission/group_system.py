@@ -44,6 +44,7 @@ from groundstation.planning import PlanningError, PlanningGrid
 log = logging.getLogger(__name__)
 
 MISSION = "mission"  # the command source of the group system (loop/authority.py)
+APPLY_BUDGET = 1e-3  # s of a paced tick spent carrying a decision out; the rest waits a tick
 
 
 class GroupSystem:
@@ -78,6 +79,8 @@ class GroupSystem:
         self._refused: list[tuple[int, str]] = []  # paths the loop refused since the last decision
         self._taken: set[int] = set()  # UAVs taken from the mission since the last decision
         self._in_flight = False
+        self._applying: Decision | None = None  # a decision being carried out over several ticks
+        self._applied = 0  # how many of its actions are done
         self._last_decision = -np.inf
         self._last_available = np.zeros(0, dtype=bool)
         self._table: CoverageTable | None = None
@@ -161,11 +164,13 @@ class GroupSystem:
         while self.pending and self.pending[0].arrival_time <= t:
             self._arrived.append(self.pending.pop(0))
         if self._in_flight:
-            done = self.decisions.poll()
-            if done is None:
-                return  # still thinking: the loop goes on at its rate
-            self._in_flight = False
-            self._apply(done)
+            if self._applying is None:
+                self._applying = self.decisions.poll()
+                if self._applying is None:
+                    return  # still thinking: the loop goes on at its rate
+            if not self._apply(self._applying, APPLY_BUDGET):
+                return  # the rest of this decision in the next tick
+            self._applying, self._in_flight = None, False
         available = self.available()
         changed = bool(self._arrived or self._refused or self._taken) or not np.array_equal(available, self._last_available)
         if not changed and t - self._last_decision < self.mission.decision_period - 1e-9:
@@ -182,18 +187,28 @@ class GroupSystem:
             if done is not None:
                 self._apply(done)
 
-    def _apply(self, d: Decision) -> None:
-        """Carry a decision out (loop thread): paths as the mission source, statuses on the bus."""
+    def _apply(self, d: Decision, budget: float | None = None) -> bool:
+        """Carry a decision out (loop thread): paths as the mission source, statuses on the bus.
+        With a `budget` (s of this tick), stop once it is spent (after at least one action) and
+        return False: the next tick goes on from there (a paced loop never carries a ten-path
+        decision out in one tick). True once the whole decision is applied."""
         t = self.fleet.clock.now()
-        if d.seconds:
-            self.decision_seconds.append(d.seconds)
-        for a in d.actions:
+        w0 = time.perf_counter()
+        actions, first = d.actions, self._applied
+        while self._applied < len(actions):
+            if budget is not None and self._applied > first and time.perf_counter() - w0 > budget:
+                return False  # (at least one action a tick)
+            a = actions[self._applied]
+            self._applied += 1
             if isinstance(a, GoTo):
                 self._fly(a)
             elif isinstance(a, StatusChange):
                 self._publish_event(a.event, t)
             elif isinstance(a, Notice):
                 self.fleet.alert(None, "group", a.text, "info")
+        self._applied = 0
+        if d.seconds:
+            self.decision_seconds.append(d.seconds)
         if d.events:
             self.decision_latency.append(time.perf_counter() - d.asked)
         if d.coverage is not None:
@@ -202,6 +217,7 @@ class GroupSystem:
         if d.regions is not None:
             from groundstation.bus.regions import regions_key
             self.publish(regions_key(self.fleet.keys.prefix), d.regions)
+        return True
 
     def _fly(self, a: GoTo) -> None:
         f = self.fleet

@@ -46,8 +46,8 @@ def mission_config(tmp_path, faults, events: int = 24, rate: float = 0.5):
 class BindingWatch:
     """Every tick: an event in progress is bound only to drones the mission may command."""
 
-    def __init__(self, station: Station) -> None:
-        self.station = station
+    def __init__(self, station: Station, grace: int = 1) -> None:
+        self.station, self.grace = station, grace  # ticks an event may stay bound after the change
         self.violations: list[str] = []
         self.ticks_bound_away: dict[tuple[str, int], int] = {}
 
@@ -62,7 +62,7 @@ class BindingWatch:
                 if not fleet.authority.may(u, "mission") or fleet.states[u] not in AIRBORNE:
                     key = (ev.id, u)
                     self.ticks_bound_away[key] = self.ticks_bound_away.get(key, 0) + 1
-                    if self.ticks_bound_away[key] > 1:  # the decision after the change must drop it
+                    if self.ticks_bound_away[key] > self.grace:  # the decision after the change must drop it
                         self.violations.append(f"{ev.id} bound to {fleet.names[u]} "
                                                f"({fleet.states[u].value}, held by {fleet.authority.holder(u)})")
 
