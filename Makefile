@@ -21,7 +21,8 @@ test: $(STAMP)
 	$(BIN)/ruff check groundstation drivers sim tests
 	$(BIN)/mypy
 	$(BIN)/python -m tests.warm_caches > /dev/null
-	$(BIN)/python -m pytest -m "not benchmark" -n 2 tests
+	$(BIN)/python -m pytest -m "not benchmark and not latency" -n 2 tests
+	$(BIN)/python -m pytest -m "latency and not benchmark" -p no:xdist tests
 
 lint: $(STAMP)
 	$(BIN)/ruff check groundstation drivers sim tests

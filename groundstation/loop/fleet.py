@@ -483,6 +483,8 @@ class Fleet:
         self._advance_states(est)
         for listener in self.listeners:
             listener(self)
+        if self._urgent.is_set():  # an emergency stop that came in during this tick goes out with it
+            self.apply_urgent()
         active = self.states.mask(AIRBORNE)
         self.command = cmd = self.controller.step(self.dt, est, active)
         self._send(cmd, active, est)

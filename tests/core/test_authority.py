@@ -94,6 +94,7 @@ def test_operator_commands_are_refused_while_a_failsafe_holds_the_drone(mission_
     assert not st.group.available()[1]
 
 
+@pytest.mark.latency
 @pytest.mark.timeout(120)
 def test_estop_under_a_flood_of_1000_queries_from_another_session_is_applied_within_20_ms(tmp_path, port):
     cfg = load_config(small_station(tmp_path, port, n=2))
