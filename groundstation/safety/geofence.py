@@ -44,18 +44,6 @@ def stopping_points(pos: np.ndarray, vel: np.ndarray, brake: float, latency: flo
     return pos + vel * latency + vel * speed / (2.0 * brake)
 
 
-def sample_path(waypoints: np.ndarray, step: float) -> np.ndarray:
-    """Points every `step` m along a polyline (k, 3), both ends included."""
-    w = np.asarray(waypoints, dtype=float).reshape(-1, 3)
-    if len(w) < 2:
-        return w
-    seg = np.diff(w, axis=0)
-    counts = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int))
-    s = np.concatenate([np.arange(c) / c for c in counts])
-    k = np.repeat(np.arange(len(seg)), counts)
-    return np.vstack((w[k] + seg[k] * s[:, None], w[-1:]))
-
-
 def nearest_inside(p: np.ndarray, size: np.ndarray, ceiling: float, margin: float, arena, extra: float = 0.05) -> np.ndarray:
     """The closest point to p (3,) that is inside the fence by `extra` m (grid search as fallback)."""
     m = margin + extra
@@ -123,6 +111,40 @@ def geofence_kernel(codes, steady, valid, pos, vel, targets, on_path, xte, tol, 
     return breaches, active
 
 
+@njit(cache=True)
+def path_exit_kernel(w, step, lo, hi_x, hi_y, top, box_lo, box_hi, at):  # pragma: no cover
+    """Where a polyline w (k, 3), sampled every `step` m along each segment (both ends included), first leaves the fence
+    after having been inside it (a path that starts outside, where the drone is now, and goes in
+    is not refused for that; one that never comes inside is, at its first point). True and the
+    point in `at` (3,), or False."""
+    k = w.shape[0]
+    been_in, first_out = False, False
+    p = np.empty(3)
+    for s in range(max(k - 1, 0) + 1):
+        last = s == k - 1 or k < 2
+        c = 1
+        if not last:
+            d2 = 0.0
+            for a in range(3):
+                d2 += (w[s + 1, a] - w[s, a]) ** 2
+            c = max(1, int(np.ceil(np.sqrt(d2) / step)))
+        for j in range(c):
+            for a in range(3):
+                p[a] = w[s, a] if last else w[s, a] + (w[s + 1, a] - w[s, a]) * (j / c)
+            if _outside(p, lo, hi_x, hi_y, top, box_lo, box_hi):
+                if been_in:
+                    at[:] = p
+                    return True
+                if not first_out:
+                    first_out = True
+                    at[:] = p
+            else:
+                been_in = True
+        if last and k >= 2:
+            break
+    return first_out and not been_in
+
+
 class GeofenceFailsafe(Failsafe):
     kind = "geofence"
 
@@ -152,15 +174,12 @@ class GeofenceFailsafe(Failsafe):
             return reason
         if purpose in EXEMPT or source == self.source:
             return None
-        pts = sample_path(wps, self.cfg.sample_step)
-        out = self.outside(pts)
-        inside = (~out).nonzero()[0]
-        if len(inside):  # a path that starts outside (the drone is there now) and goes in is not refused for it
-            out[: inside[0]] = False
-        bad = out.nonzero()[0]
-        if not len(bad):
+        c, at = self.cfg, np.empty(3)
+        box_lo, box_hi = self._boxes(self.fleet.cfg.arena)
+        if not path_exit_kernel(wps, float(c.sample_step), c.margin, self.size[0] - c.margin, self.size[1] - c.margin,
+                                self.ceiling - c.margin, box_lo, box_hi, at):
             return None
-        reason = (f"it leaves the geofence at {np.round(pts[bad[0]], 2).tolist()} (walls and ceiling "
+        reason = (f"it leaves the geofence at {np.round(at, 2).tolist()} (walls and ceiling "
                   f"{self.cfg.margin:g} m in, obstacles {self.cfg.margin:g} m out)")
         self.fire(i, "geofence", f"{purpose} to {np.round(wps[-1], 2).tolist()} refused: {reason}", "warning")
         return reason

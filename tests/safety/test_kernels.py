@@ -9,7 +9,7 @@ from groundstation.core.arena import Arena, Box
 from groundstation.loop.statemachine import AIRBORNE, CODES, STEADY, State
 from groundstation.safety.battery import battery_kernel
 from groundstation.safety.crash import EMERGENCY_CODE, crash_kernel, tilt_cos_limit, tilt_of
-from groundstation.safety.geofence import geofence_kernel, outside_fence, stopping_points
+from groundstation.safety.geofence import geofence_kernel, outside_fence, path_exit_kernel, stopping_points
 from groundstation.safety.hooks import state_table
 from groundstation.safety.link import LOST_CODE, link_kernel
 from groundstation.safety.mocap_loss import FRESH, mocap_kernel
@@ -187,6 +187,58 @@ def test_geofence_kernel_is_the_numpy_test(seed, arena):
         np.testing.assert_array_equal(got_stop[ref], stop[ref])  # the alert's stopping point
         assert (breaches, active) == (np.count_nonzero(ref), np.count_nonzero(phase != 0))
     assert np.count_nonzero(ref) or seed % 5  # the inputs do breach
+
+
+def _sample_path(waypoints: np.ndarray, step: float) -> np.ndarray:
+    """The numpy sampling the path check used: points every `step` m, both ends included."""
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+    if len(w) < 2:
+        return w
+    seg = np.diff(w, axis=0)
+    with np.errstate(invalid="ignore"):  # a NaN segment: one sample, as in the kernel
+        counts = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int))
+    s = np.concatenate([np.arange(c) / c for c in counts])
+    k = np.repeat(np.arange(len(seg)), counts)
+    return np.vstack((w[k] + seg[k] * s[:, None], w[-1:]))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("arena", range(len(ARENAS)))
+def test_path_exit_kernel_is_the_numpy_path_check(seed, arena):
+    """First sample outside the fence after one inside: what GeofenceFailsafe.check_path did
+    with sample_path + outside_fence, on paths that start outside, cross obstacles, hold NaN,
+    repeat points or have one point."""
+    rng = np.random.default_rng(seed)
+    ar = ARENAS[arena]
+    margin, ceiling, step = 0.2, 2.0, 0.05
+    size = np.array(list(ar.size[:2]) + [ceiling])
+    box_lo = np.array([np.asarray(b.min, dtype=float) - margin for b in ar.obstacles]).reshape(-1, ar.dim)
+    box_hi = np.array([np.asarray(b.max, dtype=float) + margin for b in ar.obstacles]).reshape(-1, ar.dim)
+    found = 0
+    for _ in range(40):
+        k = int(rng.choice([1, 2, 3, 6, 20]))
+        w = rng.uniform(-0.1, 1.05, (k, 3)) * np.r_[size[:2], ceiling]
+        if k > 2 and rng.random() < 0.3:
+            w[1] = w[0]  # a repeated point: a zero-length segment
+        if rng.random() < 0.05:
+            w[rng.integers(k), rng.integers(3)] = np.nan
+        pts = _sample_path(w, step)
+        out = outside_fence(pts, size, ceiling, margin, ar)
+        inside = (~out).nonzero()[0]
+        if len(inside):
+            out[: inside[0]] = False
+        bad = out.nonzero()[0]
+        at = np.full(3, -1.0)
+        got = path_exit_kernel(w, step, margin, size[0] - margin, size[1] - margin, ceiling - margin, box_lo, box_hi, at)
+        assert got == bool(len(bad)), (w, bad)
+        if got:
+            np.testing.assert_array_equal(at, pts[bad[0]])
+            found += 1
+    assert found  # the inputs do leave the fence
+    inside = np.array([[margin + 0.1, margin + 0.1, 1.0], [margin + 0.1, size[1] - margin - 0.1, 1.0]])
+    if not ar.in_obstacle(_sample_path(inside, step)[:, : ar.dim], margin).any():
+        assert not path_exit_kernel(inside, step, margin, size[0] - margin, size[1] - margin, ceiling - margin,
+                                    box_lo, box_hi, np.empty(3))
 
 
 # ---- battery -------------------------------------------------------------------------------
