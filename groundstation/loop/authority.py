@@ -23,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
+
 FAILSAFE_KINDS = ("crash", "mocap_loss", "geofence", "battery", "link")
 SOURCES: tuple[str, ...] = ("estop", *(f"failsafe:{k}" for k in FAILSAFE_KINDS), "operator", "mission", "script")
 RANK = {s: k for k, s in enumerate(SOURCES)}
@@ -63,6 +65,7 @@ class Authority:
     def __init__(self, names: list[str]) -> None:
         self.names = list(names)
         self.owner: list[str | None] = [None] * len(self.names)
+        self._rank = np.full(len(self.names), len(SOURCES), dtype=np.int8)  # the owner's rank; nobody: last
         self.listeners: list[Listener] = []
 
     def holder(self, i: int) -> str | None:
@@ -73,6 +76,10 @@ class Authority:
         rank = RANK[check_source(source)]
         cur = self.owner[i]
         return cur is None or rank <= RANK[cur]
+
+    def may_all(self, source: str) -> np.ndarray:
+        """(n,) bool: which drones `source` may command now (`may` for the whole fleet at once)."""
+        return self._rank >= RANK[check_source(source)]
 
     def refusal(self, i: int, source: str) -> Refusal | None:
         """None if `source` may command drone i, else the reason."""
@@ -87,6 +94,7 @@ class Authority:
         old = self.owner[i]
         if old != source:
             self.owner[i] = source
+            self._rank[i] = RANK[source]
             self._tell(i, old, source)
         return True
 
@@ -95,6 +103,7 @@ class Authority:
         if self.owner[i] != source:
             return False
         self.owner[i] = None
+        self._rank[i] = len(SOURCES)
         self._tell(i, source, None)
         return True
 
@@ -103,6 +112,7 @@ class Authority:
         old = self.owner[i]
         if old is not None:
             self.owner[i] = None
+            self._rank[i] = len(SOURCES)
             self._tell(i, old, None)
 
     def held_by(self, source: str) -> list[int]:

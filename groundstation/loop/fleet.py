@@ -660,7 +660,7 @@ class Fleet:
         switch = sys.getswitchinterval()
         if paced:  # the loop waits at most this long for the GIL another thread of the station holds
             sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-        with LoopPriority(self.cfg.station.priority if paced else "normal") as self.priority:
+        with LoopPriority(self.cfg.station.priority if paced else "normal", self.dt if paced else None) as self.priority:
             try:
                 self._ticks(until, t_next, t_end, max_time)
             finally:

@@ -45,6 +45,7 @@ log = logging.getLogger(__name__)
 
 MISSION = "mission"  # the command source of the group system (loop/authority.py)
 APPLY_BUDGET = 1e-3  # s of a paced tick spent carrying a decision out; the rest waits a tick
+MISSION_STATES = frozenset((State.HOVERING, State.FLYING))  # where the mission may use a UAV
 
 
 class GroupSystem:
@@ -150,9 +151,7 @@ class GroupSystem:
     # ---- the tick -------------------------------------------------------------------------
     def available(self) -> np.ndarray:
         """The UAVs the mission may use: hovering or flying, held by nobody or by the mission."""
-        may = self.fleet.authority.may
-        return np.array([s in (State.HOVERING, State.FLYING) and may(i, MISSION)
-                         for i, s in enumerate(self.fleet.states)])
+        return self.fleet.states.mask(MISSION_STATES) & self.fleet.authority.may_all(MISSION)
 
     def __call__(self, fleet: Fleet) -> None:
         if not self.enabled or fleet.estimate is None:
@@ -223,7 +222,7 @@ class GroupSystem:
         f = self.fleet
         i = a.uav
         task = f"event {a.event_id}" if a.purpose == "event" else "coverage"
-        if i in self._taken or not (f.states[i] in (State.HOVERING, State.FLYING) and f.authority.may(i, MISSION)):
+        if i in self._taken or not (f.states[i] in MISSION_STATES and f.authority.may(i, MISSION)):
             return  # taken while the decision was made: the next decision sees it unavailable
         try:
             f.fly_path(i, a.path.waypoints, task=task, source=MISSION)

@@ -161,6 +161,7 @@ class GeofenceFailsafe(Failsafe):
         self._breach, self._stop_at = np.zeros(self.n, dtype=bool), np.zeros((self.n, 3))
         self._fence: tuple = ()  # (arena, its obstacles, grown box minima, maxima) for the kernel
         fleet.path_checks.append(self.check_path)
+        self._exit(np.zeros((2, 3)), np.empty(3))  # the kernel compiled/loaded now, not at the mission's first path
 
     def check_path(self, i: int, waypoints: np.ndarray, purpose: str, source: str) -> str | None:
         """Fleet path check: where the path leaves the fence, or None. Take-off and landing
@@ -174,15 +175,20 @@ class GeofenceFailsafe(Failsafe):
             return reason
         if purpose in EXEMPT or source == self.source:
             return None
-        c, at = self.cfg, np.empty(3)
-        box_lo, box_hi = self._boxes(self.fleet.cfg.arena)
-        if not path_exit_kernel(wps, float(c.sample_step), c.margin, self.size[0] - c.margin, self.size[1] - c.margin,
-                                self.ceiling - c.margin, box_lo, box_hi, at):
+        at = np.empty(3)
+        if not self._exit(wps, at):
             return None
         reason = (f"it leaves the geofence at {np.round(at, 2).tolist()} (walls and ceiling "
                   f"{self.cfg.margin:g} m in, obstacles {self.cfg.margin:g} m out)")
         self.fire(i, "geofence", f"{purpose} to {np.round(wps[-1], 2).tolist()} refused: {reason}", "warning")
         return reason
+
+    def _exit(self, wps: np.ndarray, at: np.ndarray) -> bool:
+        """`path_exit_kernel` on this fence: True and the point in `at` where the path leaves it."""
+        c = self.cfg
+        box_lo, box_hi = self._boxes(self.fleet.cfg.arena)
+        return bool(path_exit_kernel(wps, float(c.sample_step), float(c.margin), float(self.size[0] - c.margin),
+                                     float(self.size[1] - c.margin), float(self.ceiling - c.margin), box_lo, box_hi, at))
 
     def outside(self, points: np.ndarray) -> np.ndarray:
         return outside_fence(points, self.size, self.ceiling, self.cfg.margin, self.fleet.cfg.arena)

@@ -4,10 +4,15 @@ with events at 1/s needing 1, 2 or 3 UAVs, for BENCH_MISSION_SECONDS (default 30
 Targets: 0 missed deadlines, loop tick p99 < 5 ms while the group system decides (its
 searches run off the loop thread), and the decision latency (new events handed to the group
 system -> its paths sent) p50 / p99 reported. Side by side, the same run with the
-decisions made inline in the loop thread (the old path) for its tick figures.
+decisions made inline in the loop thread (the old path) for its tick figures, and the same
+event stream in lockstep (every decision applied in the tick that asked, simulated time):
+the paced mission must serve at least 90 % of what lockstep serves (at 1 event/s with these
+classes the 10 drones cannot keep up - lockstep serves ~73 % of 300 events, the queue grows -
+so the figure says that thinking off the loop thread costs no service, not that all are served).
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -37,6 +42,27 @@ def mission_config(tmp_path, seconds: float):
     p = tmp_path / "mission10.toml"
     p.write_text("\n".join(lines))
     return load_config(p)
+
+
+def lockstep_served(tmp_path, seconds: float) -> tuple[int, int]:
+    """(events handed in, served) of the same mission in lockstep simulated time."""
+    cfg = mission_config(tmp_path, seconds)
+    cfg = dataclasses.replace(cfg, station=dataclasses.replace(cfg.station, clock="lockstep"))
+    st = Station(cfg, "mission10", bus=False, record=False, realtime=False)
+    try:
+        st.start()
+        f = st.fleet
+        group = st.enable_group_system(False, progress=False, offload=False)
+        for i in range(len(f.names)):
+            f.takeoff(i, source="mission")
+        st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=30)
+        group.set_enabled(True)
+        t0 = st.clock.now()
+        st.run(lambda fl: st.clock.now() - t0 >= seconds)
+        events = list(group.events.values())
+    finally:
+        st.shutdown()
+    return len(events), sum(e.status.value == "done" for e in events)
 
 
 def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
@@ -78,7 +104,10 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
 def test_bench_mission_10_drones_realtime(tmp_path):
     old = run_mission(tmp_path, threaded=False, seconds=min(DURATION, 60.0))
     new = run_mission(tmp_path, threaded=True, seconds=DURATION)
+    handed, served = lockstep_served(tmp_path, DURATION)
+    print(f"lockstep, same events: handed in {handed}, served {served}; paced served {new['done']} "
+          f"({new['done'] / max(served, 1):.0%} of lockstep)", flush=True)
     assert new["missed"] == 0, new
     assert new["p99"] < 5.0, new
-    assert new["done"] > 0.8 * new["events"], new
+    assert new["done"] >= 0.9 * served, (new, served)
     assert old["ticks"] > 0

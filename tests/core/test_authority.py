@@ -43,6 +43,17 @@ def test_precedence_take_refuse_release_and_the_owner_is_told():
         a.may(1, "root")
 
 
+def test_may_all_is_may_for_every_drone_after_any_sequence_of_takes_and_releases():
+    rng = np.random.default_rng(3)
+    a = Authority([f"cf{k}" for k in range(6)])
+    for _ in range(300):
+        i, src = int(rng.integers(6)), SOURCES[rng.integers(len(SOURCES))]
+        op = rng.integers(3)
+        a.take(i, src) if op == 0 else a.release(i, src) if op == 1 else a.clear(i) if rng.random() < 0.2 else None
+        for s in SOURCES:
+            assert a.may_all(s).tolist() == [a.may(k, s) for k in range(6)]
+
+
 @pytest.fixture
 def mission_station(tmp_path, port):
     cfg = load_config(small_station(tmp_path, port, n=3))

@@ -74,3 +74,32 @@ def test_share_drops_to_normal_and_compute_raises_again():
     assert os.sched_getscheduler(0) == before
     p.compute()  # outside the loop: no effect
     assert os.sched_getscheduler(0) == before
+
+
+@linux
+def test_a_paced_loop_at_normal_priority_runs_with_a_slice_of_one_period():
+    from groundstation.loop.priority import thread_slice
+
+    before = thread_slice()
+    if before is None:
+        pytest.skip("this kernel has no per-thread time slices (sched_getattr)")
+    with LoopPriority("normal", 0.01) as p:
+        if not p.slice_set:
+            pytest.skip("this kernel has no custom time slices (Linux >= 6.12)")
+        assert thread_slice() == 10_000_000
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER and not p
+    assert thread_slice() == before and not p.slice_set
+    with LoopPriority("normal") as p:  # lockstep (no period): the slice is left alone
+        assert thread_slice() == before and not p.slice_set
+
+
+def test_slice_asked_for_is_clamped_to_the_kernels_bounds():
+    from groundstation.loop.priority import SLICE_MAX, set_thread_slice, thread_slice
+
+    before = thread_slice()
+    if before is None or not set_thread_slice(10 * SLICE_MAX):
+        pytest.skip("this kernel has no custom time slices")
+    try:
+        assert thread_slice() == SLICE_MAX
+    finally:
+        set_thread_slice(before)
