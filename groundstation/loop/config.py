@@ -66,6 +66,9 @@ class StationSection:
     # where a wall-paced station encodes, records and publishes the tick's telemetry: its own
     # process (app/telemetry_process.py) or the loop thread ("inline"; lockstep always is)
     telemetry: Literal["process", "inline"] = "process"
+    # a wall-paced loop moves its ticks to start just after the mocap frames arrive, when they
+    # come at its rate or a whole multiple / fraction of it (loop/phase.py); false: a fixed grid
+    mocap_sync: bool = True
 
     def validate(self) -> None:
         if not 10.0 <= self.rate <= 500.0:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import queue
 import sys
 import threading
@@ -36,6 +37,7 @@ from groundstation.core.errors import UserError
 from groundstation.loop.authority import Authority
 from groundstation.loop.clock import Clock
 from groundstation.loop.config import LoopConfig
+from groundstation.loop.phase import PhaseLock
 from groundstation.loop.priority import LoopPriority
 from groundstation.loop.statemachine import AIRBORNE, FleetStates, State, TransitionError, next_state
 from groundstation.loop.telemetry import TelemetryPublisher, TickSnapshot
@@ -169,6 +171,8 @@ class Fleet:
         self.wall_deadlines = wall_deadlines
         self.tick_count = 0
         self.priority = LoopPriority()  # the running loop's (groundstation.loop.priority)
+        self.phase = PhaseLock(self.dt)  # ticks locked to the mocap frames when paced (loop/phase.py)
+        self.newest_arrival = -math.inf  # station time the newest mocap frame read so far arrived
         self.listeners: list[Callable[["Fleet"], None]] = []  # e.g. the group system, failsafes
         self.preflight: Callable[[int], list[str]] | None = None  # real drones: problems that forbid take-off
         self.alerts: deque[msg.Alert] = deque(maxlen=10000)  # the latest; all of them are on the bus and recorded
@@ -489,8 +493,10 @@ class Fleet:
         self.command = cmd = self.controller.step(self.dt, est, active)
         self._send(cmd, active, est)
         if self.clock.realtime and np.count_nonzero(fresh):  # from the oldest new frame's arrival
-            arrived = float(self.last_pose_t[fresh].min()) + getattr(self.pose_source, "arrival_delay", 0.0)
+            delay = getattr(self.pose_source, "arrival_delay", 0.0)
+            arrived = float(self.last_pose_t[fresh].min()) + delay
             self.stats.mocap_latency.append(time.monotonic() - self.clock.wall_of(arrived))
+            self.newest_arrival = float(self.last_pose_t[fresh].max()) + delay
         self._publish_tick(t, est, cmd, active)
         self.tick_count += 1
         self.stats.durations.append(time.perf_counter() - wall0)
@@ -667,10 +673,14 @@ class Fleet:
                 sys.setswitchinterval(switch)
 
     def _ticks(self, until: Callable[["Fleet"], bool], t_next: float, t_end: float | None, max_time: float | None) -> None:
+        lock = self.phase if self.clock.realtime and self.cfg.station.mocap_sync else None
         while not until(self):
             self.priority.compute()
+            t_tick = self.clock.now()
             self.tick()
             t_next += self.dt
+            if lock is not None:  # the next tick a little nearer to just after the next mocap frame
+                t_next += lock.shift(t_tick, self.newest_arrival)
             if self.wall_deadlines and self.clock.now() > t_next + self.dt:
                 t_next = self.clock.now()  # far behind: skip ticks rather than burst to catch up
             while self.clock.sleep_until(t_next, self._urgent):
