@@ -25,6 +25,7 @@ from groundstation.interop.foxglove_schemas import translate
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import AIRBORNE, State
 from groundstation.recording.recorder import McapRecorder, describe_os_error, folder_problem, recording_path
+from groundstation.safety.landing import land_clear
 
 if TYPE_CHECKING:  # imported late at run time: only stations that use them pay for them
     from groundstation.console.server import ConsoleServer
@@ -290,8 +291,8 @@ class Station:
         a = cmd.action
         if a == "takeoff":
             return f.takeoff(i, cmd.args.get("height"), source=source)
-        if a == "land":
-            return f.land(i, source=source)
+        if a == "land":  # clear of the drones on the floor (straight down when nothing is below)
+            return msg.Reply(True, land_clear(f, i, source=source))
         if a == "goto":
             return f.goto(i, np.asarray(cmd.position, dtype=float) if cmd.position else cmd.position, cmd.yaw,
                           source=source)
@@ -320,7 +321,7 @@ class Station:
             done, refused = [], []
             for i, name in enumerate(f.names):
                 try:
-                    (f.takeoff(i, source=source) if a == "takeoff" else f.land(i, source=source))
+                    (f.takeoff(i, source=source) if a == "takeoff" else land_clear(f, i, source=source))
                     done.append(name)
                 except (UserError, ValueError) as exc:
                     refused.append(f"{name}: {exc}")
@@ -375,8 +376,6 @@ class Station:
         self._closed = True
         f = self.fleet
         try:
-            from groundstation.safety.landing import land_clear
-
             if self.group is not None:  # no new work; the station lands what flies
                 self.group.set_enabled(False)
                 self.group.release_all()

@@ -134,7 +134,10 @@ def land_clear(fleet: Fleet, i: int, source: str = "operator") -> str:
     down when the floor below is free (`floor_free_below`), else first at its height (at least
     0.3 m) to the nearest spot `clear_spot` finds, then down there. Only when no such spot is
     reachable does it land straight down anyway (what a station that lands everyone must still
-    do). The fleet's reply message."""
+    do). The fleet's reply message; UserError if `source` may not command the drone."""
+    refusal = fleet.authority.refusal(i, source)
+    if refusal is not None:
+        raise UserError(str(refusal))
     p = fleet.position(i)
     if not floor_free_below(fleet, i, p[:2]):
         xy = clear_spot(fleet, i, p[:2], source)

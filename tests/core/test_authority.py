@@ -149,3 +149,28 @@ def test_estop_under_a_flood_of_1000_queries_from_another_session_is_applied_wit
         flooder.close()
         operator.close()
         st.shutdown()
+
+
+def test_an_operator_land_above_a_landed_drone_lands_clear_of_it(tmp_path, port):
+    """The operator's `land` (drone and fleet commands) lands clear of a drone on the floor, as
+    the failsafes and the station's shutdown do, not straight down onto it."""
+    cfg = load_config(small_station(tmp_path, port, n=2))  # cf1 at (0.5, 0.5), cf2 at (1.5, 0.5)
+    st = Station(cfg, "small", bus=False, record=False)
+    try:
+        st.start()
+        f = st.fleet
+        f.takeoff(0)
+        st.run(lambda fl: fl.states[0] == State.HOVERING, max_time=20)
+        f.goto(0, np.array([1.5, 0.5, 0.8]))  # right above cf2
+        st.run(lambda fl: fl.states[0] == State.HOVERING, max_time=30)
+        reply = st.drone_command("cf1", m.Command(action="land"))
+        assert reply.ok and "landing at" in reply.message, reply
+        st.run(lambda fl: fl.states[0] == State.IDLE, max_time=30)
+        w = st.backend.world
+        assert np.linalg.norm(w.positions[0, :2] - w.positions[1, :2]) >= f.cfg.separation - 0.05
+        assert not [a for a in f.alerts if "crash" in a.kind]
+        f.authority.take(0, "estop")
+        with pytest.raises(UserError, match="held by estop"):
+            st.drone_command("cf1", m.Command(action="land"))  # refused before anything is planned
+    finally:
+        st.shutdown()
