@@ -23,7 +23,7 @@ import numpy as np
 
 from groundstation.core.errors import UserError
 from groundstation.loop.fleet import Fleet
-from groundstation.loop.statemachine import AIRBORNE
+from groundstation.loop.statemachine import AIRBORNE, State
 
 log = logging.getLogger(__name__)
 
@@ -65,9 +65,13 @@ def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_s
 
 
 def floor_occupants(fleet: Fleet, skip: int) -> np.ndarray:
-    """(m, 2) floor positions of drones on the ground (emergency or idle), drone `skip` excluded."""
-    idx = [j for j, s in enumerate(fleet.states) if j != skip and s not in AIRBORNE]
-    return np.array([fleet.position(j)[:2] for j in idx], dtype=float).reshape(-1, 2)
+    """(m, 2) floor positions of drones on the ground (emergency or idle) and of those landing
+    (where they will be: their landing target), drone `skip` excluded. A drone landing below
+    another is on the floor by the time the other comes down: the soak's collision at the
+    station's shutdown, cf2 landing straight down onto cf9 that had landed under it."""
+    pts = [fleet.position(j)[:2] if s not in AIRBORNE else np.asarray(fleet.targets[j][:2], dtype=float)
+           for j, s in enumerate(fleet.states) if j != skip and (s not in AIRBORNE or s == State.LANDING)]
+    return np.array(pts, dtype=float).reshape(-1, 2)
 
 
 def airborne_spots(fleet: Fleet, skip: int) -> np.ndarray:

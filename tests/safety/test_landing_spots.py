@@ -140,3 +140,32 @@ def test_the_station_lands_everyone_at_shutdown_clear_of_a_wreck_below():
     finally:
         if not closed:
             r.close()
+
+
+def test_a_drone_landing_below_counts_as_on_the_floor_where_it_lands():
+    """The 1,000-event soak's collision at the station's shutdown: cf2 hovered 0.6 m above cf9,
+    which was landing; every drone was told to land, cf2 straight down (the floor below was
+    still free) onto cf9. A landing drone now occupies its landing spot."""
+    from groundstation.safety.landing import floor_free_below, land_clear
+
+    r = Rig(station_config(n=2, starts=[[1.0, 1.0, 0.0], [2.5, 1.0, 0.0]]))
+    f = r.fleet
+    try:
+        r.run_for(0.2)
+        f.takeoff(0)
+        f.takeoff(1)
+        r.run_until(lambda fl: all(s == State.HOVERING for s in fl.states), 10)
+        f.goto(1, np.array([1.0, 1.02, 1.2]))  # right above cf1, 0.7 m higher
+        r.run_until(lambda fl: fl.states[1] == State.HOVERING and np.linalg.norm(r.world.positions[1, :2] - [1.0, 1.02])
+                    < 0.08, 20)
+        f.land(0)  # cf1 comes down below it
+        r.run_for(0.2)
+        assert f.states[0] == State.LANDING
+        assert not floor_free_below(f, 1, f.position(1)[:2])
+        assert "landing at" in land_clear(f, 1)
+        r.run_until(lambda fl: all(s == State.IDLE for s in fl.states), 30)
+        p = r.world.positions
+        assert np.linalg.norm(p[0, :2] - p[1, :2]) >= f.cfg.separation - 0.1, p
+        assert not r.sim_events("crash"), r.sim_events("crash")
+    finally:
+        r.close()
