@@ -130,7 +130,7 @@ class LoopPriority:
             self._high = False
 
 
-def background_process() -> None:
+def background_process(nice: int = 0) -> None:
     """Make the calling process a background worker of the loop (the telemetry and decision
     processes): SCHED_BATCH, so waking it (the loop's pipe write) never preempts the loop on its
     core; it still gets its full share of the CPU. Measured: a 2 KB pipe write that woke the
@@ -140,3 +140,5 @@ def background_process() -> None:
             os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
         except OSError as exc:  # not permitted in some containers: normal scheduling
             log.info("background process keeps normal scheduling (%s)", exc)
+    if nice > 0:  # a smaller share when it competes with the loop for a core (never refused: lowering oneself)
+        os.nice(nice)

@@ -28,6 +28,10 @@ from groundstation.planning import PlanningGrid
 
 log = logging.getLogger(__name__)
 
+# the decision process's nice value: beside the loop on a busy core it yields (its weight is a
+# tenth of the loop's), on an idle machine it still gets every cycle it wants
+DECISION_NICE = 10
+
 
 def coverage_scenario(arena: Arena, mission: MissionSection, speeds: np.ndarray) -> Scenario:
     """The coverage problem of the station's arena (the horizontal plane of a 2-D arena) under
@@ -145,7 +149,7 @@ class InlineDecisions:
 def _serve(conn: Any, spec: MakerSpec) -> None:  # pragma: no cover - runs in the decision process
     from groundstation.loop.priority import background_process
 
-    background_process()  # a decision sent to it must not take the loop's core from the loop
+    background_process(nice=DECISION_NICE)  # a decision sent to it must not take the loop's core from the loop
     maker = DecisionMaker(spec)
     while True:
         try:

@@ -77,7 +77,7 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
         st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=30)
         group.set_enabled(True)
         t0, missed0 = st.clock.now(), st.clock.missed
-        f.stats.durations.clear()
+        f.stats.durations = type(f.stats.durations)(maxlen=int(seconds * 100) + 100)  # every tick of the run
         st.run(lambda fl: st.clock.now() - t0 >= seconds)
         ticks = np.array(f.stats.durations) * 1e3
         missed = st.clock.missed - missed0
