@@ -43,13 +43,16 @@ _SYSCALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}  # sched_setattr, sche
 SLICE_MIN, SLICE_MAX = 100_000, 100_000_000  # ns: the kernel's bounds on a custom slice
 
 
+def _syscall(which: int, *args) -> bool:
+    """sched_setattr (0) or sched_getattr (1) on the calling thread; False where Linux lacks it."""
+    nums = _SYSCALLS.get(platform.machine()) if platform.system() == "Linux" else None
+    return nums is not None and ctypes.CDLL(None, use_errno=True).syscall(nums[which], 0, *args) == 0
+
+
 def thread_slice() -> int | None:
     """The calling thread's fair-scheduler time slice (ns), or None where it cannot be read."""
-    nums = _SYSCALLS.get(platform.machine()) if os.name == "posix" and platform.system() == "Linux" else None
-    if nums is None:
-        return None
     a = _SchedAttr()
-    if ctypes.CDLL(None, use_errno=True).syscall(nums[1], 0, ctypes.byref(a), ctypes.sizeof(a), 0) != 0:
+    if not _syscall(1, ctypes.byref(a), ctypes.sizeof(a), 0):
         return None
     return int(a.sched_runtime) if a.sched_policy in (os.SCHED_OTHER, os.SCHED_BATCH) else None
 
@@ -57,14 +60,12 @@ def thread_slice() -> int | None:
 def set_thread_slice(ns: int) -> bool:
     """Ask for a fair-scheduler slice of `ns` for the calling thread (policy and nice kept; 0: the
     kernel's default again); False where the kernel has no custom slices or refuses."""
-    nums = _SYSCALLS.get(platform.machine()) if os.name == "posix" and platform.system() == "Linux" else None
-    if nums is None or thread_slice() is None:
+    if thread_slice() is None:
         return False
     runtime = 0 if ns == 0 else int(min(max(ns, SLICE_MIN), SLICE_MAX))
     a = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.sched_getscheduler(0),
                    sched_nice=os.getpriority(os.PRIO_PROCESS, 0), sched_runtime=runtime)
-    ok = ctypes.CDLL(None, use_errno=True).syscall(nums[0], 0, ctypes.byref(a), 0) == 0
-    return ok and (runtime == 0 or thread_slice() == runtime)
+    return _syscall(0, ctypes.byref(a), 0) and (runtime == 0 or thread_slice() == runtime)
 
 
 class LoopPriority:
@@ -74,7 +75,7 @@ class LoopPriority:
     def __init__(self, kind: str = "normal", slice_s: float | None = None) -> None:
         self.kind = kind
         self.slice_s = slice_s  # the loop period: the time slice asked for at normal priority
-        self._slice_before: int | None = None
+        self._slice_set = False  # the thread runs with its own slice (inside the `with` block)
         self.granted = False
         self.active = False  # inside the `with` block, granted
         self._high = False
@@ -86,36 +87,33 @@ class LoopPriority:
     def __enter__(self) -> "LoopPriority":
         self._enter_realtime()
         if self.slice_s is not None and not self.granted:  # (SCHED_FIFO has no slice)
-            before = thread_slice()
-            if before is not None and set_thread_slice(int(self.slice_s * 1e9)):
-                self._slice_before = before
+            self._slice_set = set_thread_slice(int(self.slice_s * 1e9))
         return self
 
-    def _enter_realtime(self) -> "LoopPriority":
+    def _enter_realtime(self) -> None:
         if self.kind != "realtime" or not hasattr(os, "sched_setscheduler"):
-            return self
+            return
         try:
             self._before = os.sched_getscheduler(0), os.sched_getparam(0)
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
         except (PermissionError, OSError) as exc:
             log.warning("station.priority = \"realtime\": not permitted (%s); the loop runs at normal priority "
                         "(grant CAP_SYS_NICE or an rtprio limit, see README)", exc.strerror or exc)
-            return self
+            return
         self.granted = self.active = self._high = True
-        return self
 
     def __exit__(self, *exc: object) -> None:
         if self.active and self._high and self._before is not None:
             os.sched_setscheduler(0, self._before[0], self._before[1])
         self.active = self._high = False
-        if self._slice_before is not None:
+        if self._slice_set:
             set_thread_slice(0)  # the kernel's default slice again
-            self._slice_before = None
+            self._slice_set = False
 
     @property
     def slice_set(self) -> bool:
         """Whether the loop thread runs with its own time slice (inside the `with` block)."""
-        return self._slice_before is not None
+        return self._slice_set
 
     def compute(self) -> None:
         """Real-time priority for the tick's work (no-op unless active)."""

@@ -44,19 +44,25 @@ def mission_config(tmp_path, seconds: float):
     return load_config(p)
 
 
+def start_mission(st: Station, offload: bool):
+    """Start the station, take every drone off as the mission, and switch the group system on."""
+    st.start()
+    f = st.fleet
+    group = st.enable_group_system(False, progress=False, offload=offload)
+    for i in range(len(f.names)):
+        f.takeoff(i, source="mission")
+    st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=30)
+    group.set_enabled(True)
+    return group
+
+
 def lockstep_served(tmp_path, seconds: float) -> tuple[int, int]:
     """(events handed in, served) of the same mission in lockstep simulated time."""
     cfg = mission_config(tmp_path, seconds)
     cfg = dataclasses.replace(cfg, station=dataclasses.replace(cfg.station, clock="lockstep"))
     st = Station(cfg, "mission10", bus=False, record=False, realtime=False)
     try:
-        st.start()
-        f = st.fleet
-        group = st.enable_group_system(False, progress=False, offload=False)
-        for i in range(len(f.names)):
-            f.takeoff(i, source="mission")
-        st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=30)
-        group.set_enabled(True)
+        group = start_mission(st, offload=False)
         t0 = st.clock.now()
         st.run(lambda fl: st.clock.now() - t0 >= seconds)
         events = list(group.events.values())
@@ -69,13 +75,8 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
     cfg = mission_config(tmp_path, seconds)
     st = Station(cfg, "mission10", bus=True, record=False, realtime=True)
     try:
-        st.start()
+        group = start_mission(st, offload=threaded)
         f = st.fleet
-        group = st.enable_group_system(False, progress=False, offload=threaded)
-        for i in range(len(f.names)):
-            f.takeoff(i, source="mission")
-        st.run(lambda fl: all(s == State.HOVERING for s in fl.states), max_time=30)
-        group.set_enabled(True)
         t0, missed0 = st.clock.now(), st.clock.missed
         f.stats.durations = type(f.stats.durations)(maxlen=int(seconds * 100) + 100)  # every tick of the run
         st.run(lambda fl: st.clock.now() - t0 >= seconds)
