@@ -29,25 +29,42 @@ def to_steps(spec: FaultSpec, index: int, rate: int) -> ScheduledFault:
 
 
 class FaultSchedule:
-    """All faults of one world; `active(step)` lists those in force at that step."""
+    """All faults of one world; `active(step)` lists those in force at that step.
 
-    def __init__(self, n: int) -> None:
+    `faults` keeps every fault ever added (in order); the per-step queries scan only the live
+    ones (not yet over, or over less than `grace` steps ago: the mocap asks about frames a few
+    steps old), so a long run's thousands of past faults cost nothing per step."""
+
+    def __init__(self, n: int, grace: int = 10_000) -> None:
         self.n = n
+        self.grace = grace
         self.faults: list[ScheduledFault] = []
+        self.live: list[ScheduledFault] = []
+        self._kinds: set[str] = set()
+        self._pruned_at = 0
 
     def add(self, f: ScheduledFault) -> None:
         self.faults.append(f)
+        self.live.append(f)
+        self._kinds.add(f.spec.kind)
 
     def has_kind(self, kind: str) -> bool:
-        return any(f.spec.kind == kind for f in self.faults)
+        """Whether a fault of `kind` was ever added."""
+        return kind in self._kinds
+
+    def _live(self, step: int) -> list[ScheduledFault]:
+        if step - self._pruned_at > self.grace:  # drop faults over for longer than the grace
+            self._pruned_at = step
+            self.live = [f for f in self.live if f.end > step - self.grace]
+        return self.live
 
     def active(self, step: int) -> list[ScheduledFault]:
-        return [f for f in self.faults if f.start <= step < f.end]
+        return [f for f in self._live(step) if f.start <= step < f.end]
 
     def next_boundary(self, step: int) -> int:
         """First fault start or end strictly after `step` (2**62 when none)."""
         best = 2**62
-        for f in self.faults:
+        for f in self._live(step):
             for b in (f.start, f.end):
                 if step < b < best:
                     best = b
@@ -56,7 +73,9 @@ class FaultSchedule:
     def magnitudes(self, kind: str, step: int) -> np.ndarray:
         """Per-drone magnitude of the active faults of `kind` (max if several; 0 if none)."""
         out = np.zeros(self.n)
-        for f in self.faults:
+        if kind not in self._kinds:
+            return out
+        for f in self._live(step):
             if f.spec.kind == kind and f.start <= step < f.end:
                 out[f.index] = max(out[f.index], f.spec.magnitude)
         return out

@@ -152,7 +152,7 @@ class SimWorld:
         self._ext_sent = False
         self._mocap_rate = float(config.mocap_rate)
         self._record_frame()
-        self.faults = FaultSchedule(n)
+        self.faults = FaultSchedule(n, grace=10 * self.rate)  # 10 s: the mocap asks about older frames
         self._active: set[int] = set()
         self._faults_until = 0
         self._events: list[SimEvent] = []
@@ -239,7 +239,7 @@ class SimWorld:
 
     def _refresh_faults(self, step: int) -> None:
         active = {id(f): f for f in self.faults.active(step)}
-        for f in self.faults.faults:
+        for f in self.faults.live:  # (every fault starting or ending now is live)
             key = id(f)
             if key in active and key not in self._active:
                 s = f.spec

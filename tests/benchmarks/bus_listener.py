@@ -2,23 +2,37 @@
 
 Usage: python bus_listener.py ENDPOINT PREFIX OUT.json SECONDS
 Latency = receive wall time - the sample's Zenoh timestamp (set by the publishing session).
-Samples go through zenoh FIFO channels (one per topic) that the main thread drains (zenoh's receive
-thread never waits for the GIL, as it does for a Python callback per sample); it only
-notes the receive time and keeps the timestamp (a burst of 150 samples a tick is handled
-one after another, so per-sample work adds to the later samples' latency); conversion and
-statistics happen after the run.
+One subscriber on the station's whole key space with a zenoh FIFO channel, drained by the main
+thread with a blocking `recv` (it sleeps in zenoh, GIL released, while nothing is queued: no
+polling loop of its own waking the machine 10,000 times a second; zenoh's receive thread never
+waits for the GIL, as it would for a Python callback per sample). Per sample it only notes the
+receive time, the key and the timestamp (a burst of 150 samples a tick is handled one after
+another, so per-sample work adds to the later samples' latency); sorting by topic, conversion
+and statistics happen after the run. At the end a timer puts a stop sample on the listener's own
+session (session-local: the station never sees it), which ends the `recv` loop.
 """
 from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 
 import numpy as np
 import zenoh
 
 TOPICS = ("pose", "state", "setpoint", "telemetry")
-KEYS = {"pose": "drone/*/pose", "state": "drone/*/state", "setpoint": "drone/*/setpoint", "telemetry": "fleet/telemetry"}
+
+
+def topic_of(key: str, prefix: str) -> str | None:
+    """The benchmark's topic of a key: `<prefix>/drone/<name>/{pose,state,setpoint}` or
+    `<prefix>/fleet/telemetry`; None for the station's other keys."""
+    parts = key[len(prefix) + 1:].split("/") if key.startswith(prefix + "/") else []
+    if len(parts) == 3 and parts[0] == "drone" and parts[2] in TOPICS[:3]:
+        return parts[2]
+    if parts == ["fleet", "telemetry"]:
+        return "telemetry"
+    return None
 
 
 def main() -> None:
@@ -29,34 +43,38 @@ def main() -> None:
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
-    received: dict[str, list[float]] = {t: [] for t in TOPICS}
-    stamps: dict[str, list] = {t: [] for t in TOPICS}
-
-    fifo = zenoh.handlers.FifoChannel
-    subs = [(session.declare_subscriber(f"{prefix}/{KEYS[t]}", fifo(1 << 20)), received[t].append, stamps[t].append)
-            for t in TOPICS]  # one per topic: no key parsing per sample
-    now = time.time
+    sub = session.declare_subscriber(f"{prefix}/**", zenoh.handlers.FifoChannel(1 << 20))
+    received: list[float] = []
+    keys: list = []
+    stamps: list = []
+    stop_key = f"{prefix}/listener/stop"
+    timer = threading.Timer(seconds, lambda: session.put(stop_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL))
+    now, rec, key, stamp, recv = time.time, received.append, keys.append, stamps.append, sub.recv
     print("ready", flush=True)
-    end = now() + seconds
-    while now() < end:
-        idle = True
-        for sub, rec, stamp in subs:
-            s = sub.try_recv()
-            while s is not None:
-                rec(now())
-                stamp(s.timestamp)
-                idle = False
-                s = sub.try_recv()
-        if idle:
-            time.sleep(0.0001)  # nothing queued: poll again in 0.1 ms
-    for sub, _, _ in subs:
-        sub.undeclare()
+    timer.start()
+    while True:
+        s = recv()
+        rec(now())
+        key(s.key_expr)
+        stamp(s.timestamp)
+        if s.timestamp is None and str(s.key_expr) == stop_key:  # (the station's samples carry timestamps)
+            break
+    timer.join()
+    sub.undeclare()
     session.close()
-    lat = np.concatenate([np.array([r - s.get_time_as_ntp64().as_secs_f64()
-                                    for r, s in zip(received[t], stamps[t]) if s is not None]) for t in TOPICS])
-    q = (lambda p: float(np.percentile(lat, p) * 1e3)) if len(lat) else (lambda p: float("nan"))
-    json.dump({"counts": {t: len(received[t]) for t in TOPICS}, "samples": int(len(lat)), "p50_ms": q(50),
-               "p99_ms": q(99), "max_ms": q(100)}, open(out, "w"))
+    counts = dict.fromkeys(TOPICS, 0)
+    lat = []
+    for r, k, s in zip(received, keys, stamps):
+        t = topic_of(str(k), prefix)
+        if t is None:
+            continue
+        counts[t] += 1
+        if s is not None:
+            lat.append(r - s.get_time_as_ntp64().as_secs_f64())
+    a = np.array(lat)
+    q = (lambda p: float(np.percentile(a, p) * 1e3)) if len(a) else (lambda p: float("nan"))
+    json.dump({"counts": counts, "samples": int(len(a)), "p50_ms": q(50), "p99_ms": q(99), "max_ms": q(100)},
+              open(out, "w"))
 
 
 if __name__ == "__main__":
