@@ -190,8 +190,8 @@ class TickEncoder:
         out = []
         for s in strings:
             b = orjson.dumps(s)
-            if isinstance(s, str):
-                cache[s] = b
+            if isinstance(s, str):  # a copy: orjson's bytes keep their 4 KB buffer (a soak's event tasks grew 16 MB)
+                b = cache[s] = bytes(memoryview(b))
             out.append(b)
         return out
 

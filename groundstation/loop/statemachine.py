@@ -45,6 +45,8 @@ TRANSITIONS: dict[tuple[State, str], State] = {
     (_S.TAKING_OFF, "land"): _S.LANDING,
     (_S.HOVERING, "land"): _S.LANDING,
     (_S.FLYING, "land"): _S.LANDING,
+    (_S.LANDING, "land"): _S.LANDING,  # the landing planned again from where the drone is
+    (_S.LANDING, "hover"): _S.HOVERING,  # a go-around: the landing given up, holding where it is
     (_S.LANDING, "landed"): _S.IDLE,
     (_S.EMERGENCY, "reset"): _S.IDLE,
     (_S.LOST, "reconnected"): _S.IDLE,

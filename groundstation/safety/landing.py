@@ -95,14 +95,16 @@ def reachable(fleet: Fleet, i: int, goal: np.ndarray, source: str, floor: np.nda
     return not len(floor) or bool(np.linalg.norm(floor - wps[-1, :2], axis=1).min() >= clearance - slack)
 
 
-def clear_spot(fleet: Fleet, i: int, xy, source: str = "", height: float | None = None) -> np.ndarray | None:
+def clear_spot(fleet: Fleet, i: int, xy, source: str = "", height: float | None = None,
+               margin: float = 0.0) -> np.ndarray | None:
     """`xy` (2,) moved to the nearest spot drone i can land on: >= the fleet's separation distance
     from every drone on the floor (drone i excluded), inside the walls and outside obstacles by
     the planner's clearances, with a path there at `height` (default: the drone's, at least
     0.3 m) that the planner finds and the fleet's path checks accept; where one exists, also
-    that far from the other airborne drones and their targets. None: no such spot."""
+    that far from the other airborne drones and their targets; `margin` m more for a drone
+    whose position is uncertain (dead-reckoned). None: no such spot."""
     cfg = fleet.cfg
-    clearance = cfg.separation
+    clearance = cfg.separation + margin
     floor = floor_occupants(fleet, i)
     c = np.asarray(xy, dtype=float)[:2]
     z = max(float(fleet.position(i)[2]) if height is None else float(height), MIN_FLIGHT_HEIGHT)
@@ -124,10 +126,10 @@ def clear_spot(fleet: Fleet, i: int, xy, source: str = "", height: float | None 
     return None
 
 
-def floor_free_below(fleet: Fleet, i: int, xy) -> bool:
+def floor_free_below(fleet: Fleet, i: int, xy, margin: float = 0.0) -> bool:
     """True if drone i may land straight down at `xy`: no drone on the floor within the
-    fleet's separation distance (airborne drones do not count: avoidance handles them)."""
-    clearance = fleet.cfg.separation
+    fleet's separation distance plus `margin` (airborne drones do not count: avoidance handles them)."""
+    clearance = fleet.cfg.separation + margin
     floor = floor_occupants(fleet, i)
     xy = np.asarray(xy, dtype=float)[:2]
     return not len(floor) or bool(np.linalg.norm(floor - xy, axis=1).min() >= clearance)

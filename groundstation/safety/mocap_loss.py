@@ -34,6 +34,9 @@ NONE, HOVER, LAND, MOVE, HOLD = 0, 1, 2, 3, 4  # MOVE: flying to a landing point
 RETRY = 0.5  # s between searches for a clear landing point while holding
 ARRIVED = 0.15  # m, horizontal distance to the clear point that counts as arrived
 FRESH = 0.05  # s: the hover thrust is learnt only on fresh poses (not while the filter coasts)
+# m more clearance from drones on the floor while blind: a dead-reckoned landing drifted 0.47 m
+# onto a drone lying 0.6 m from where the estimate put it (10,000-event soak)
+BLIND_MARGIN = 0.3
 
 
 def dead_reckon(pos: np.ndarray, vel: np.ndarray, roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray,
@@ -150,7 +153,7 @@ class MocapLossFailsafe(Failsafe):
         self.hooks.mark_unavailable(i, self.kind)
         age = float(est.pose_age[i])
         s = fleet.states[i]
-        below = s in (State.HOVERING, State.FLYING) and not floor_free_below(fleet, i, self.pos[i, :2])
+        below = s in (State.HOVERING, State.FLYING) and not floor_free_below(fleet, i, self.pos[i, :2], BLIND_MARGIN)
         if below and self._move(fleet, i):
             self.fire(i, "mocap_lost", f"no mocap pose for {age:.2f} s: a drone lies on the floor below; flying on the "
                       f"estimate to {np.round(self.goal[i, :2], 2).tolist()} clear of it, then landing")
@@ -199,6 +202,8 @@ class MocapLossFailsafe(Failsafe):
             return
         if seeing and self.blind[i]:
             self.blind[i] = False
+            if self.phase[i] in (LAND, MOVE):  # planned on the dead-reckoned estimate: again from where mocap sees it
+                self._replan(fleet, i, t)
             if self.phase[i] in (HOVER, HOLD):
                 self._land_clear(fleet, i, t)
             if self.phase[i] == HOLD:  # still nowhere clear to land: the operator decides, the drone holds
@@ -253,7 +258,7 @@ class MocapLossFailsafe(Failsafe):
         MOVE); False if the fleet refuses the path."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
         p = fleet.estimate.position[i]
-        xy = clear_spot(fleet, i, p[:2], self.source)
+        xy = clear_spot(fleet, i, p[:2], self.source, margin=self._margin(i))
         if xy is None:
             return False
         goal = np.array([xy[0], xy[1], max(float(p[2]), 0.3)])
@@ -269,7 +274,7 @@ class MocapLossFailsafe(Failsafe):
         """Land where the drone is if the floor below is clear (True), else fly to a clear point
         first (phase MOVE), else hold (phase HOLD: never land onto a drone on the floor)."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
-        if floor_free_below(fleet, i, fleet.estimate.position[i, :2]):
+        if floor_free_below(fleet, i, fleet.estimate.position[i, :2], self._margin(i)):
             self.land(fleet, i)
             self.phase[i] = LAND
             return True
@@ -280,6 +285,27 @@ class MocapLossFailsafe(Failsafe):
             self.fire(i, "mocap_hold", "a drone lies on the floor below and no landing spot clear of it is reachable: "
                       "holding" + (" on the dead-reckoned estimate" if self.blind[i] else ""))
         return False
+
+    def _margin(self, i: int) -> float:
+        return BLIND_MARGIN if self.blind[i] else 0.0
+
+    def _replan(self, fleet: Fleet, i: int, t: float) -> None:
+        """Mocap is back during a landing or a move planned on the dead-reckoned estimate (the
+        drone may be 0.5 m from where it was thought to be): land straight down from where it
+        is if the floor below is clear (a landing is planned again: a landing drone must not
+        slide along the floor to the old spot, the soak's cf6 did, into a drone lying there),
+        else give the landing up (a go-around) and land clear of the drones on the floor."""
+        assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
+        try:
+            if floor_free_below(fleet, i, fleet.estimate.position[i, :2]):
+                fleet.land(i, source=self.source)
+                self.phase[i] = LAND
+                return
+            if fleet.states[i] == State.LANDING:
+                fleet.hover(i, source=self.source)
+        except (UserError, TransitionError):
+            return
+        self._land_clear(fleet, i, t)
 
     def _hold(self, fleet: Fleet, i: int, t: float) -> None:
         self.hover(fleet, i)

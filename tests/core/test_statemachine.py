@@ -35,3 +35,11 @@ def test_key_paths():
             next_state(State.LOST, ev)
     with pytest.raises(TransitionError):
         next_state(State.IDLE, "land")
+
+
+def test_a_landing_can_be_planned_again_or_given_up():
+    # mocap back during a blind landing: planned again from where the drone is, or a go-around
+    assert next_state(State.LANDING, "land") == State.LANDING
+    assert next_state(State.LANDING, "hover") == State.HOVERING
+    with pytest.raises(TransitionError):
+        next_state(State.LANDING, "goto")  # a go-around holds first; only then may it fly elsewhere

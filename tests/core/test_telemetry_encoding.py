@@ -189,3 +189,21 @@ def test_the_publisher_sends_the_reference_keys_and_payloads(every):
         b.submit(s)
     assert got == want
     assert a.published == 12 and a.messages == sum(len(k) for k, _ in want)
+
+
+def test_the_string_cache_keeps_small_copies_not_orjson_buffers():
+    """Every event's task ("event p2932") is a new string: the cache of their JSON texts kept
+    orjson's 4 KB output buffers, 16 MB at its 4,096 entries (the soak's memory growth)."""
+    import tracemalloc
+
+    enc = TickEncoder(["cf1"], ["radio://0/80/2M/E7E7E7E701"], ["cf1"])
+    enc._texts(["warm"])
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        texts = [enc._texts([f"event p{k}"])[0] for k in range(500)]
+        per_entry = (tracemalloc.get_traced_memory()[0] - before) / 500
+    finally:
+        tracemalloc.stop()
+    assert texts[7] == orjson.dumps("event p7")
+    assert per_entry < 400, f"{per_entry:.0f} bytes per cached string"

@@ -169,3 +169,28 @@ def test_a_drone_landing_below_counts_as_on_the_floor_where_it_lands():
         assert not r.sim_events("crash"), r.sim_events("crash")
     finally:
         r.close()
+
+
+def test_mocap_back_during_a_blind_landing_lands_from_where_the_drone_is():
+    """The 10,000-event soak's cf6: it landed on a dead-reckoned estimate that a gust or drift had
+    made wrong by 0.5 m; mocap came back during the descent and the landing went on to the old
+    spot, the drone sliding along the floor into a drone lying there. The landing is now planned
+    again from where mocap sees the drone: straight down there."""
+    r = Rig(station_config(n=1, starts=[[2.0, 2.0, 0.0]], arena={"size": [5.0, 5.0], "resolution": 0.1}))
+    f = r.fleet
+    try:
+        r.hover_all()
+        t0 = r.t
+        r.world.inject(FaultSpec("mocap_dropout", "cf1", at=t0, duration=2.0, magnitude=1.0))
+        r.world.inject(FaultSpec("gust", "cf1", at=t0 + 0.2, duration=1.4, magnitude=3.0, direction=(1.0, 0.0, 0.0)))
+        r.run_until(lambda fl: r.t >= t0 + 2.0 and fl.estimate.pose_age[0] < 0.05, 10)  # mocap is back
+        assert f.states[0] == State.LANDING, r.monitor.kinds("cf1")
+        back = r.world.positions[0].copy()
+        r.run_until(lambda fl: fl.states[0] == State.IDLE, 20)
+        landed = r.world.positions[0]
+        assert f.states[0] == State.IDLE and not r.sim_events("crash"), r.sim_events("crash")
+        assert back[2] > 0.15 and np.linalg.norm(back[:2] - [2.0, 2.0]) > 0.5, back  # pushed far off, still up
+        assert np.linalg.norm(landed[:2] - back[:2]) < 0.12, (back, landed)  # straight down, no slide back
+        assert "mocap_recovered" in r.monitor.kinds("cf1")
+    finally:
+        r.close()
