@@ -112,7 +112,9 @@ class LinkFailsafe(Failsafe):
                 self.lost[i] = False
                 self.hooks.mark_available(i, "link_lost")
                 est = fleet.estimate
-                z = float(est.position[i, 2]) if est is not None and est.valid[i] else 0.0
+                # where the estimate puts it, also when mocap is lost too (the filter coasts, invalid
+                # but still the best guess): a drone up there must not be left idle to fall (soak's cf2)
+                z = float(est.position[i, 2]) if est is not None and np.isfinite(est.position[i, 2]) else 0.0
                 if s == State.IDLE and z > self.cfg.airborne_height:
                     # still up (the firmware levelled it): a new command, never the old one -
                     # take control where it is and land it (clear of drones on the floor)

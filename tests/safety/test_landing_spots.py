@@ -194,3 +194,25 @@ def test_mocap_back_during_a_blind_landing_lands_from_where_the_drone_is():
         assert "mocap_recovered" in r.monitor.kinds("cf1")
     finally:
         r.close()
+
+
+def test_link_back_while_mocap_is_still_lost_takes_the_drone_over_in_the_air():
+    """The 10,000-event soak's cf2: link and mocap lost together; the link came back while mocap
+    was still out, the station read the height from a valid estimate only, took the drone for
+    landed, left it idle, and the firmware cut its motors at 1.07 m. The coasting estimate's
+    height now counts: the drone is taken over and landed under control."""
+    r = Rig(station_config(n=1, starts=[[2.0, 2.0, 0.0]], arena={"size": [5.0, 5.0], "resolution": 0.1}))
+    f = r.fleet
+    try:
+        r.hover_all()
+        r.world.inject(FaultSpec("mocap_dropout", "cf1", at=r.t, duration=2.5, magnitude=1.0))
+        r.world.inject(FaultSpec("link_loss", "cf1", at=r.t, duration=0.9))
+        r.run_until(lambda fl: "link_restored" in r.monitor.kinds("cf1"), 5)
+        assert not f.estimate.valid[0]  # mocap still out when the link came back
+        r.run_for(0.1)
+        assert f.states[0] != State.IDLE, r.monitor.kinds("cf1")  # taken over in the air
+        r.run_until(lambda fl: fl.states[0] == State.IDLE, 20)
+        assert f.states[0] == State.IDLE and r.world.positions[0, 2] < 0.05
+        assert not r.sim_events("crash"), r.sim_events("crash")
+    finally:
+        r.close()
