@@ -220,7 +220,7 @@ class ControlConfig:
     avoidance_safe_distance: float = 0.42  # m, < avoidance_radius; holds closer than this are pushed apart
     # a drone's estimate coasts (dead reckoning) once mocap stops: its pairs' radius and safe
     # distance grow by this rate times the age of its last pose, up to the max (0 = report)
-    avoidance_uncertainty_rate: float = 0.35  # m/s (soak: a dead-reckoned estimate drifted 0.27 m in 0.84 s)
+    avoidance_uncertainty_rate: float = 1.0  # m/s (soak: blind drones drifted 0.27 m in 0.84 s, 0.19 m in 0.2 s)
     avoidance_uncertainty_max: float = 0.6  # m (0.3 was too little: a blind drone drifted 0.58 m in 1.8 s onto one on its path)
     # drones not flown by the station but seen by mocap in the air (lost by radio, drifting) are
     # obstacles too; below this height they lie on the floor and are none (drones land beside
