@@ -204,7 +204,7 @@ class MocapLossFailsafe(Failsafe):
             self.blind[i] = False
             if self.phase[i] in (LAND, MOVE):  # planned on the dead-reckoned estimate: again from where mocap sees it
                 self._replan(fleet, i, t)
-            if self.phase[i] in (HOVER, HOLD):
+            elif self.phase[i] in (HOVER, HOLD):
                 self._land_clear(fleet, i, t)
             if self.phase[i] == HOLD:  # still nowhere clear to land: the operator decides, the drone holds
                 self.fire(i, "mocap_recovered", f"mocap back after {t - self.t_fire[i]:.2f} s; no landing spot clear "
@@ -296,15 +296,15 @@ class MocapLossFailsafe(Failsafe):
         slide along the floor to the old spot, the soak's cf6 did, into a drone lying there),
         else give the landing up (a go-around) and land clear of the drones on the floor."""
         assert fleet.estimate is not None  # failsafes act once the fleet has an estimate
-        try:
-            if floor_free_below(fleet, i, fleet.estimate.position[i, :2]):
-                fleet.land(i, source=self.source)
-                self.phase[i] = LAND
-                return
-            if fleet.states[i] == State.LANDING:
+        if fleet.states[i] == State.LANDING:  # (`_land_clear` lands or moves a drone in the air)
+            try:
+                if floor_free_below(fleet, i, fleet.estimate.position[i, :2]):
+                    fleet.land(i, source=self.source)  # planned again: straight down from here
+                    self.phase[i] = LAND
+                    return
                 fleet.hover(i, source=self.source)
-        except (UserError, TransitionError):
-            return
+            except (UserError, TransitionError):
+                return
         self._land_clear(fleet, i, t)
 
     def _hold(self, fleet: Fleet, i: int, t: float) -> None:
