@@ -163,6 +163,7 @@ class Station:
 
     # ---- start / serve --------------------------------------------------------------------
     def start(self, connect_timeout: float = 10.0) -> None:
+        from groundstation.planning import warm_up
         from groundstation.safety import install_failsafes
 
         self.fleet.connect_all(connect_timeout)
@@ -182,6 +183,7 @@ class Station:
             self.bus.declare_publishers(self._known_keys())  # not in the loop (~0.2 ms each)
             self.bus.alive_token()
         self.fleet.tick()  # the first tick: compiled kernels loaded, the connected fleet on the bus
+        warm_up(self.grid)  # the planner's kernels too: a failsafe's first path must not stall a tick
 
     def _known_keys(self) -> list[str]:
         k = self.fleet.keys

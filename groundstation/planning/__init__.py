@@ -8,7 +8,7 @@
 """
 from groundstation.planning.field import DistanceField
 from groundstation.planning.grid import PlannerConfig, PlanningError, PlanningGrid
-from groundstation.planning.path import PlannedPath, path_clear, plan, polyline_length, shortest_cells
+from groundstation.planning.path import PlannedPath, path_clear, plan, polyline_length, shortest_cells, warm_up
 
 __all__ = ["DistanceField", "PlannerConfig", "PlanningError", "PlanningGrid", "PlannedPath",
-           "path_clear", "plan", "polyline_length", "shortest_cells"]
+           "path_clear", "plan", "polyline_length", "shortest_cells", "warm_up"]

@@ -108,6 +108,22 @@ def _pt(p) -> str:
     return "(" + ", ".join(f"{float(v):.3f}" for v in np.ravel(p)) + ")"
 
 
+def warm_up(grid: PlanningGrid) -> None:
+    """Plan once between the grid's first and last free cells, so that the search and smoothing
+    kernels are loaded (numba's cache) before a loop needs them: the first plan of a process
+    takes ~85 ms, a failsafe's first return path would otherwise cost a 100 Hz loop 8 deadlines."""
+    free = np.flatnonzero(grid.flat_free)
+    if len(free) < 2:
+        return
+    for a, b in ((free[0], free[-1]), (free[-1], free[0])):
+        ends = [np.append(grid.centres_of_flat(c), 1.0) if grid.dim == 2 else grid.centres_of_flat(c) for c in (a, b)]
+        try:
+            plan(grid, ends[0], ends[1], snap=grid.res * 2)
+            return
+        except PlanningError:  # the corners are cut off from each other: the kernels ran all the same
+            pass
+
+
 def path_clear(grid: PlanningGrid, waypoints: np.ndarray) -> bool:
     """True when every segment of the (horizontal part of the) waypoints avoids the
     inflated obstacles and stays inside the walls: the check the tests rely on."""
