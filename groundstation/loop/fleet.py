@@ -39,6 +39,7 @@ from groundstation.loop.clock import Clock
 from groundstation.loop.config import LoopConfig
 from groundstation.loop.phase import PhaseLock
 from groundstation.loop.priority import LoopPriority
+from groundstation.loop.samples import Samples
 from groundstation.loop.statemachine import AIRBORNE, FleetStates, State, TransitionError, next_state
 from groundstation.loop.telemetry import TelemetryPublisher, TickSnapshot
 
@@ -115,14 +116,15 @@ def straight_line(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
 class TickStats:
     """Wall-clock cost of each tick's work (s), and deadlines missed in wall-clock mode."""
 
-    durations: "deque[float]"  # wall-clock cost of the last ticks (bounded: one minute at 100 Hz)
+    durations: Samples = field(default_factory=Samples)  # wall-clock cost of the last ticks (one minute at 100 Hz)
     missed: int = 0
     # wall-paced: per tick with a new mocap frame, the time from the oldest new frame's arrival to
     # the setpoints that answer it leaving the drivers (s)
-    mocap_latency: "deque[float]" = field(default_factory=lambda: deque(maxlen=6000))
+    mocap_latency: Samples = field(default_factory=Samples)
 
     def p99_ms(self) -> float:
-        return float(np.percentile(self.durations, 99) * 1e3) if self.durations else 0.0
+        """The tick p99 of the last minute (at 100 Hz; 0 before the first tick)."""
+        return self.durations.percentile(99) * 1e3 if len(self.durations) else 0.0
 
 
 class Fleet:
@@ -167,7 +169,7 @@ class Fleet:
                                             STOP if s == State.EMERGENCY else NONE for s in State], dtype=np.int8)
                          for onboard in (False, True)}
         self._stop_sent = np.zeros(n, dtype=int)
-        self.stats = TickStats(durations=deque(maxlen=6000))
+        self.stats = TickStats()
         self.wall_deadlines = wall_deadlines
         self.tick_count = 0
         self.priority = LoopPriority()  # the running loop's (groundstation.loop.priority)

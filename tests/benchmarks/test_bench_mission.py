@@ -20,6 +20,7 @@ import pytest
 
 from groundstation.app.config import load_config
 from groundstation.app.station import Station
+from groundstation.loop.samples import Samples
 from groundstation.loop.statemachine import State
 from tests.conftest import free_port
 
@@ -78,7 +79,7 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
         group = start_mission(st, offload=threaded)
         f = st.fleet
         t0, missed0 = st.clock.now(), st.clock.missed
-        f.stats.durations = type(f.stats.durations)(maxlen=int(seconds * 100) + 100)  # every tick of the run
+        f.stats.durations = Samples(int(seconds * 100) + 100)  # every tick of the run
         st.run(lambda fl: st.clock.now() - t0 >= seconds)
         ticks = np.array(f.stats.durations) * 1e3
         missed = st.clock.missed - missed0

@@ -22,6 +22,7 @@ import pytest
 
 from groundstation.app.config import load_config
 from groundstation.app.station import Station
+from groundstation.loop.samples import Samples
 from groundstation.loop.statemachine import State
 from tests.conftest import free_port
 
@@ -83,10 +84,8 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
         f.listeners.append(lambda fl: rt.append(os.sched_getscheduler(0) == os.SCHED_FIFO) if not rt else None)
         t0 = station.clock.now()
         missed0 = station.clock.missed
-        f.stats.durations.clear()
-        f.stats.mocap_latency.clear()
-        f.stats.durations = type(f.stats.durations)(maxlen=int(duration * 100) + 100)
-        f.stats.mocap_latency = type(f.stats.mocap_latency)(maxlen=int(duration * 100) + 100)
+        f.stats.durations = Samples(int(duration * 100) + 100)
+        f.stats.mocap_latency = Samples(int(duration * 100) + 100)
         station.run(lambda fl: station.clock.now() - t0 >= duration)
         ticks = np.array(f.stats.durations)
         lat = np.array(f.stats.mocap_latency)
