@@ -65,9 +65,9 @@ class LowBatteryFailsafe(Failsafe):
         fires, active = battery_kernel(self.hooks.telemetry(fleet).battery_v, self.filtered,
                                        min(1.0, fleet.dt / self.cfg.filter_tau), fleet.states.codes, self._airborne,
                                        self.phase, self.cfg.low_v, self._fires)
-        if fires:
-            for i in self._fires.nonzero()[0]:
-                self._fire(fleet, int(i))
+        if fires:  # one a tick: each plans a way to a landing spot (~2-5 ms), and drones flown
+            # together run low together; the others are still below the threshold the next tick
+            self._fire(fleet, int(self._fires.argmax()))
             active = np.count_nonzero(self.phase != NONE)
         if active:
             for i in (self.phase != NONE).nonzero()[0]:

@@ -99,6 +99,24 @@ def test_low_battery_returns_to_its_spot_and_lands(rig):
         f.goto(0, np.array([2.0, 2.0, 0.5]))
 
 
+def test_batteries_low_together_fire_one_a_tick_and_all_land(rig):
+    """Drones flown together run low together: each low-battery landing is planned in a tick of its
+    own (a plan takes ~2-5 ms; three in one tick were a missed 100 Hz deadline), and every one lands."""
+    r = rig()
+    r.hover_all()
+    t_fault = r.t
+    for name in r.fleet.names:
+        r.world.inject(FaultSpec("battery_drop", name, at=t_fault, magnitude=0.6))
+    r.run_for(1.5)
+    fired = sorted(r.monitor.first("battery_low", name) for name in r.fleet.names)
+    dt = r.fleet.dt
+    assert all(b - a > 0.5 * dt for a, b in zip(fired, fired[1:])), fired  # never two in one tick
+    assert fired[-1] - fired[0] < 2.5 * dt, fired  # the next ones in the next ticks
+    r.run_until(lambda fl: all(s == State.IDLE for s in fl.states), 30)
+    assert all(s == State.IDLE for s in r.fleet.states)
+    _safe(r)
+
+
 def test_critical_battery_lands_where_it_is(rig):
     r = rig()
     r.hover_all()
