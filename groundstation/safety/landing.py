@@ -18,6 +18,7 @@ everyone at its shutdown (`land_clear`).
 from __future__ import annotations
 
 import logging
+from typing import Iterator
 
 import numpy as np
 
@@ -31,27 +32,45 @@ MAX_PLANS = 16  # candidate spots tried with the planner per choice (nearest fir
 MIN_FLIGHT_HEIGHT = 0.3  # m: the failsafes fly to a landing spot at least this high
 
 
+RING_CHUNKS = (0, 2, 8)  # rings evaluated together (0: the candidate itself): most spots are found early
+
+
+def candidate_chunks(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,
+                     max_rings: int = 40, samples: int = 24, wall_clearance: float = 0.0,
+                     obstacle_clearance: float = 0.0) -> Iterator[np.ndarray]:
+    """`landing_candidates` in the same order, a few rings at a time (points (k, 2) per chunk): a
+    caller that stops at the first acceptable point rarely pays for the outer rings (all 40 rings
+    against 19 other drones took ~2 ms, the largest part of a failsafe's landing choice)."""
+    c = np.asarray(candidate_xy, dtype=float)[:2]
+    occ = np.asarray(occupied_xy, dtype=float).reshape(-1, 2)
+    ang = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    unit = np.column_stack((np.cos(ang), np.sin(ang)))
+    size = np.asarray(arena.size, dtype=float)[:2]
+    bounds = [b for b in RING_CHUNKS if b < max_rings] + [max_rings]
+    for lo, hi in zip([-1] + bounds[:-1], bounds):  # rings lo+1..hi (ring 0: the candidate)
+        r = ring_step * np.arange(lo + 1, hi + 1)
+        pts = (c + r[:, None, None] * unit[None]).reshape(-1, 2) if lo >= 0 else np.vstack(
+            [c[None], (c + r[1:, None, None] * unit[None]).reshape(-1, 2)])
+        ok = np.all((pts >= wall_clearance - 1e-9) & (pts <= size - wall_clearance + 1e-9), axis=1)
+        if len(occ) and ok.any():
+            d2 = ((pts[ok, None, :] - occ[None]) ** 2).sum(axis=-1).min(axis=1)
+            ok[ok] = d2 >= clearance * clearance
+        if ok.any() and len(arena.obstacles):
+            q = pts[ok] if arena.dim == 2 else np.column_stack((pts[ok], np.full(int(ok.sum()), 0.05)))
+            ok[ok] &= ~np.asarray(arena.in_obstacle(q, obstacle_clearance), dtype=bool)
+        if ok.any():
+            yield pts[ok]
+
+
 def landing_candidates(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,
                        max_rings: int = 40, samples: int = 24, wall_clearance: float = 0.0,
                        obstacle_clearance: float = 0.0) -> np.ndarray:
     """Points (k, 2), nearest to `candidate_xy` first (the candidate itself, then rings around it),
     that lie at least `wall_clearance` inside the arena, outside every obstacle grown by
     `obstacle_clearance`, and at least `clearance` from every row of `occupied_xy` (m, 2)."""
-    c = np.asarray(candidate_xy, dtype=float)[:2]
-    occ = np.asarray(occupied_xy, dtype=float).reshape(-1, 2)
-    r = ring_step * np.arange(1, max_rings + 1)
-    ang = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
-    ring = c + np.stack([np.outer(r, np.cos(ang)), np.outer(r, np.sin(ang))], axis=-1).reshape(-1, 2)
-    pts = np.vstack([c[None], ring])  # ordered by distance to the candidate
-    ok = np.ones(len(pts), dtype=bool)
-    if len(occ):
-        ok &= np.linalg.norm(pts[:, None] - occ[None], axis=-1).min(axis=1) >= clearance
-    size = np.asarray(arena.size, dtype=float)[:2]
-    ok &= np.all((pts >= wall_clearance - 1e-9) & (pts <= size - wall_clearance + 1e-9), axis=1)
-    if ok.any() and len(arena.obstacles):
-        q = pts[ok] if arena.dim == 2 else np.column_stack((pts[ok], np.full(int(ok.sum()), 0.05)))
-        ok[ok] &= ~np.asarray(arena.in_obstacle(q, obstacle_clearance), dtype=bool)
-    return pts[ok]
+    chunks = list(candidate_chunks(candidate_xy, occupied_xy, clearance, arena, ring_step, max_rings, samples,
+                                   wall_clearance, obstacle_clearance))
+    return np.vstack(chunks) if chunks else np.empty((0, 2))
 
 
 def free_landing_spot(candidate_xy, occupied_xy, clearance: float, arena, ring_step: float = 0.1,
@@ -111,16 +130,18 @@ def clear_spot(fleet: Fleet, i: int, xy, source: str = "", height: float | None 
     walls, grown = getattr(cfg, "wall_clearance", 0.0), getattr(cfg, "obstacle_clearance", 0.0)
     tried: set[tuple[float, float]] = set()
     for occupied in (np.vstack([floor, airborne_spots(fleet, i)]), floor):
-        pts = landing_candidates(c, occupied, clearance, cfg.arena, wall_clearance=walls, obstacle_clearance=grown)
         plans = 0
-        for p in pts:
-            key = (round(float(p[0]), 6), round(float(p[1]), 6))
-            if key in tried:
-                continue
-            tried.add(key)
-            if reachable(fleet, i, np.array([p[0], p[1], z]), source, floor, clearance):
-                return p.copy()
-            plans += 1
+        for pts in candidate_chunks(c, occupied, clearance, cfg.arena, wall_clearance=walls, obstacle_clearance=grown):
+            for p in pts:
+                key = (round(float(p[0]), 6), round(float(p[1]), 6))
+                if key in tried:
+                    continue
+                tried.add(key)
+                if reachable(fleet, i, np.array([p[0], p[1], z]), source, floor, clearance):
+                    return p.copy()
+                plans += 1
+                if plans >= MAX_PLANS:
+                    break
             if plans >= MAX_PLANS:
                 break
     return None

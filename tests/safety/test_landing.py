@@ -81,3 +81,24 @@ def test_link_loss_over_a_landed_drone_lands_clear_of_it():
         assert "cf1" in r.available  # usable again once landed
     finally:
         r.close()
+
+
+def test_candidate_chunks_are_the_candidates_in_order_a_few_rings_at_a_time():
+    from groundstation.core.arena import Box
+    from groundstation.safety.landing import candidate_chunks, landing_candidates
+
+    rng = np.random.default_rng(4)
+    arena = Arena(size=[6.0, 5.0], resolution=0.1, obstacles=[Box(min=[2.0, 2.0], max=[2.6, 3.0])])
+    for _ in range(60):
+        c = rng.random(2) * [6.0, 5.0]
+        occ = rng.random((int(rng.integers(0, 15)), 2)) * [6.0, 5.0]
+        chunks = list(candidate_chunks(c, occ, 0.5, arena, wall_clearance=0.25, obstacle_clearance=0.2))
+        full = landing_candidates(c, occ, 0.5, arena, wall_clearance=0.25, obstacle_clearance=0.2)
+        assert len(chunks) <= 4 and all(len(ch) for ch in chunks)
+        assert np.array_equal(np.vstack(chunks) if chunks else np.empty((0, 2)), full)
+        d = np.linalg.norm(full - c, axis=1)
+        assert np.all(np.diff(d) > -1e-9)  # nearest first
+        if len(occ) and len(full):
+            assert np.linalg.norm(full[:, None] - occ[None], axis=-1).min() >= 0.5 - 1e-9
+        assert np.all((full >= 0.25 - 1e-9) & (full <= np.array([6.0, 5.0]) - 0.25 + 1e-9))
+        assert not np.asarray(arena.in_obstacle(full, 0.2)).any()
