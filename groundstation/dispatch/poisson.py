@@ -9,6 +9,7 @@ seed (numpy default_rng).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal, Sequence
 
 import numpy as np
@@ -35,11 +36,35 @@ def sample_positions(arena: Arena, event_class, count: int, rng: np.random.Gener
     return pts
 
 
-def poisson_events(arena: Arena, classes: Sequence, rate: float, *, seed: int,
-                   count: int | None = None, horizon: float | None = None, start: float = 0.0,
+@dataclass(frozen=True)
+class EventStream:
+    """A drawn Poisson stream whose `Event`s are made when asked for: event i arrives `offsets[i]`
+    s after the stream starts (a mission draws its stream before flight and makes each event as
+    it arrives: 300 events took ~8 ms to make, 10,000 ~0.25 s, too long for one control tick)."""
+
+    offsets: np.ndarray  # (k,) s after the start, increasing
+    m: np.ndarray  # (k,) UAVs needed
+    positions: np.ndarray  # (k, dim) m
+    service: np.ndarray  # (k,) s
+    id_prefix: str = "p"
+
+    def __len__(self) -> int:
+        return len(self.offsets)
+
+    def event(self, i: int, start: float) -> Event:
+        """Event i of a stream started at `start` (its id: the prefix and i + 1)."""
+        return Event(id=f"{self.id_prefix}{i + 1}", position=tuple(float(v) for v in self.positions[i]),
+                     m=int(self.m[i]), service_time=float(self.service[i]), arrival_time=float(start + self.offsets[i]))
+
+    def events(self, start: float) -> list[Event]:
+        return [self.event(i, start) for i in range(len(self))]
+
+
+def poisson_stream(arena: Arena, classes: Sequence, rate: float, *, seed: int,
+                   count: int | None = None, horizon: float | None = None,
                    service_time: float = 5.0, service: Literal["fixed", "exponential"] = "fixed",
-                   id_prefix: str = "p") -> list[Event]:
-    """Events of a Poisson stream: `count` of them, or all arriving before `start + horizon`.
+                   id_prefix: str = "p") -> EventStream:
+    """A Poisson stream: `count` events, or all arriving within `horizon` s of its start.
 
     `classes`: objects with `m`, `rate`, `density`, `mean`, `sigma` (the scenario's
     `[[events]]` tables). `service_time` is the fixed time, or the mean of an exponential.
@@ -55,22 +80,31 @@ def poisson_events(arena: Arena, classes: Sequence, rate: float, *, seed: int,
         assert horizon is not None  # exactly one of count and horizon (checked above)
         # enough gaps for the horizon with overwhelming probability, then cut
         n = int(rate * horizon + 10 * np.sqrt(rate * horizon + 1) + 10)
-        times = start + np.cumsum(rng.exponential(1.0 / rate, n))
-        times = times[times < start + horizon]
+        offsets = np.cumsum(rng.exponential(1.0 / rate, n))
+        offsets = offsets[offsets < horizon]
     else:
-        times = start + np.cumsum(rng.exponential(1.0 / rate, count))
+        offsets = np.cumsum(rng.exponential(1.0 / rate, count))
     w = np.array([c.rate for c in classes], float)
-    kinds = rng.choice(len(classes), size=len(times), p=w / w.sum())
-    pos = np.empty((len(times), arena.dim))
+    kinds = rng.choice(len(classes), size=len(offsets), p=w / w.sum())
+    pos = np.empty((len(offsets), arena.dim))
     for k, c in enumerate(classes):
         sel = kinds == k
         if sel.any():
             pos[sel] = sample_positions(arena, c, int(sel.sum()), rng)
     if service == "exponential":
-        serv = rng.exponential(service_time, len(times))
+        serv = rng.exponential(service_time, len(offsets))
     elif service == "fixed":
-        serv = np.full(len(times), float(service_time))
+        serv = np.full(len(offsets), float(service_time))
     else:
         raise ValueError(f"service: must be 'fixed' or 'exponential', got {service!r}")
-    return [Event(id=f"{id_prefix}{i + 1}", position=tuple(float(v) for v in pos[i]), m=int(classes[kinds[i]].m),
-                  service_time=float(serv[i]), arrival_time=float(times[i])) for i in range(len(times))]
+    m = np.array([int(c.m) for c in classes], dtype=np.int64)[kinds]
+    return EventStream(offsets=offsets, m=m, positions=pos, service=serv, id_prefix=id_prefix)
+
+
+def poisson_events(arena: Arena, classes: Sequence, rate: float, *, seed: int,
+                   count: int | None = None, horizon: float | None = None, start: float = 0.0,
+                   service_time: float = 5.0, service: Literal["fixed", "exponential"] = "fixed",
+                   id_prefix: str = "p") -> list[Event]:
+    """Events of a Poisson stream (`poisson_stream`) started at `start`."""
+    return poisson_stream(arena, classes, rate, seed=seed, count=count, horizon=horizon, service_time=service_time,
+                          service=service, id_prefix=id_prefix).events(start)

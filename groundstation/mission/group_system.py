@@ -33,7 +33,7 @@ import numpy as np
 from groundstation.bus import messages as msg
 from groundstation.core.errors import UserError
 from groundstation.coverage import CoverageTable
-from groundstation.dispatch import Event, EventError, GoTo, Notice, StatusChange, poisson_events
+from groundstation.dispatch import Event, EventError, GoTo, Notice, StatusChange, poisson_stream
 from groundstation.dispatch.events import FINAL, EventState, validate_event
 from groundstation.loop.fleet import Fleet
 from groundstation.loop.statemachine import State
@@ -68,8 +68,11 @@ class GroupSystem:
         self.decisions: InlineDecisions | ProcessDecisions = (ProcessDecisions(spec) if self.offloaded
                                                                else InlineDecisions(spec))
         self.enabled = mission.enabled
-        self.pending: list[Event] = []  # generated events not yet arrived, by arrival time
-        self._stream_seed = seed
+        m = mission  # the mission's own stream, drawn now (not in a tick); its events are made as they arrive
+        self.stream = (poisson_stream(cfg.arena, m.events, m.event_rate, seed=seed, count=m.event_count,
+                                      service_time=m.service_time, service=m.service) if m.event_count > 0 else None)
+        self._next = 0  # the stream's next event to arrive
+        self._stream_start = 0.0  # station time of the stream's start (set when the mission starts)
         self.started_at: float | None = None
         self.history: dict[str, Event] = {}  # the latest snapshot of every event (loop thread)
         # the events not yet done or failed, by status (kept with `history`: nothing per tick scans it)
@@ -110,11 +113,13 @@ class GroupSystem:
 
     # ---- inputs ---------------------------------------------------------------------------
     def start_stream(self, t0: float) -> None:
-        m = self.mission
-        if m.event_count > 0:
-            self.pending = poisson_events(self.fleet.cfg.arena, m.events, m.event_rate, seed=self._stream_seed,
-                                          count=m.event_count, start=t0 + m.first_event,
-                                          service_time=m.service_time, service=m.service)
+        """The stream's first event arrives `[mission] first_event` s after `t0`."""
+        self._stream_start = t0 + self.mission.first_event
+
+    @property
+    def pending(self) -> int:
+        """Events of the mission's stream not yet arrived."""
+        return 0 if self.stream is None else len(self.stream) - self._next
 
     def add_event(self, position: list[float], m: int, service: float) -> str:
         """An event from the bus or CLI, arriving now: validated here (EventError with the reason,
@@ -160,8 +165,10 @@ class GroupSystem:
         if self.started_at is None:
             self.started_at = t
             self.start_stream(t)
-        while self.pending and self.pending[0].arrival_time <= t:
-            self._arrived.append(self.pending.pop(0))
+        stream = self.stream
+        while stream is not None and self._next < len(stream) and self._stream_start + stream.offsets[self._next] <= t:
+            self._arrived.append(stream.event(self._next, self._stream_start))
+            self._next += 1
         if self._in_flight:
             if self._applying is None:
                 self._applying = self.decisions.poll()
