@@ -72,6 +72,37 @@ def lockstep_served(tmp_path, seconds: float) -> tuple[int, int]:
     return len(events), sum(e.status.value == "done" for e in events)
 
 
+def steal_ms() -> float:
+    """CPU time the hypervisor took from this VM's vCPUs so far (ms, all CPUs; 0 off Linux)."""
+    try:
+        with open("/proc/stat") as f:
+            return int(f.readline().split()[8]) * 1e3 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+class PerSecond:
+    """Fleet listener: once a second, the missed deadlines and the VM's stolen time so far."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, float]] = []
+
+    def __call__(self, fleet) -> None:
+        if fleet.tick_count % 100 == 0:
+            self.rows.append((fleet.clock.missed, steal_ms()))
+
+    def summary(self) -> str:
+        a = np.array(self.rows, dtype=float).reshape(-1, 2)
+        if len(a) < 2:
+            return "no per-second figures"
+        missed, steal = np.diff(a[:, 0]), np.diff(a[:, 1])
+        bad = missed > 0
+        return (f"stolen by the hypervisor {steal.sum():.0f} ms of CPU in {len(steal)} s (in {int((steal > 0).sum())} of "
+                f"the seconds); seconds with a missed "
+                f"deadline {int(bad.sum())} (with steal in them: {int((bad & (steal > 0)).sum())}); "
+                f"misses in seconds with steal {int(missed[steal > 0].sum())} of {int(missed.sum())}")
+
+
 def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
     cfg = mission_config(tmp_path, seconds)
     st = Station(cfg, "mission10", bus=True, record=False, realtime=True)
@@ -80,6 +111,8 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
         f = st.fleet
         t0, missed0 = st.clock.now(), st.clock.missed
         f.stats.durations = Samples(int(seconds * 100) + 100)  # every tick of the run
+        per_second = PerSecond()
+        f.listeners.append(per_second)
         st.run(lambda fl: st.clock.now() - t0 >= seconds)
         ticks = np.array(f.stats.durations) * 1e3
         missed = st.clock.missed - missed0
@@ -92,12 +125,12 @@ def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:
          "max": float(ticks.max()), "missed": int(missed), "lat_p50": float(np.percentile(lat, 50)),
          "lat_p99": float(np.percentile(lat, 99)), "dec_p50": float(np.percentile(dec, 50)),
          "dec_p99": float(np.percentile(dec, 99)), "events": len(events),
-         "done": sum(e.status.value == "done" for e in events)}
+         "done": sum(e.status.value == "done" for e in events), "per_second": per_second.summary()}
     print(f"\nmission 10 drones @100 Hz real time for {seconds:.0f} s, decisions "
           f"{'in their own process' if threaded else 'inline in the loop thread (old path)'}: ticks {r['ticks']}, tick p50 {r['p50']:.2f} ms "
           f"p99 {r['p99']:.2f} ms max {r['max']:.2f} ms, missed {r['missed']}; events handed in {r['events']}, "
           f"served {r['done']}; decision latency (new events -> paths sent) p50 {r['lat_p50']:.1f} ms p99 {r['lat_p99']:.1f} ms; "
-          f"decision work p50 {r['dec_p50']:.1f} ms p99 {r['dec_p99']:.1f} ms", flush=True)
+          f"decision work p50 {r['dec_p50']:.1f} ms p99 {r['dec_p99']:.1f} ms; {r['per_second']}", flush=True)
     return r
 
 
