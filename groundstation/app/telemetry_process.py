@@ -43,6 +43,10 @@ PIPE_SIZE = 1 << 20  # bytes of pipe buffer (~100 ticks of 50 drones)
 F_SETPIPE_SZ = 1031  # fcntl command (Linux)
 START_TIMEOUT = 30.0  # s for the process to import, open its session and reach the station's
 LAG_TICKS = 100  # snapshots queued beyond the pipe: the process cannot keep up (an alert, once per episode)
+# the process's nice value: where it shares a core with the loop (a CPU hog on the other one) the loop
+# weighs ten times more and takes the core back sooner (50 drones beside a hog, 60 s: 195 -> 19 missed
+# deadlines, tick p99 8.5 -> 4.4 ms); on an idle core it still gets every cycle it wants
+TELEMETRY_NICE = 10
 Event = tuple
 
 
@@ -424,7 +428,7 @@ def main() -> int:
     from groundstation.loop.priority import background_process
 
     logging.basicConfig(level=logging.WARNING, format="telemetry process: %(levelname)s %(message)s")
-    background_process()  # a snapshot written to it must not take the loop's core from the loop
+    background_process(nice=TELEMETRY_NICE)  # a snapshot written to it must not take the loop's core from the loop
     src = os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 20)
     events_fd = sys.stdout.fileno()
     os.set_blocking(events_fd, True)

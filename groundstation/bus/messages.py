@@ -311,7 +311,7 @@ class ClockStatus:
     WIRE_NAME: ClassVar[str] = "Clock"
 
     t: float
-    tick_p99_ms: float = 0.0
+    tick_p99_ms: float = 0.0  # of the last minute's ticks (6000 at 100 Hz)
     missed_deadlines: int = 0
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from groundstation.app.config import BusSection, load_config
 from groundstation.app.station import Station
-from groundstation.app.telemetry_process import mirror_endpoints
+from groundstation.app.telemetry_process import TELEMETRY_NICE, mirror_endpoints
 from groundstation.bus import messages as m
 from groundstation.bus.session import Bus
 from groundstation.loop.statemachine import State
@@ -48,6 +48,8 @@ def test_an_outside_subscriber_and_the_recording_get_every_tick_from_the_process
     st = station(tmp_path, port)
     watcher, heard = watch_fleet_telemetry(port)
     try:
+        pid = st.telemetry_process.proc.pid  # a background worker: it yields a shared core to the loop
+        assert os.getpriority(os.PRIO_PROCESS, pid) >= min(os.getpriority(os.PRIO_PROCESS, 0) + TELEMETRY_NICE, 19)
         st.start()
         time.sleep(1.0)  # the watcher links to the telemetry process (gossip)
         f = st.fleet
