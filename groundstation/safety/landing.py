@@ -18,6 +18,7 @@ everyone at its shutdown (`land_clear`).
 from __future__ import annotations
 
 import logging
+from itertools import chain
 from typing import Iterator
 
 import numpy as np
@@ -48,9 +49,10 @@ def candidate_chunks(candidate_xy, occupied_xy, clearance: float, arena, ring_st
     size = np.asarray(arena.size, dtype=float)[:2]
     bounds = [b for b in RING_CHUNKS if b < max_rings] + [max_rings]
     for lo, hi in zip([-1] + bounds[:-1], bounds):  # rings lo+1..hi (ring 0: the candidate)
-        r = ring_step * np.arange(lo + 1, hi + 1)
-        pts = (c + r[:, None, None] * unit[None]).reshape(-1, 2) if lo >= 0 else np.vstack(
-            [c[None], (c + r[1:, None, None] * unit[None]).reshape(-1, 2)])
+        rings = np.arange(max(lo + 1, 1), hi + 1)
+        pts = (c + ring_step * rings[:, None, None] * unit[None]).reshape(-1, 2)
+        if lo < 0:  # ring 0: the candidate itself, first
+            pts = np.vstack([c[None], pts])
         ok = np.all((pts >= wall_clearance - 1e-9) & (pts <= size - wall_clearance + 1e-9), axis=1)
         if len(occ) and ok.any():
             d2 = ((pts[ok, None, :] - occ[None]) ** 2).sum(axis=-1).min(axis=1)
@@ -131,17 +133,15 @@ def clear_spot(fleet: Fleet, i: int, xy, source: str = "", height: float | None 
     tried: set[tuple[float, float]] = set()
     for occupied in (np.vstack([floor, airborne_spots(fleet, i)]), floor):
         plans = 0
-        for pts in candidate_chunks(c, occupied, clearance, cfg.arena, wall_clearance=walls, obstacle_clearance=grown):
-            for p in pts:
-                key = (round(float(p[0]), 6), round(float(p[1]), 6))
-                if key in tried:
-                    continue
-                tried.add(key)
-                if reachable(fleet, i, np.array([p[0], p[1], z]), source, floor, clearance):
-                    return p.copy()
-                plans += 1
-                if plans >= MAX_PLANS:
-                    break
+        chunks = candidate_chunks(c, occupied, clearance, cfg.arena, wall_clearance=walls, obstacle_clearance=grown)
+        for p in chain.from_iterable(chunks):  # nearest first, the outer rings only if it gets there
+            key = (round(float(p[0]), 6), round(float(p[1]), 6))
+            if key in tried:
+                continue
+            tried.add(key)
+            if reachable(fleet, i, np.array([p[0], p[1], z]), source, floor, clearance):
+                return p.copy()
+            plans += 1
             if plans >= MAX_PLANS:
                 break
     return None
