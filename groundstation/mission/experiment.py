@@ -353,8 +353,8 @@ class Simulation:
         evs = self.d.events
         done = [evs[e.id] for e in stream if e.id in evs and evs[e.id].status is EventState.DONE]
         wait = np.array([e.waiting_time for e in done], float)
-        by_m = {m: float(np.mean([e.waiting_time for e in done if e.m == m]))
-                for m in sorted({e.m for e in done})}
+        ms = np.array([e.m for e in done], int)
+        by_m = {int(m): float(wait[ms == m].mean()) for m in np.unique(ms)}
         reasons = self.refused + [f"{e.id}: {evs[e.id].reason or evs[e.id].status.value}" for e in stream
                                   if e.id in evs and evs[e.id].status is not EventState.DONE]
         queued = sum(1 for e in done  # a done event was assigned; dt: the next step
