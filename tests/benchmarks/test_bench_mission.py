@@ -22,6 +22,7 @@ from groundstation.app.config import load_config
 from groundstation.app.station import Station
 from groundstation.loop.samples import Samples
 from groundstation.loop.statemachine import State
+from tests.benchmarks.steal import PerSecond
 from tests.conftest import free_port
 
 DURATION = float(os.environ.get("BENCH_MISSION_SECONDS", "300"))
@@ -70,37 +71,6 @@ def lockstep_served(tmp_path, seconds: float) -> tuple[int, int]:
     finally:
         st.shutdown()
     return len(events), sum(e.status.value == "done" for e in events)
-
-
-def steal_ms() -> float:
-    """CPU time the hypervisor took from this VM's vCPUs so far (ms, all CPUs; 0 off Linux)."""
-    try:
-        with open("/proc/stat") as f:
-            return int(f.readline().split()[8]) * 1e3 / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return 0.0
-
-
-class PerSecond:
-    """Fleet listener: once a second, the missed deadlines and the VM's stolen time so far."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[int, float]] = []
-
-    def __call__(self, fleet) -> None:
-        if fleet.tick_count % 100 == 0:
-            self.rows.append((fleet.clock.missed, steal_ms()))
-
-    def summary(self) -> str:
-        a = np.array(self.rows, dtype=float).reshape(-1, 2)
-        if len(a) < 2:
-            return "no per-second figures"
-        missed, steal = np.diff(a[:, 0]), np.diff(a[:, 1])
-        bad = missed > 0
-        return (f"stolen by the hypervisor {steal.sum():.0f} ms of CPU in {len(steal)} s (in {int((steal > 0).sum())} of "
-                f"the seconds); seconds with a missed "
-                f"deadline {int(bad.sum())} (with steal in them: {int((bad & (steal > 0)).sum())}); "
-                f"misses in seconds with steal {int(missed[steal > 0].sum())} of {int(missed.sum())}")
 
 
 def run_mission(tmp_path, threaded: bool, seconds: float) -> dict:

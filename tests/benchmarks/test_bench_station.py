@@ -24,6 +24,7 @@ from groundstation.app.config import load_config
 from groundstation.app.station import Station
 from groundstation.loop.samples import Samples
 from groundstation.loop.statemachine import State
+from tests.benchmarks.steal import PerSecond
 from tests.conftest import free_port
 
 DURATION = float(os.environ.get("BENCH_STATION_SECONDS", "60"))
@@ -86,6 +87,8 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
         missed0 = station.clock.missed
         f.stats.durations = Samples(int(duration * 100) + 100)
         f.stats.mocap_latency = Samples(int(duration * 100) + 100)
+        per_second = PerSecond()
+        f.listeners.append(per_second)
         station.run(lambda fl: station.clock.now() - t0 >= duration)
         ticks = np.array(f.stats.durations)
         lat = np.array(f.stats.mocap_latency)
@@ -109,13 +112,13 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
          "ticks": len(ticks), "p50": float(np.median(ticks) * 1e3), "p99": float(np.percentile(ticks, 99) * 1e3),
          "max": float(ticks.max() * 1e3), "missed": missed, "mocap_p50": float(np.median(lat) * 1e3),
          "mocap_p99": float(np.percentile(lat, 99) * 1e3), "sent": sent, "got": got, "airborne": airborne,
-         "lag": lag, "alerts": sorted({a.kind for a in station.fleet.alerts})}
+         "lag": lag, "alerts": sorted({a.kind for a in station.fleet.alerts}), "per_second": per_second.summary()}
     print(f"\nstation {n} drones @100 Hz for {duration:.0f} s, priority {priority} (SCHED_FIFO {r['fifo']}), telemetry "
           f"{telemetry}{', CPU hog' if hog else ''}: ticks {r['ticks']}, tick p50 {r['p50']:.2f} ms p99 {r['p99']:.2f} ms "
           f"max {r['max']:.2f} ms, missed {missed}; mocap->setpoint p50 {r['mocap_p50']:.2f} ms p99 {r['mocap_p99']:.2f} ms;"
           f" published {sent}, received {got['counts']}, latency p50 {got['p50_ms']:.3f} ms p99 {got['p99_ms']:.3f} ms "
           f"max {got['max_ms']:.2f} ms; airborne {airborne}/{n}; telemetry process behind at the end by {lag:.1f} s; "
-          f"alert kinds {r['alerts']}")
+          f"alert kinds {r['alerts']}; {r['per_second']}")
     return r
 
 
