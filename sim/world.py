@@ -196,14 +196,24 @@ class SimWorld:
                 if self.counters[kernel.C_NOISE] + nf > len(self._noise):
                     self._noise = self._rng_noise.normal(0.0, self.config.mocap_noise, (max(256, nf), self.n, 3))
                     self.counters[kernel.C_NOISE] = 0
-            nev = kernel.run(self.x, self.fw, self.fwi, self.sp, self.prm, self._health, self._drop, self._wind,
-                             self.k, end - self.k, self.rate, self._mocap_rate, self.ring, self.ring_step,
-                             self.counters, self._noise, self._ev)
+            nev = self._run_kernel(end - self.k)
             self.k = end
             if nev:
                 self._collect_kernel_events(nev)
         if self.k >= self._faults_until:
             self._refresh_faults(self.k)
+
+    def _run_kernel(self, steps: int) -> int:
+        return kernel.run(self.x, self.fw, self.fwi, self.sp, self.prm, self._health, self._drop, self._wind,
+                          self.k, steps, self.rate, self._mocap_rate, self.ring, self.ring_step,
+                          self.counters, self._noise, self._ev)
+
+    def warm_up(self) -> None:
+        """Load the compiled physics and radio kernels (numba's cache) now, changing nothing: a
+        paced loop's first physics step would load them in one tick (~25 ms, 3 missed deadlines)."""
+        self._flush()
+        self._run_kernel(0)
+        inbox_flush(self.fw, self.fwi, self.sp, np.zeros((0, 9)), self.k, np.zeros(0, dtype=np.int64))
 
     def _record_frame(self) -> None:
         idx = self.counters[kernel.C_RING] % len(self.ring)

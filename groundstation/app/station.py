@@ -184,6 +184,8 @@ class Station:
             self.bus.alive_token()
         self.fleet.tick()  # the first tick: compiled kernels loaded, the connected fleet on the bus
         warm_up(self.grid)  # the planner's kernels too: a failsafe's first path must not stall a tick
+        if self.backend.world is not None:
+            self.backend.world.warm_up()  # and the simulator's: the first paced tick steps the physics
 
     def _known_keys(self) -> list[str]:
         k = self.fleet.keys

@@ -34,7 +34,7 @@ HOG = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\
 
 
 def fleet_config(tmp_path: Path, n: int, port: int, priority: str = "normal", telemetry: str = "process") -> Path:
-    lines = [f"[station]\nrate = 100.0\nclock = \"realtime\"\npriority = \"{priority}\"\ntelemetry = \"{telemetry}\"\n",
+    lines = [f"[station]\nrate = 100.0\nclock = \"realtime\"\npriority = \"{priority}\"\ntelemetry = \"{telemetry}\"\nmax_duration = 0\n",
              "[arena]\nsize = [24.0, 24.0]\nresolution = 0.1\n",
              f"[bus]\nlisten = [\"tcp/127.0.0.1:{port}\"]\n", f"[recording]\nfolder = \"{tmp_path}\"\n",
              "[sim]\nbattery_capacity_mah = 1000.0\n"]  # a 10-minute hover on one battery (a 250 mAh one lasts ~7)

@@ -60,7 +60,10 @@ def assert_every_reader_reads(path: Path, indexed_only: bool = False) -> dict[st
 
 @pytest.mark.timeout(300)
 def test_demo_recording_reads_completely_in_every_reader(tmp_path, port, capsys):
-    rc = main(["demo", "config/demo.toml", "--events", "2", "--no-console", "--listen", f"tcp/127.0.0.1:{port}",
+    # chunks end on wall time: a short flush interval makes several of them however fast the host runs the demo
+    cfg = tmp_path / "demo.toml"
+    cfg.write_text(Path("config/demo.toml").read_text().replace("[recording]\n", "[recording]\nflush_interval = 0.05\n", 1))
+    rc = main(["demo", str(cfg), "--events", "2", "--no-console", "--listen", f"tcp/127.0.0.1:{port}",
                "--recording-dir", str(tmp_path)])
     assert rc == 0, capsys.readouterr().out
     path = next(tmp_path.glob("*.mcap"))
