@@ -27,7 +27,7 @@ class PerSecond:
         self.rows: list[tuple[int, float]] = []
 
     def __call__(self, fleet) -> None:
-        if fleet.tick_count % 100 == 0:
+        if not self.rows or fleet.tick_count % 100 == 0:  # from the first tick, then once a second
             self.rows.append((fleet.clock.missed, steal_ms()))
 
     def summary(self) -> str:
