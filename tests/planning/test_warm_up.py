@@ -3,11 +3,9 @@ operator asks for in flight is as fast as any later one (a cold first plan took 
 missed 100 Hz deadlines, when the first battery-low return of a mission was planned in the loop)."""
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
+
+from tests.conftest import fresh_probe
 
 PROBE = """
 import json, sys, time
@@ -32,7 +30,5 @@ def test_first_plan_after_start_is_warm(tmp_path):
     cfg.write_text('[station]\nclock = "lockstep"\n[arena]\nsize = [8.0, 8.0]\nresolution = 0.1\n'
                    '[[arena.obstacles]]\nmin = [3.0, 3.0]\nmax = [4.0, 5.0]\n[recording]\nenabled = false\n'
                    '[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n')
-    r = subprocess.run([sys.executable, "-c", PROBE, str(cfg)], capture_output=True, text=True, timeout=240)
-    assert r.returncode == 0, r.stderr[-2000:]
-    first, *later = json.loads(r.stdout.strip().splitlines()[-1])
+    first, *later = fresh_probe(PROBE, str(cfg))
     assert first < max(20.0, 5 * max(later)), (first, later)

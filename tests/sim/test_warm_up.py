@@ -3,11 +3,9 @@ paced run loaded them from numba's cache in one tick (~25 ms at 100 drones: 3 mi
 at the start of every run), and the types the loop then passes add no new compilation."""
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
+
+from tests.conftest import fresh_probe
 
 PROBE = """
 import json, sys
@@ -34,8 +32,6 @@ def test_simulator_kernels_loaded_at_start_and_not_again(tmp_path):
     cfg.write_text('[station]\nclock = "lockstep"\n[arena]\nsize = [4.0, 4.0]\nresolution = 0.1\n'
                    '[recording]\nenabled = false\n'
                    '[[drone]]\nname = "cf1"\nstart = [1.0, 1.0, 0.0]\n[[drone]]\nname = "cf2"\nstart = [2.5, 2.5, 0.0]\n')
-    r = subprocess.run([sys.executable, "-c", PROBE, str(cfg)], capture_output=True, text=True, timeout=240)
-    assert r.returncode == 0, r.stderr[-2000:]
-    after_start, after_flight = json.loads(r.stdout.strip().splitlines()[-1])
+    after_start, after_flight = fresh_probe(PROBE, str(cfg))
     assert after_start == [1, 1]  # loaded by start, before any tick stepped the physics
     assert after_flight == after_start  # the loop's own calls needed nothing more
