@@ -72,6 +72,9 @@ from sim.firmware import (
 )
 from sim.params import QuadParams
 
+# mocap noise rows drawn at a time (frames x drones x 3): 256 frames of 100 drones were ~1.3 ms in
+# one tick; 16 are ~0.1 ms. The same stream of numbers (one frame a tick consumes them in order).
+NOISE_FRAMES = 16
 _KERNEL_EVENTS = {E_CRASH_FLOOR: "crash", E_CRASH_DRONE: "crash", E_WD_LEVEL: "watchdog_level",
                   E_WD_CUT: "watchdog_cut", E_NOTIFY_STOP: "setpoint_stop"}
 
@@ -194,7 +197,7 @@ class SimWorld:
             if not self._all_fed:  # self-fed estimators need one noise row per mocap frame
                 nf = kernel.frames_between(self.k, end, self.rate, self.config.mocap_rate)
                 if self.counters[kernel.C_NOISE] + nf > len(self._noise):
-                    self._noise = self._rng_noise.normal(0.0, self.config.mocap_noise, (max(256, nf), self.n, 3))
+                    self._noise = self._rng_noise.normal(0.0, self.config.mocap_noise, (max(NOISE_FRAMES, nf), self.n, 3))
                     self.counters[kernel.C_NOISE] = 0
             nev = self._run_kernel(end - self.k)
             self.k = end

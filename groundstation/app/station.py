@@ -257,10 +257,10 @@ class Station:
         events = self.backend.world.drain_events()
         if not events:
             return
-        payloads = [msg.encode(msg.Alert(t=float(ev.t), drone=ev.drone, kind=f"sim.{ev.kind}", text=ev.text,
-                                         severity="critical" if ev.kind in ("crash", "watchdog_cut", "motor_failure")
-                                         else "warning")) for ev in events]
-        self.outbox.put_many([fleet.keys.alerts] * len(payloads), payloads)  # e.g. 50 thrust unlocks at take-off
+        payloads = msg.encode_alerts([msg.Alert(t=float(ev.t), drone=ev.drone, kind=f"sim.{ev.kind}", text=ev.text,
+                                                severity="critical" if ev.kind in ("crash", "watchdog_cut", "motor_failure")
+                                                else "warning") for ev in events])
+        self.outbox.put_many([fleet.keys.alerts] * len(payloads), payloads)  # e.g. 100 thrust unlocks at take-off
 
     def _record_command(self, key: str, request: Any, reply: msg.Reply) -> None:
         self.outbox.put_bytes(key, msg.encode(request))

@@ -14,7 +14,8 @@ to the station reach it through Zenoh's gossip (a firewall must let that port th
 `[station] telemetry = "inline"`). In client mode it connects to the same router.
 
 Frames both ways: 4-byte little-endian length, 1-byte kind, body. To the process: `I` init
-(pickled dict), `T` a snapshot, `M` (key, payload, log time ns) to record, `C` a control tuple
+(pickled dict), `T` a snapshot, `M` (key, payload, log time ns) to record, `B` (keys, payloads,
+log time ns) to record, `C` a control tuple
 ("record", ...), ("stop_record",), ("stats",), ("close",). Back: pickled event tuples ("ready",),
 ("recording", path, error), ("recording_failed", reason), ("stopped", path, failed),
 ("stats", stats) for ("stats",), ("closed", stats). If the process dies, the station alerts and publishes inline from then on.
@@ -135,8 +136,9 @@ class TelemetryProcess:
             self._send(b"M", pickle.dumps((key, payload, log_time_ns)))
 
     def write_many(self, keys: list[str], payloads: list[bytes], log_time_ns: int | None = None) -> None:
-        for k, p in zip(keys, payloads):
-            self.write(k, p, log_time_ns)
+        """Messages for the recording in one frame (one write, one wake-up of the process)."""
+        if self.dead is None:
+            self._send(b"B", pickle.dumps((keys, payloads, log_time_ns)))
 
     def start_recording(self, path: Path, flush_interval: float, foxglove_offset: float | None,
                         keys: list[str], timeout: float = 10.0) -> str | None:
@@ -326,6 +328,10 @@ class _Worker:
             key, payload, t_ns = pickle.loads(body)
             if self.recorder is not None:
                 self.recorder.write(key, payload, t_ns)
+        elif kind == ord("B"):
+            keys, payloads, t_ns = pickle.loads(body)
+            if self.recorder is not None:
+                self.recorder.write_many(keys, payloads, t_ns)
         elif kind == ord("C"):
             cmd = pickle.loads(body)
             if cmd[0] == "record":

@@ -23,6 +23,8 @@ import types
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Union, get_args, get_origin, get_type_hints
 
+import orjson
+
 from groundstation.core import schema
 from groundstation.core.errors import UserError
 
@@ -358,6 +360,21 @@ def encode(msg: Any) -> bytes:
     d = {"type": type_name(type(msg)), "v": SCHEMA_VERSION}
     d.update(_plain(msg))
     return json.dumps(d, separators=(",", ":"), allow_nan=False).encode()
+
+
+def encode_alerts(alerts: list[Alert]) -> list[bytes]:
+    """`encode` of each alert in one pass with orjson (~1 us an alert instead of ~10: the
+    simulator's 100 thrust unlocks of a fleet's take-off come in one tick). The same JSON (orjson
+    writes non-ASCII text as UTF-8, not \\u escapes, and 1e-05 as 0.00001)."""
+    head = {"type": type_name(Alert), "v": SCHEMA_VERSION}
+    out = []
+    for a in alerts:
+        if not math.isfinite(a.t):
+            out.append(encode(a))  # refused there, as for any message
+            continue
+        out.append(orjson.dumps({**head, "t": a.t, "drone": a.drone, "kind": a.kind, "text": a.text,
+                                 "severity": a.severity}))
+    return out
 
 
 def _plain(msg: Any) -> dict:

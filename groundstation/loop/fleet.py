@@ -613,8 +613,12 @@ class Fleet:
     def _send(self, cmd: AttitudeCommand, active: np.ndarray, est: Estimate) -> None:
         if self._unlock_any:
             unlock = active & self._unlock
-            for i in unlock.nonzero()[0]:
-                self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)  # thrust lock: a zero setpoint comes first
+            rows = unlock.nonzero()[0]  # thrust lock: a zero setpoint comes first
+            if self.group is not None and len(rows):
+                self.group.send_attitudes(rows, np.zeros((len(rows), 4)))  # a fleet's take-off: one batch
+            else:
+                for i in rows:
+                    self.drivers[i].send_attitude(0.0, 0.0, 0.0, 0.0)
             self._unlock[unlock] = False
             self._unlock_any = bool(self._unlock.any())
             go = (active & ~unlock).nonzero()[0]

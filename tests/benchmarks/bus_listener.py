@@ -63,17 +63,19 @@ def main() -> None:
     sub.undeclare()
     session.close()
     counts = dict.fromkeys(TOPICS, 0)
-    lat = []
+    lat: dict[str, list[float]] = {t: [] for t in TOPICS}
     for r, k, s in zip(received, keys, stamps):
         t = topic_of(str(k), prefix)
         if t is None:
             continue
         counts[t] += 1
         if s is not None:
-            lat.append(r - s.get_time_as_ntp64().as_secs_f64())
-    a = np.array(lat)
-    q = (lambda p: float(np.percentile(a, p) * 1e3)) if len(a) else (lambda p: float("nan"))
-    json.dump({"counts": counts, "samples": int(len(a)), "p50_ms": q(50), "p99_ms": q(99), "max_ms": q(100)},
+            lat[t].append(r - s.get_time_as_ntp64().as_secs_f64())
+    a = np.concatenate([np.array(v) for v in lat.values()])
+    q = (lambda a, p: float(np.percentile(a, p) * 1e3) if len(a) else float("nan"))
+    json.dump({"counts": counts, "samples": int(len(a)), "p50_ms": q(a, 50), "p99_ms": q(a, 99), "max_ms": q(a, 100),
+               # by topic: a tick's burst goes out fleet telemetry first, then poses, states, setpoints
+               "p99_by_topic_ms": {t: q(np.array(v), 99) for t, v in lat.items()}},
               open(out, "w"))
 
 

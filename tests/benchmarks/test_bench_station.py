@@ -117,7 +117,7 @@ def run_station(tmp_path: Path, priority: str = "normal", n: int = 50, duration:
           f"{telemetry}{', CPU hog' if hog else ''}: ticks {r['ticks']}, tick p50 {r['p50']:.2f} ms p99 {r['p99']:.2f} ms "
           f"max {r['max']:.2f} ms, missed {missed}; mocap->setpoint p50 {r['mocap_p50']:.2f} ms p99 {r['mocap_p99']:.2f} ms;"
           f" published {sent}, received {got['counts']}, latency p50 {got['p50_ms']:.3f} ms p99 {got['p99_ms']:.3f} ms "
-          f"max {got['max_ms']:.2f} ms; airborne {airborne}/{n}; telemetry process behind at the end by {lag:.1f} s; "
+          f"max {got['max_ms']:.2f} ms (p99 by topic {got['p99_by_topic_ms']}); airborne {airborne}/{n}; telemetry process behind at the end by {lag:.1f} s; "
           f"alert kinds {r['alerts']}; {r['per_second']}")
     return r
 

@@ -108,3 +108,17 @@ def test_fast_encoders_match_the_schema():
     for payload, cls in [(poses[0], m.DronePose), (states[0], m.DroneState), (sps[1], m.Setpoint)]:
         assert set(json.loads(payload)) == set(m.json_schema(cls)["properties"])
 
+
+
+def test_alerts_encoded_in_one_pass_are_the_bytes_of_encode():
+    alerts = [m.Alert(t=12.345678, drone="cf1", kind="sim.thrust_unlocked", text="zero-thrust setpoint received"),
+              m.Alert(t=0.0, drone="", kind="crash", text='drone "cf2" hit the floor at 1.2 m/s: ärger',
+                      severity="critical"),
+              m.Alert(t=1e-05, drone="cf3", kind="x", text="", severity="info"),
+              m.Alert(t=7.0, drone="c\\f\n", kind="k", text="\u2603 \x00")]
+    fast = m.encode_alerts(alerts)
+    assert fast[0] == m.encode(alerts[0])  # the simulator's: byte for byte
+    assert [json.loads(p) for p in fast] == [json.loads(m.encode(a)) for a in alerts]  # the rest: the same JSON
+    assert [m.decode(m.Alert, p) for p in m.encode_alerts(alerts)] == alerts
+    with pytest.raises(ValueError):  # a NaN time is refused as `encode` refuses it
+        m.encode_alerts([m.Alert(t=float("nan"), drone="cf1", kind="k", text="t")])

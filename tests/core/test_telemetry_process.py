@@ -3,6 +3,7 @@ recording; when it dies the station says so and publishes from the loop, and the
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import time
 
@@ -15,7 +16,7 @@ from groundstation.app.telemetry_process import TELEMETRY_NICE, mirror_endpoints
 from groundstation.bus import messages as m
 from groundstation.bus.session import Bus
 from groundstation.loop.statemachine import State
-from groundstation.recording.reader import summarize
+from groundstation.recording.reader import read_messages, summarize
 from tests.core.test_recording import KILL_CONFIG
 
 CONFIG = KILL_CONFIG.replace("[station]\n", "[station]\nclock = \"realtime\"\n")  # 2 drones, recording on
@@ -97,3 +98,36 @@ def test_a_dead_telemetry_process_is_reported_and_the_loop_publishes_itself(tmp_
         st.shutdown()
         watcher.close()
     assert all(s == State.IDLE for s in st.fleet.states)
+
+
+@pytest.mark.timeout(90)
+def test_a_fleet_take_off_reaches_the_process_in_one_frame_and_is_recorded_whole(tmp_path, port):
+    """The simulator's thrust-unlock alerts of drones taking off in one tick: one frame to the
+    process (each of them a pipe write that woke it cost the loop 100 writes at 100 drones), and
+    every one of them recorded and on the bus."""
+    st = station(tmp_path, port)
+    watcher = Bus(BusSection(listen=[], connect=[f"tcp/127.0.0.1:{port}"]), listen=[])
+    heard: list[str] = []
+    watcher.subscribe("gs/alerts", lambda k, p: heard.append(m.decode(m.Alert, p).kind))
+    proc = st.telemetry_process
+    frames: list[tuple[bytes, bytes]] = []
+    send = proc._send
+    proc._send = lambda kind, body: (frames.append((kind, body)), send(kind, body))[1]
+    try:
+        st.start()
+        time.sleep(0.5)
+        f = st.fleet
+        f.takeoff(0)
+        f.takeoff(1)
+        t0 = st.clock.now()
+        st.run(lambda fl: st.clock.now() - t0 >= 0.5)
+        time.sleep(0.3)
+    finally:
+        st.shutdown()
+        watcher.close()
+    own = [(kind, pickle.loads(body)) for kind, body in frames if kind in (b"M", b"B")]
+    unlocks = [(kind, msg) for kind, msg in own if b"sim.thrust_unlocked" in pickle.dumps(msg)]
+    assert len(unlocks) == 1 and unlocks[0][0] == b"B" and len(unlocks[0][1][1]) == 2  # both in one frame
+    assert heard.count("sim.thrust_unlocked") == 2
+    recorded = [m.decode(m.Alert, p).kind for _, _, p in read_messages(st.recording, {"gs/alerts"})]
+    assert recorded.count("sim.thrust_unlocked") == 2

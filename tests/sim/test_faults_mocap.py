@@ -155,3 +155,18 @@ def test_inject_at_run_time_and_events_drain_once():
     ev = w.drain_events()
     assert [(e.kind, round(e.t, 2)) for e in ev] == [("fault_injected", 0.5), ("fault_cleared", 0.7)]
     assert w.drain_events() == []
+
+
+def test_mocap_noise_drawn_a_few_frames_at_a_time_is_the_same_stream(monkeypatch):
+    """The self-fed estimators' noise rows come 16 frames at a time (256 frames of 100 drones
+    took ~1.3 ms in one tick): the same numbers in the same order, the same flight."""
+    import sim.world
+
+    def flight(frames: int) -> np.ndarray:
+        monkeypatch.setattr(sim.world, "NOISE_FRAMES", frames)
+        w = make_world(3, z0=0.0, mocap_noise=0.002)
+        return np.array(hold_position(w, w.positions + [0.0, 0.0, 0.5], 6.0))  # 600 frames: refills of both
+
+    one_big, small = flight(256), flight(16)
+    assert np.array_equal(one_big, small)
+    assert np.ptp(one_big[:, :, 2]) > 0.4  # it flew
