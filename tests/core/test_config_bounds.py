@@ -120,18 +120,18 @@ def test_check_warns_when_the_listen_port_is_taken(tmp_path, port, capsys):
 
 
 def test_check_refuses_a_fleet_the_loop_cannot_tick_at_its_rate(tmp_path, capsys):
-    """The issue's 1000 drones at 100 Hz, scaled down to keep the test short: 480 drones at 500 Hz
-    (a tick plus its physics takes several times the 2 ms budget on any machine this runs on;
-    80 drones, once enough, fit in it since the loop's per-tick glue got cheaper)."""
-    k = 24
+    """The issue's 1000 drones at 100 Hz, at the loop's highest rate to keep the test short: 960
+    drones at 500 Hz (a tick plus its physics: ~3.7 ms of the 2 ms budget on the fastest host this
+    ran on; 80 drones, then 480, once enough, fit in it as the loop's per-tick work got cheaper)."""
+    k = 32
     drones = "".join(f'[[drone]]\nname = "d{i}"\nstart = [{1.0 + (i % k) * 0.8:.2f}, {1.0 + (i // k) * 0.8:.2f}, 0.0]\n'
-                     for i in range(480))
+                     for i in range(960))
     p = tmp_path / "big.toml"
-    p.write_text(f"[station]\nrate = 500.0\n[arena]\nsize = [20.0, 20.0]\nresolution = 0.2\n[recording]\nenabled = false\n"
+    p.write_text(f"[station]\nrate = 500.0\n[arena]\nsize = [28.0, 28.0]\nresolution = 0.2\n[recording]\nenabled = false\n"
                  f"{drones}")
     assert main(["check", str(p)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"{p}: station.rate: the loop cannot tick 480 drone(s) at 500 Hz" in err[0], err
+    assert len(err) == 1 and f"{p}: station.rate: the loop cannot tick 960 drone(s) at 500 Hz" in err[0], err
     assert "budget" in err[0] and "fewer drones" in err[0]
 
 
