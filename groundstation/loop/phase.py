@@ -69,7 +69,6 @@ class PhaseLock:
         step = self.max_step * self.dt
         return float(min(max(-self.gain * e, -step), step))
 
-
     def _note_lateness(self, gap: float) -> None:
         """A new frame `gap` s after the previous one: how much later than a whole number of frame
         periods (a dropped frame is two periods, not lateness); the lead covers the largest."""

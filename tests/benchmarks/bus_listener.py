@@ -5,11 +5,12 @@ Latency = receive wall time - the sample's Zenoh timestamp (set by the publishin
 One subscriber on the station's whole key space with a zenoh FIFO channel, drained by the main
 thread with a blocking `recv` (it sleeps in zenoh, GIL released, while nothing is queued: no
 polling loop of its own waking the machine 10,000 times a second; zenoh's receive thread never
-waits for the GIL, as it would for a Python callback per sample). Per sample it only notes the
-receive time, the key and the timestamp (a burst of 150 samples a tick is handled one after
-another, so per-sample work adds to the later samples' latency); sorting by topic, conversion
-and statistics happen after the run. At the end a timer puts a stop sample on the listener's own
-session (session-local: the station never sees it), which ends the `recv` loop.
+waits for the GIL, as it would for a Python callback per sample). Per sample it notes the
+receive time, looks the key's topic up in a dict and keeps the latency as 8 bytes in an array
+(keeping the samples' key and timestamp objects for after the run grew the process by ~3 MB a
+second: 2 GB in a 10-minute run, on a machine whose station it measures). At the end a
+timer puts a stop sample on the listener's own session (session-local: the station never sees
+it), which ends the `recv` loop.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import json
 import sys
 import threading
 import time
+from array import array
 
 import numpy as np
 import zenoh
@@ -44,38 +46,42 @@ def main() -> None:
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
     sub = session.declare_subscriber(f"{prefix}/**", zenoh.handlers.FifoChannel(1 << 20))
-    received: list[float] = []
-    keys: list = []
-    stamps: list = []
+    counts = [0] * len(TOPICS)
+    lat = [array("d") for _ in TOPICS]  # 8 bytes a sample (the samples themselves: ~200 bytes each)
+    topic_ids: dict[str, int] = {}  # key -> index in TOPICS, -1 for the station's other keys
     stop_key = f"{prefix}/listener/stop"
     timer = threading.Timer(seconds, lambda: session.put(stop_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL))
-    now, rec, key, stamp, recv = time.time, received.append, keys.append, stamps.append, sub.recv
+    now, recv = time.time, sub.recv
     print("ready", flush=True)
     timer.start()
     while True:
         s = recv()
-        rec(now())
-        key(s.key_expr)
-        stamp(s.timestamp)
-        if s.timestamp is None and str(s.key_expr) == stop_key:  # (the station's samples carry timestamps)
-            break
+        r = now()
+        k = str(s.key_expr)
+        j = topic_ids.get(k)
+        if j is None:
+            t = topic_of(k, prefix)
+            j = topic_ids[k] = TOPICS.index(t) if t is not None else -1
+        stamp = s.timestamp
+        if stamp is None:
+            if k == stop_key:  # (the station's samples carry timestamps)
+                break
+            if j >= 0:
+                counts[j] += 1
+            continue
+        if j >= 0:
+            counts[j] += 1
+            lat[j].append(r - stamp.get_time_as_ntp64().as_secs_f64())
     timer.join()
     sub.undeclare()
     session.close()
-    counts = dict.fromkeys(TOPICS, 0)
-    lat: dict[str, list[float]] = {t: [] for t in TOPICS}
-    for r, k, s in zip(received, keys, stamps):
-        t = topic_of(str(k), prefix)
-        if t is None:
-            continue
-        counts[t] += 1
-        if s is not None:
-            lat[t].append(r - s.get_time_as_ntp64().as_secs_f64())
-    a = np.concatenate([np.array(v) for v in lat.values()])
+    by_topic = {t: np.frombuffer(a, dtype=float) if len(a) else np.zeros(0) for t, a in zip(TOPICS, lat)}
+    a = np.concatenate(list(by_topic.values()))
     q = (lambda a, p: float(np.percentile(a, p) * 1e3) if len(a) else float("nan"))
-    json.dump({"counts": counts, "samples": int(len(a)), "p50_ms": q(a, 50), "p99_ms": q(a, 99), "max_ms": q(a, 100),
+    json.dump({"counts": dict(zip(TOPICS, counts)), "samples": int(len(a)), "p50_ms": q(a, 50), "p99_ms": q(a, 99),
+               "max_ms": q(a, 100),
                # by topic: a tick's burst goes out fleet telemetry first, then poses, states, setpoints
-               "p99_by_topic_ms": {t: q(np.array(v), 99) for t, v in lat.items()}},
+               "p99_by_topic_ms": {t: q(v, 99) for t, v in by_topic.items()}},
               open(out, "w"))
 
 
