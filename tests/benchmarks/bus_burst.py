@@ -3,33 +3,27 @@
 
 Usage: python bus_burst.py PORT TICK.pickle SECONDS
 TICK.pickle holds (keys, payloads) of one tick of the station (fleet telemetry, every pose, state
-and setpoint, in the order the telemetry process puts them). The session is configured as the
-station's (peer, loopback, timestamps, no batching delay); nothing else runs in it: no encoding,
-no recording, no control loop. The station benchmark runs it beside its own figures, so what the
+and setpoint, in the order the telemetry process puts them). The session and its publishers are
+the station's own (`groundstation.bus.session.Bus` with the default `[bus]` on this port); nothing
+else runs in it: no encoding, no recording, no control loop. The station benchmark runs it beside its own figures, so what the
 station adds to the subscriber's latency can be told from what the bus costs on this machine.
 """
 from __future__ import annotations
 
-import json
 import pickle
 import sys
 import time
 
-import zenoh
+from groundstation.bus.config import BusSection
+from groundstation.bus.session import Bus
 
 
 def main() -> None:
     port, tick_file, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
     with open(tick_file, "rb") as f:
         keys, payloads = pickle.load(f)
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("timestamping/enabled", "true")
-    conf.insert_json5("transport/link/tx/queue/batching/time_limit", "0")  # as groundstation.bus.session
-    session = zenoh.open(conf)
-    pubs = [session.declare_publisher(k, encoding=zenoh.Encoding.APPLICATION_JSON) for k in keys]
+    bus = Bus(BusSection(listen=[f"tcp/127.0.0.1:{port}"]))  # the station's own session set-up
+    pubs = bus.declare_publishers(keys)
     print("ready", flush=True)
     sys.stdin.readline()  # the subscriber is linked: go
     t = time.monotonic()
@@ -42,7 +36,7 @@ def main() -> None:
         t += 0.01
         time.sleep(max(0.0, t - time.monotonic()))
     time.sleep(0.5)
-    session.close()
+    bus.close()
     print(f"sent {ticks}", flush=True)
 
 
